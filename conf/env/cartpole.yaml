@@ -1,0 +1,11 @@
+# CartPole-v1 through gymnasium's SyncVectorEnv
+defaults:
+  - override /network@_global_.network: mlp
+  - override /head@_global_.head: categorical
+name: cartpole
+backend: gym              # gym | pong
+id: CartPole-v1
+action_space: discrete    # what the env's actions are: discrete | continuous
+num_envs: 8
+max_episode_steps: null   # null: the gymnasium default (500)
+solved_reward: 475        # evaluation mean that counts as solved

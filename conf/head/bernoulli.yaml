@@ -1,0 +1,1 @@
+name: bernoulli           # one sigmoid choosing between two actions (Pong UP/DOWN)

@@ -1,0 +1,1 @@
+name: categorical         # softmax over the env's discrete actions

@@ -1,0 +1,1 @@
+name: tanh_normal         # tanh-squashed Gaussian within the action bounds

@@ -1,0 +1,2 @@
+name: atari_cnn
+hidden: 256

@@ -1,0 +1,4 @@
+name: adam                # adam | rmsprop | sgd
+lr: 0.01
+eps: 1.0e-08
+max_grad_norm: null       # gradient clipping by global norm; null: off

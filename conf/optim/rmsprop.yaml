@@ -1,0 +1,5 @@
+name: rmsprop
+lr: 0.0001
+alpha: 0.99               # Karpathy's decay rate
+eps: 1.0e-05
+max_grad_norm: null

@@ -1,0 +1,180 @@
+"""Validation of a composed run config, before anything expensive is built.
+
+Hydra already rejects unknown group options (``env=foo`` lists the choices) and
+unknown keys (the config is in struct mode). :func:`validate` checks the values:
+ranges, types, choices and impossible combinations, and raises :class:`ConfigError`
+with one line naming the field and what is allowed.
+
+Example:
+    >>> from omegaconf import OmegaConf
+    >>> try:
+    ...     check_range(OmegaConf.create({"algo": {"gamma": 1.5}}), "algo.gamma", 0.0, 1.0)
+    ... except ConfigError as error:
+    ...     print(error)
+    algo.gamma = 1.5: must be a number in [0.0, 1.0]
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from numbers import Real
+
+import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from pg_modules.advantages import BASELINES
+from pg_modules.envs.factory import BACKENDS
+from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, SIGMA_MODES
+from pg_modules.modules.networks import ACTIVATIONS
+from pg_modules.objectives.factory import ALGOS, RETURN_TYPES
+from pg_modules.trainers.common import OPTIMIZERS, find_checkpoint
+
+__all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice"]
+
+ACTION_SPACES = ("discrete", "continuous")
+#: networks that read 80x80 frames, hence only the pixel env
+IMAGE_NETWORKS = ("karpathy", "atari_cnn")
+LOSS_TYPES = ("l2", "l1", "smooth_l1")
+
+
+class ConfigError(ValueError):
+    """A config value that is out of range, of the wrong type, or impossible with another."""
+
+
+def _get(cfg, field):
+    return OmegaConf.select(cfg, field, throw_on_missing=True)
+
+
+def _fail(field, value, allowed):
+    raise ConfigError(f"{field} = {value!r}: {allowed}")
+
+
+def check_range(cfg, field, low=-math.inf, high=math.inf, *, low_open=False, high_open=False, optional=False):
+    """``field`` is a real number within [low, high] (ends open when asked)."""
+    value = _get(cfg, field)
+    if value is None and optional:
+        return
+    lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
+    allowed = f"must be a number in {lo}{low}, {high}{hi}" + (" or null" if optional else "")
+    if isinstance(value, bool) or not isinstance(value, Real) or math.isnan(value):
+        _fail(field, value, allowed)
+    if value < low or value > high or (low_open and value == low) or (high_open and value == high):
+        _fail(field, value, allowed)
+
+
+def check_int(cfg, field, minimum=0):
+    """``field`` is an integer >= ``minimum``."""
+    value = _get(cfg, field)
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        _fail(field, value, f"must be an integer >= {minimum}")
+
+
+def check_choice(cfg, field, choices):
+    value = _get(cfg, field)
+    if value not in choices:
+        _fail(field, value, f"must be one of {', '.join(map(str, choices))}")
+
+
+def check_bool(cfg, field):
+    value = _get(cfg, field)
+    if not isinstance(value, bool):
+        _fail(field, value, "must be true or false")
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` on the first invalid field of a run config."""
+    check_int(cfg, "seed", 0)
+    device = _get(cfg, "device")
+    if not isinstance(device, str) or not re.fullmatch(r"auto|cpu|cuda(:\d+)?|mps", device):
+        _fail("device", device, "must be auto, cpu, cuda, cuda:<index> or mps")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        _fail("device", device, "CUDA is not available on this machine: use auto or cpu")
+    check_int(cfg, "total_frames", 1)
+    check_int(cfg, "collector.episodes_per_batch", 1)
+    check_int(cfg, "collector.frames_per_batch", 1)
+    check_int(cfg, "eval.interval_frames", 0)
+    check_int(cfg, "eval.episodes", 1)
+    check_int(cfg, "eval.max_steps", 1)
+    check_bool(cfg, "eval.stop_when_solved")
+    check_int(cfg, "checkpoint.interval_frames", 0)
+    check_bool(cfg, "logger.progress_bar")
+
+    _validate_algo(cfg)
+    _validate_env(cfg)
+    _validate_model(cfg)
+    _validate_optim(cfg)
+
+    if cfg.resume is not None:
+        try:
+            find_checkpoint(cfg.resume)
+        except FileNotFoundError as error:
+            _fail("resume", cfg.resume, str(error).removeprefix("resume: "))
+
+
+def _validate_algo(cfg):
+    check_choice(cfg, "algo.name", ALGOS)
+    check_range(cfg, "algo.gamma", 0.0, 1.0)
+    check_choice(cfg, "algo.return_type", RETURN_TYPES)
+    check_bool(cfg, "algo.reset_on_reward")
+    check_choice(cfg, "algo.baseline", BASELINES)
+    check_range(cfg, "algo.running_mean_decay", 0.0, 1.0, high_open=True)
+    check_bool(cfg, "algo.standardize")
+    check_range(cfg, "algo.entropy_coeff", 0.0)
+    check_range(cfg, "algo.critic_coeff", 0.0)
+    check_choice(cfg, "algo.loss_critic_type", LOSS_TYPES)
+
+
+def _validate_env(cfg):
+    check_choice(cfg, "env.backend", BACKENDS)
+    check_choice(cfg, "env.action_space", ACTION_SPACES)
+    check_int(cfg, "env.num_envs", 1)
+    check_range(cfg, "env.solved_reward", optional=True)
+    if cfg.env.backend == "pong":
+        check_int(cfg, "env.frameskip", 1)
+        check_range(cfg, "env.repeat_action_probability", 0.0, 1.0)
+        subset = cfg.env.action_subset
+        if not isinstance(subset, (list, ListConfig)) or len(subset) < 2 or not all(
+            isinstance(a, int) and not isinstance(a, bool) and 0 <= a < 18 for a in subset
+        ):
+            _fail("env.action_subset", subset, "must be a list of at least two ALE action ids in 0..17")
+    else:
+        if cfg.env.get("max_episode_steps") is not None:
+            check_int(cfg, "env.max_episode_steps", 1)
+
+
+def _validate_model(cfg):
+    check_choice(cfg, "network.name", NETWORKS)
+    if cfg.network.name == "mlp":
+        hidden = cfg.network.hidden
+        if not isinstance(hidden, (list, ListConfig)) or not all(
+            isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden
+        ):
+            _fail("network.hidden", hidden, "must be a list of positive layer widths, e.g. [64, 64]")
+        check_choice(cfg, "network.activation", tuple(ACTIVATIONS))
+    else:
+        check_int(cfg, "network.hidden", 1)
+        if cfg.env.backend != "pong":
+            _fail("network.name", cfg.network.name, f"reads 80x80 frames: use it with env=pong, or network=mlp for env={cfg.env.name}")
+
+    check_choice(cfg, "head.name", HEADS)
+    head, space = cfg.head.name, cfg.env.action_space
+    if space == "discrete" and head not in DISCRETE_HEADS:
+        _fail("head.name", head, f"is for continuous actions; env={cfg.env.name} has discrete actions: use one of {', '.join(DISCRETE_HEADS)}")
+    if space == "continuous" and head not in CONTINUOUS_HEADS:
+        _fail("head.name", head, f"is for discrete actions; env={cfg.env.name} has continuous actions: use one of {', '.join(CONTINUOUS_HEADS)}")
+    if head == "bernoulli" and cfg.env.backend == "pong" and len(cfg.env.action_subset) != 2:
+        _fail("head.name", head, f"chooses between exactly two actions; env.action_subset has {len(cfg.env.action_subset)}")
+    if head == "gaussian":
+        check_choice(cfg, "head.sigma", SIGMA_MODES)
+        check_range(cfg, "head.init_sigma", 0.0, low_open=True)
+
+
+def _validate_optim(cfg):
+    check_choice(cfg, "optim.name", OPTIMIZERS)
+    check_range(cfg, "optim.lr", 0.0, low_open=True)
+    if cfg.optim.name in ("adam", "rmsprop"):
+        check_range(cfg, "optim.eps", 0.0, low_open=True)
+    if cfg.optim.name == "rmsprop":
+        check_range(cfg, "optim.alpha", 0.0, 1.0, high_open=True)
+    check_range(cfg, "optim.max_grad_norm", 0.0, low_open=True, optional=True)

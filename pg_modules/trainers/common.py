@@ -1,0 +1,215 @@
+"""What on-policy and off-policy trainers share: device, optimizer, logging, evaluation, checkpoints.
+
+Example:
+    >>> resolve_device("cpu")
+    device(type='cpu')
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+import random
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict.nn import TensorDictModule
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.record.loggers import CSVLogger
+from tqdm.auto import tqdm
+
+__all__ = [
+    "OPTIMIZERS",
+    "NonFiniteLossError",
+    "resolve_device",
+    "make_optimizer",
+    "evaluate",
+    "RunLogger",
+    "save_checkpoint",
+    "load_checkpoint",
+    "find_checkpoint",
+    "rng_state",
+    "set_rng_state",
+    "plot_run",
+]
+
+OPTIMIZERS = ("adam", "rmsprop", "sgd")
+CHECKPOINT_NAME = "checkpoint.pt"
+LOG_NAME = "logs"
+
+
+class NonFiniteLossError(RuntimeError):
+    """A loss came out NaN or infinite; nothing is stepped and the last checkpoint is kept."""
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"`` means CUDA when present, else CPU; anything else is passed to ``torch.device``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def make_optimizer(cfg, params) -> torch.optim.Optimizer:
+    """Optimizer from an ``optim`` config: ``adam`` (lr, eps), ``rmsprop`` (lr, alpha = decay, eps), ``sgd`` (lr).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"name": "rmsprop", "lr": 1e-4, "alpha": 0.99, "eps": 1e-5})
+        >>> make_optimizer(cfg, [torch.nn.Parameter(torch.zeros(1))]).defaults["alpha"]
+        0.99
+    """
+    params = list(params)
+    if cfg.name == "adam":
+        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps)
+    if cfg.name == "rmsprop":
+        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+    if cfg.name == "sgd":
+        return torch.optim.SGD(params, lr=cfg.lr)
+    raise ValueError(f"optim.name must be one of {OPTIMIZERS}, got {cfg.name!r}")
+
+
+@torch.no_grad()
+def evaluate(env: EnvBase, policy: TensorDictModule, max_steps: int) -> torch.Tensor:
+    """Deterministic-policy return of the first episode of every sub-env of ``env``.
+
+    Sub-envs run in parallel until each has finished one episode (or ``max_steps``);
+    an unfinished episode counts with the reward collected so far.
+    """
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(max_steps, policy, break_when_any_done=False, break_when_all_done=True)
+    done = rollout.get(("next", "done")).squeeze(-1)
+    episode_reward = rollout.get(("next", "episode_reward")).squeeze(-1)
+    # first done of each sub-env (the last step when it never finished)
+    first = torch.where(done.any(-1), done.float().argmax(-1), torch.full_like(done[:, 0], done.shape[-1] - 1, dtype=torch.long))
+    return episode_reward.gather(-1, first.unsqueeze(-1)).squeeze(-1).float()
+
+
+class RunLogger:
+    """TorchRL's CSV logger in the run folder, a tqdm progress bar, and a learning-curve plot.
+
+    Scalars land in ``<run_dir>/logs/scalars/<name>.csv`` (``step,value`` rows, step =
+    env frames); :meth:`plot` draws ``<run_dir>/learning_curve.png`` from them.
+    """
+
+    def __init__(self, run_dir: str | Path, total_frames: int, initial_frames: int = 0, progress_bar: bool = True):
+        self.run_dir = Path(run_dir)
+        self.csv = CSVLogger(exp_name=LOG_NAME, log_dir=str(self.run_dir))
+        self.bar = tqdm(
+            total=total_frames, initial=initial_frames, unit="frames", unit_scale=True, dynamic_ncols=True, disable=not progress_bar
+        )
+        self.postfix: dict[str, str] = {}
+
+    def log(self, metrics: dict[str, float], frames: int) -> None:
+        for name, value in metrics.items():
+            self.csv.log_scalar(name, float(value), step=frames)
+
+    def progress(self, frames: int, **postfix: float) -> None:
+        self.bar.update(frames - self.bar.n)
+        self.postfix.update({name: f"{value:.4g}" for name, value in postfix.items() if value is not None})
+        self.bar.set_postfix(self.postfix, refresh=False)
+
+    def write(self, message: str) -> None:
+        self.bar.write(message)
+
+    def plot(self, title: str = "") -> Path | None:
+        return plot_run(self.run_dir, title=title)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def plot_run(run_dir: str | Path, title: str = "") -> Path | None:
+    """Learning curve (training episode reward and deterministic evaluation) of one run folder."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    curves = {
+        "train/episode_reward": "train episode reward",
+        "train/running_reward": "running reward (EMA 0.99)",
+        "eval/reward_mean": "eval (deterministic)",
+    }
+    fig, ax = plt.subplots(figsize=(7, 4))
+    drawn = False
+    for name, label in curves.items():
+        path = run_dir / LOG_NAME / "scalars" / f"{name}.csv"
+        if path.exists() and path.stat().st_size > 0:
+            data = np.loadtxt(path, delimiter=",", ndmin=2)
+            ax.plot(data[:, 0], data[:, 1], label=label, marker="o" if name.startswith("eval") else None)
+            drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("env frames")
+    ax.set_ylabel("episode reward")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    out = run_dir / "learning_curve.png"
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def rng_state() -> dict:
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+        "numpy": np.random.get_state(),
+        "python": random.getstate(),
+    }
+
+
+def set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+
+
+def save_checkpoint(state: dict, run_dir: str | Path) -> Path:
+    """Write ``state`` to ``<run_dir>/checkpoint.pt`` atomically (temp file + rename).
+
+    A crash mid-write leaves the previous checkpoint intact.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / CHECKPOINT_NAME
+    fd, tmp = tempfile.mkstemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def find_checkpoint(path: str | Path) -> Path:
+    """The checkpoint file for ``resume=``: a checkpoint file, or a run folder holding one."""
+    path = Path(path).expanduser()
+    if path.is_dir():
+        path = path / CHECKPOINT_NAME
+    if not path.is_file():
+        found = sorted(glob.glob(str(Path(path).parent / "**" / CHECKPOINT_NAME), recursive=True))
+        hint = f" (found: {', '.join(found[:3])})" if found else ""
+        raise FileNotFoundError(f"resume: no checkpoint at {path}{hint}")
+    return path
+
+
+def load_checkpoint(path: str | Path, map_location=None) -> dict:
+    return torch.load(find_checkpoint(path), map_location=map_location, weights_only=False)
+
+
+def is_finite(value: torch.Tensor) -> bool:
+    return bool(torch.isfinite(value).all()) and not math.isnan(float(value.detach().sum()))

@@ -1,0 +1,239 @@
+"""On-policy trainer: a TorchRL Collector of whole episodes, one gradient step per batch.
+
+Design note: the loop is our own, not :class:`torchrl.trainers.Trainer` with hooks.
+The whole algorithm fits in :meth:`OnPolicyTrainer.train` (collect, loss, step,
+evaluate, checkpoint) and reads top to bottom like CleanRL; TorchRL's Trainer would
+spread the same steps over half a dozen registered hooks. Whole-episode batches come
+from TorchRL itself (``Collector(trajs_per_batch=..., traj_format="cat")``): every
+batch holds complete episodes, contiguous along its one dimension, with unfinished
+episodes held back for the next batch.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+
+from pg_modules.envs import make_env
+from pg_modules.modules import build_actor, build_critic
+from pg_modules.objectives import total_loss
+from pg_modules.objectives.factory import build_loss, needs_critic
+from pg_modules.trainers.common import (
+    NonFiniteLossError,
+    RunLogger,
+    evaluate,
+    load_checkpoint,
+    make_optimizer,
+    resolve_device,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+
+__all__ = ["OnPolicyTrainer"]
+
+#: Karpathy's running reward: ``0.99 * running + 0.01 * episode_reward``
+RUNNING_REWARD_DECAY = 0.99
+
+
+class OnPolicyTrainer:
+    """Trains an on-policy algorithm (REINFORCE) from a full run config.
+
+    Example:
+        >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
+        >>> with initialize_config_dir(config_dir="conf", version_base=None):  # doctest: +SKIP
+        ...     cfg = compose("config", overrides=["total_frames=2000"])
+        >>> OnPolicyTrainer(cfg, "runs/demo").train()  # doctest: +SKIP
+    """
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path):
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.device = resolve_device(cfg.device)
+        torch.manual_seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        random.seed(cfg.seed)
+
+        self.env = make_env(cfg.env, seed=cfg.seed)
+        observation_spec = self.env.observation_spec_unbatched["observation"]
+        action_spec = self.env.action_spec_unbatched
+        self.actor = build_actor(cfg.network, cfg.head, observation_spec, action_spec).to(self.device)
+        critic = build_critic(cfg.network, observation_spec).to(self.device) if needs_critic(cfg.algo) else None
+        self.loss = build_loss(cfg.algo, self.actor, critic).to(self.device)
+        self.optimizer = make_optimizer(cfg.optim, self.loss.parameters())
+        self._eval_env = None
+
+        self.frames = 0  # env frames collected over the whole run, resumes included
+        self.updates = 0
+        self.running_reward: float | None = None
+        self.last_eval: float | None = None
+        self.solved_at: int | None = None
+        if cfg.resume:
+            self._restore(load_checkpoint(cfg.resume, map_location=self.device))
+        self.next_eval = _next_multiple(self.frames, cfg.eval.interval_frames)
+        self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
+
+        self.collector = Collector(
+            self.env,
+            self.actor,
+            frames_per_batch=cfg.collector.frames_per_batch,
+            total_frames=-1,
+            trajs_per_batch=cfg.collector.episodes_per_batch,
+            traj_format="cat",
+            policy_device=self.device,
+            storing_device=self.device,
+            env_device="cpu",
+            auto_register_policy_transforms=False,
+        )
+        self.collector.set_seed(cfg.seed + self.frames)
+
+    # ------------------------------------------------------------------ loop
+    def train(self) -> dict:
+        """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
+        cfg = self.cfg
+        logger = RunLogger(self.run_dir, cfg.total_frames, self.frames, progress_bar=cfg.logger.progress_bar)
+        frames_before = self.frames
+        collector_frames = 0
+        start = time.perf_counter()
+        try:
+            for batch in self.collector:
+                # the collector's own count includes steps of episodes still in flight
+                collector_frames_now = self.collector._frames
+                self.frames += collector_frames_now - collector_frames
+                collector_frames = collector_frames_now
+                metrics = self._update(batch)
+                fps = (self.frames - frames_before) / (time.perf_counter() - start)
+                metrics["train/fps"] = fps
+                logger.log(metrics, self.frames)
+                logger.progress(
+                    self.frames,
+                    reward=metrics.get("train/episode_reward"),
+                    running=self.running_reward,
+                    eval=self.last_eval,
+                    fps=fps,
+                )
+                if self.frames >= self.next_eval:
+                    self._evaluate(logger)
+                if self.frames >= self.next_checkpoint:
+                    self.save()
+                    self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
+                if self.frames >= cfg.total_frames or (cfg.eval.stop_when_solved and self.solved_at is not None):
+                    break
+            if self.last_eval is None or self.next_eval <= self.frames:
+                self._evaluate(logger)
+            self.save()
+        finally:
+            self.collector.shutdown()
+            if self._eval_env is not None:
+                self._eval_env.close()
+            logger.plot(title=f"{cfg.algo.name} on {cfg.env.name} (seed {cfg.seed})")
+            logger.close()
+        return {
+            "frames": self.frames,
+            "updates": self.updates,
+            "eval_reward": self.last_eval,
+            "running_reward": self.running_reward,
+            "solved_at": self.solved_at,
+            "fps": (self.frames - frames_before) / max(time.perf_counter() - start, 1e-9),
+        }
+
+    def _update(self, batch: TensorDictBase) -> dict:
+        losses = self.loss(batch)
+        loss = total_loss(losses)
+        if not torch.isfinite(loss):
+            parts = ", ".join(f"{key}={float(value.detach()):.4g}" for key, value in losses.items())
+            raise NonFiniteLossError(
+                f"non-finite loss at frame {self.frames} ({parts}); "
+                f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
+            )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        max_norm = self.cfg.optim.max_grad_norm
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.loss.parameters(), max_norm if max_norm else math.inf)
+        self.optimizer.step()
+        self.collector.update_policy_weights_()
+        self.updates += 1
+
+        metrics = {f"train/{key}": float(value.detach()) for key, value in losses.items()}
+        metrics["train/grad_norm"] = float(grad_norm)
+        done = batch.get(("next", "done")).squeeze(-1)
+        episode_rewards = batch.get(("next", "episode_reward")).squeeze(-1)[done].tolist()
+        if episode_rewards:
+            for reward in episode_rewards:
+                self.running_reward = (
+                    reward
+                    if self.running_reward is None
+                    else RUNNING_REWARD_DECAY * self.running_reward + (1 - RUNNING_REWARD_DECAY) * reward
+                )
+            metrics["train/episode_reward"] = float(np.mean(episode_rewards))
+            metrics["train/episode_length"] = float(batch.get(("next", "step_count"))[done].float().mean())
+            metrics["train/running_reward"] = self.running_reward
+            metrics["train/episodes"] = len(episode_rewards)
+        return metrics
+
+    def _evaluate(self, logger: RunLogger) -> None:
+        cfg = self.cfg
+        if self._eval_env is None:
+            self._eval_env = make_env(cfg.env, seed=cfg.seed + 1_000_003, num_envs=cfg.eval.episodes)
+        self.actor.eval()
+        rewards = evaluate(self._eval_env, self.actor, cfg.eval.max_steps)
+        self.actor.train()
+        self.last_eval = float(rewards.mean())
+        logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": float(rewards.std())}, self.frames)
+        logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {float(rewards.std()):.2f}")
+        solved = cfg.env.get("solved_reward")
+        if solved is not None and self.last_eval >= solved and self.solved_at is None:
+            self.solved_at = self.frames
+            logger.write(f"[eval] solved (>= {solved}) at {self.frames} frames")
+        self.next_eval = _next_multiple(self.frames, cfg.eval.interval_frames)
+        logger.plot(title=f"{cfg.algo.name} on {cfg.env.name} (seed {cfg.seed})")
+
+    # ----------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "loss": self.loss.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "frames": self.frames,
+            "updates": self.updates,
+            "running_reward": self.running_reward,
+            "last_eval": self.last_eval,
+            "solved_at": self.solved_at,
+            "rng": rng_state(),
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+        }
+
+    def save(self) -> Path:
+        """Atomically write ``<run_dir>/checkpoint.pt``."""
+        return save_checkpoint(self.state_dict(), self.run_dir)
+
+    def _restore(self, state: dict) -> None:
+        saved = state["config"]
+        for group in ("algo", "env", "network", "head"):
+            if saved[group]["name"] != self.cfg[group]["name"]:
+                raise ValueError(
+                    f"resume: the checkpoint was trained with {group}={saved[group]['name']}, "
+                    f"this run asks for {group}={self.cfg[group]['name']}"
+                )
+        self.loss.load_state_dict(state["loss"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.frames = state["frames"]
+        self.updates = state["updates"]
+        self.running_reward = state["running_reward"]
+        self.last_eval = state["last_eval"]
+        self.solved_at = state["solved_at"]
+        set_rng_state(state["rng"])
+
+
+def _next_multiple(frames: int, interval: int) -> float:
+    """The first multiple of ``interval`` above ``frames`` (never, for interval 0)."""
+    if not interval:
+        return math.inf
+    return (frames // interval + 1) * interval

@@ -1,0 +1,91 @@
+"""train.py end to end at tiny budgets, resume, and a short learning run."""
+
+import numpy as np
+import pytest
+import torch
+
+from pg_modules.trainers import OnPolicyTrainer
+from pg_modules.trainers.common import load_checkpoint
+from tests.helpers import compose_cfg, run_cli
+
+TINY_CARTPOLE = [
+    "total_frames=1200", "eval.interval_frames=600", "eval.episodes=2", "eval.max_steps=50",
+    "collector.episodes_per_batch=4", "collector.frames_per_batch=128", "checkpoint.interval_frames=600",
+    "env.num_envs=4", "logger.progress_bar=false",
+]
+
+
+def scalars(run_dir, name):
+    return np.loadtxt(run_dir / "logs" / "scalars" / f"{name}.csv", delimiter=",", ndmin=2)
+
+
+def test_cartpole_smoke_writes_config_logs_plot_and_checkpoint(tmp_path):
+    result = run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (tmp_path / ".hydra" / "config.yaml").read_text().count("gamma: 0.99") == 1
+    assert (tmp_path / "learning_curve.png").stat().st_size > 0
+    assert len(scalars(tmp_path, "train/episode_reward")) >= 1
+    assert len(scalars(tmp_path, "eval/reward_mean")) >= 2
+    state = load_checkpoint(tmp_path)
+    assert state["frames"] >= 1200 and state["updates"] >= 1
+    assert not list(tmp_path.glob(".checkpoint-*")), "temporary checkpoint files left behind"
+
+
+def test_resume_continues_the_run(tmp_path):
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={first}").returncode == 0
+    before = load_checkpoint(first)
+    result = run_cli(*TINY_CARTPOLE, "total_frames=2400", f"resume={first}", f"hydra.run.dir={second}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    after = load_checkpoint(second)
+    assert after["updates"] > before["updates"] and after["frames"] >= 2400
+    # logging continues from where the first run stopped
+    assert scalars(second, "train/fps")[0, 0] > before["frames"]
+    # a resumed trainer starts from the saved weights, optimizer state and counters
+    resumed = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, f"resume={first}"), tmp_path / "third")
+    for key, value in before["loss"].items():
+        torch.testing.assert_close(resumed.loss.state_dict()[key], value, equal_nan=True)
+    assert resumed.frames == before["frames"] and resumed.optimizer.state_dict()["state"]
+    resumed.collector.shutdown()
+
+
+def test_resume_refuses_another_env(tmp_path):
+    assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
+    result = run_cli(*TINY_CARTPOLE, "env=pendulum", "head=gaussian", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'b'}")
+    assert result.returncode != 0 and "env=cartpole" in result.stderr
+
+
+def test_gaussian_head_on_continuous_env_runs(tmp_path):
+    cfg = compose_cfg(
+        "env=pendulum", "total_frames=800", "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=20",
+        "collector.episodes_per_batch=2", "collector.frames_per_batch=200", "env.num_envs=2",
+        "env.max_episode_steps=100", "logger.progress_bar=false",
+    )
+    result = OnPolicyTrainer(cfg, tmp_path).train()
+    assert result["updates"] >= 1 and np.isfinite(result["eval_reward"])
+
+
+def test_non_finite_loss_stops_with_a_clear_error_and_keeps_the_checkpoint(tmp_path):
+    from pg_modules.trainers import NonFiniteLossError
+
+    cfg = compose_cfg(*TINY_CARTPOLE[:-1], "logger.progress_bar=false")
+    trainer = OnPolicyTrainer(cfg, tmp_path)
+    saved = trainer.save().read_bytes()
+    with torch.no_grad():  # a diverged critic: collection still works, the loss does not
+        for p in trainer.loss.critic_network_params.values(True, True):
+            p.fill_(float("nan"))
+    with pytest.raises(NonFiniteLossError, match="non-finite loss"):
+        trainer.train()
+    # train() saves a checkpoint only after a successful update: the earlier one is intact
+    assert (tmp_path / "checkpoint.pt").read_bytes() == saved
+
+
+def test_cartpole_reward_rises(tmp_path):
+    """A learning test: 16k frames of the default recipe lift the episode reward well above random (~22)."""
+    torch.set_num_threads(1)
+    cfg = compose_cfg("total_frames=16000", "eval.interval_frames=0", "eval.episodes=5", "logger.progress_bar=false")
+    result = OnPolicyTrainer(cfg, tmp_path).train()
+    rewards = scalars(tmp_path, "train/episode_reward")[:, 1]
+    assert rewards[:3].mean() < 40
+    assert rewards[-3:].mean() > 2 * rewards[:3].mean() and rewards[-3:].mean() > 60
+    assert result["eval_reward"] > 60
