@@ -13,6 +13,7 @@ defaults:
 
 seed: 0
 device: auto              # auto: CUDA when present, else CPU; or cpu, cuda, cuda:1 ...
+threads: 1                # torch CPU threads; 0: torch's default. The envs' own threads come on top
 total_frames: 300000      # budget in env frames (agent steps, all envs together)
 resume: null              # a run folder (or its checkpoint.pt) to continue
 

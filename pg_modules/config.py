@@ -90,6 +90,7 @@ def validate(cfg: DictConfig) -> None:
         _fail("device", device, "must be auto, cpu, cuda, cuda:<index> or mps")
     if device.startswith("cuda") and not torch.cuda.is_available():
         _fail("device", device, "CUDA is not available on this machine: use auto or cpu")
+    check_int(cfg, "threads", 0)
     check_int(cfg, "total_frames", 1)
     check_int(cfg, "collector.episodes_per_batch", 1)
     check_int(cfg, "collector.frames_per_batch", 1)

@@ -58,6 +58,8 @@ class OnPolicyTrainer:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.device = resolve_device(cfg.device)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)
@@ -92,6 +94,8 @@ class OnPolicyTrainer:
             storing_device=self.device,
             env_device="cpu",
             auto_register_policy_transforms=False,
+            # without a critic nothing reads ("next", "observation"): don't store it twice
+            compact_obs=critic is None,
         )
         self.collector.set_seed(cfg.seed + self.frames)
 
@@ -164,8 +168,9 @@ class OnPolicyTrainer:
 
         metrics = {f"train/{key}": float(value.detach()) for key, value in losses.items()}
         metrics["train/grad_norm"] = float(grad_norm)
+        # episode totals at the done steps, from root entries (compact_obs drops ("next", ...) ones)
         done = batch.get(("next", "done")).squeeze(-1)
-        episode_rewards = batch.get(("next", "episode_reward")).squeeze(-1)[done].tolist()
+        episode_rewards = (batch.get("episode_reward") + batch.get(("next", "reward")))[done].squeeze(-1).tolist()
         if episode_rewards:
             for reward in episode_rewards:
                 self.running_reward = (
@@ -174,7 +179,7 @@ class OnPolicyTrainer:
                     else RUNNING_REWARD_DECAY * self.running_reward + (1 - RUNNING_REWARD_DECAY) * reward
                 )
             metrics["train/episode_reward"] = float(np.mean(episode_rewards))
-            metrics["train/episode_length"] = float(batch.get(("next", "step_count"))[done].float().mean())
+            metrics["train/episode_length"] = float(batch.get("step_count")[done].float().mean() + 1)
             metrics["train/running_reward"] = self.running_reward
             metrics["train/episodes"] = len(episode_rewards)
         return metrics
@@ -186,9 +191,9 @@ class OnPolicyTrainer:
         self.actor.eval()
         rewards = evaluate(self._eval_env, self.actor, cfg.eval.max_steps)
         self.actor.train()
-        self.last_eval = float(rewards.mean())
-        logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": float(rewards.std())}, self.frames)
-        logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {float(rewards.std()):.2f}")
+        self.last_eval, spread = float(rewards.mean()), float(rewards.std(correction=0))
+        logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": spread}, self.frames)
+        logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
         solved = cfg.env.get("solved_reward")
         if solved is not None and self.last_eval >= solved and self.solved_at is None:
             self.solved_at = self.frames

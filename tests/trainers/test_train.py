@@ -89,3 +89,18 @@ def test_cartpole_reward_rises(tmp_path):
     assert rewards[:3].mean() < 40
     assert rewards[-3:].mean() > 2 * rewards[:3].mean() and rewards[-3:].mean() > 60
     assert result["eval_reward"] > 60
+
+
+def test_pong_from_pixels_smoke(tmp_path):
+    """The Karpathy setup end to end: 2 envs, one whole episode per update, a few thousand frames."""
+    result = run_cli(
+        "env=pong", "env.num_envs=2", "total_frames=2500", "collector.episodes_per_batch=1",
+        "collector.frames_per_batch=256", "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=50",
+        "logger.progress_bar=false", f"hydra.run.dir={tmp_path}",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rewards = scalars(tmp_path, "train/episode_reward")[:, 1]
+    assert len(rewards) >= 1 and (-21 <= rewards).all() and (rewards <= 21).all()
+    state = load_checkpoint(tmp_path)
+    assert state["updates"] >= 1
+    assert state["config"]["network"]["name"] == "karpathy" and state["config"]["head"]["name"] == "bernoulli"
