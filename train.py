@@ -28,10 +28,14 @@ def main(cfg: DictConfig) -> float | None:
         sys.exit(2)
     logging.getLogger("torchrl").setLevel(logging.WARNING)
 
-    from pg_modules.trainers import OnPolicyTrainer, NonFiniteLossError
+    from pg_modules.trainers import NonFiniteLossError, OnPolicyTrainer, ResumeError
 
     run_dir = HydraConfig.get().runtime.output_dir
-    trainer = OnPolicyTrainer(cfg, run_dir)
+    try:
+        trainer = OnPolicyTrainer(cfg, run_dir)
+    except ResumeError as error:
+        print(f"config error: {error}", file=sys.stderr)
+        sys.exit(2)
     try:
         result = trainer.train()
     except NonFiniteLossError as error:

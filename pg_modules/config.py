@@ -36,6 +36,8 @@ ACTION_SPACES = ("discrete", "continuous")
 #: networks that read 80x80 frames, hence only the pixel env
 IMAGE_NETWORKS = ("karpathy", "atari_cnn")
 LOSS_TYPES = ("l2", "l1", "smooth_l1")
+#: ALE Pong's minimal action set: NOOP, FIRE, RIGHT (up), LEFT (down), RIGHTFIRE, LEFTFIRE
+PONG_ACTIONS = 6
 
 
 class ConfigError(ValueError):
@@ -90,6 +92,10 @@ def validate(cfg: DictConfig) -> None:
         _fail("device", device, "must be auto, cpu, cuda, cuda:<index> or mps")
     if device.startswith("cuda") and not torch.cuda.is_available():
         _fail("device", device, "CUDA is not available on this machine: use auto or cpu")
+    if device.startswith("cuda:") and int(device[5:]) >= torch.cuda.device_count():
+        _fail("device", device, f"this machine has {torch.cuda.device_count()} CUDA device(s)")
+    if device == "mps" and not torch.backends.mps.is_available():
+        _fail("device", device, "MPS is not available on this machine: use auto or cpu")
     check_int(cfg, "threads", 0)
     check_int(cfg, "total_frames", 1)
     check_int(cfg, "collector.episodes_per_batch", 1)
@@ -136,9 +142,9 @@ def _validate_env(cfg):
         check_range(cfg, "env.repeat_action_probability", 0.0, 1.0)
         subset = cfg.env.action_subset
         if not isinstance(subset, (list, ListConfig)) or len(subset) < 2 or not all(
-            isinstance(a, int) and not isinstance(a, bool) and 0 <= a < 18 for a in subset
+            isinstance(a, int) and not isinstance(a, bool) and 0 <= a < PONG_ACTIONS for a in subset
         ):
-            _fail("env.action_subset", subset, "must be a list of at least two ALE action ids in 0..17")
+            _fail("env.action_subset", subset, f"must list at least two of Pong's ALE actions 0..{PONG_ACTIONS - 1}")
     else:
         if cfg.env.get("max_episode_steps") is not None:
             check_int(cfg, "env.max_episode_steps", 1)

@@ -40,6 +40,8 @@ def test_pong_picks_its_network_head_and_optimizer():
         (["device=tpu"], "device"),
         (["resume=/nonexistent/run"], "resume"),
         (["eval.stop_when_solved=maybe"], "eval.stop_when_solved"),
+        (["env=pong", "env.action_subset=[3,7]"], "env.action_subset"),
+        (["threads=-1"], "threads"),
     ],
 )
 def test_bad_values_name_the_field(overrides, field):

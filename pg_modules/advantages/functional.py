@@ -21,25 +21,70 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-__all__ = ["segment_ends", "discounted_return", "masked_mean", "standardize"]
+__all__ = ["segment_ends", "bootstrap_steps", "discounted_return", "masked_mean", "standardize"]
 
 
-def segment_ends(reward: Tensor, done: Tensor, *, reset_on_reward: bool = False) -> Tensor:
+def segment_ends(
+    reward: Tensor,
+    done: Tensor,
+    *,
+    reset_on_reward: bool = False,
+    valid: Tensor | None = None,
+    time_dim: int = -2,
+) -> Tensor:
     """Boolean tensor marking the last step of every return segment.
 
-    A segment ends where the episode ends (``done``) and, with ``reset_on_reward``,
-    at every step with a non-zero reward (Karpathy's Pong: each point is a game).
+    A segment ends where the episode ends (``done``), with ``reset_on_reward`` at every
+    step with a non-zero reward (Karpathy's Pong: each point is a game), at the last
+    step of the batch, and, given a ``valid`` mask (padding is ``False``), at the last
+    valid step before padding and at every padding step.
 
     Example:
-        >>> r = torch.tensor([[0.0], [1.0], [0.0]])
-        >>> d = torch.zeros(3, 1, dtype=torch.bool)
-        >>> segment_ends(r, d, reset_on_reward=True).squeeze(-1)
-        tensor([False,  True, False])
+        >>> r = torch.tensor([[0.0], [1.0], [0.0], [0.0]])
+        >>> d = torch.zeros(4, 1, dtype=torch.bool)
+        >>> segment_ends(r, d, reset_on_reward=True, time_dim=0).squeeze(-1)
+        tensor([False,  True, False,  True])
     """
     ends = done.bool()
     if reset_on_reward:
         ends = ends | (reward != 0)
+    ends = ends.clone()
+    ends.select(time_dim, -1).fill_(True)  # nothing after the batch's last step is known
+    if valid is not None:
+        valid = valid.bool().expand_as(ends)
+        next_valid = torch.ones_like(valid)
+        next_valid.narrow(time_dim, 0, valid.shape[time_dim] - 1).copy_(valid.narrow(time_dim, 1, valid.shape[time_dim] - 1))
+        ends = ends | ~valid | ~next_valid
     return ends
+
+
+def bootstrap_steps(
+    reward: Tensor,
+    done: Tensor,
+    terminated: Tensor,
+    *,
+    reset_on_reward: bool = False,
+    valid: Tensor | None = None,
+    time_dim: int = -2,
+) -> Tensor:
+    """Where a return needs ``V(s_{t+1})``: segment ends that are not terminations.
+
+    That is truncations, the batch's unfinished last step and the last valid step
+    before padding; never a termination, a reward-reset point or a padding step.
+
+    Example:
+        >>> done = torch.tensor([[True], [False], [False]])
+        >>> terminated = torch.tensor([[True], [False], [False]])
+        >>> bootstrap_steps(torch.zeros(3, 1), done, terminated, time_dim=0).squeeze(-1)
+        tensor([False, False,  True])
+    """
+    needs = segment_ends(reward, done, reset_on_reward=reset_on_reward, valid=valid, time_dim=time_dim)
+    needs = needs & ~terminated.bool()
+    if reset_on_reward:
+        needs = needs & (reward == 0)
+    if valid is not None:
+        needs = needs & valid.bool().expand_as(needs)
+    return needs
 
 
 def discounted_return(
@@ -51,6 +96,7 @@ def discounted_return(
     next_value: Tensor | None = None,
     reward_to_go: bool = True,
     reset_on_reward: bool = False,
+    valid: Tensor | None = None,
     time_dim: int = -2,
 ) -> Tensor:
     """Discounted Monte-Carlo return of every step.
@@ -60,20 +106,22 @@ def discounted_return(
     return of its segment, ``G = sum_k gamma^(k - start) r_k`` (the first step's
     reward-to-go), as in the plain REINFORCE estimator.
 
-    Bootstrapping: where a segment ends without termination (``done & ~terminated``, a
-    truncation, or the batch's unfinished last step) and ``next_value`` (``V(s_{t+1})``
-    for every step) is given, ``gamma * next_value`` is added at that end, as TorchRL's
-    estimators do. Terminations and reward-reset points never bootstrap. Without
-    ``next_value`` the return is the plain sum of the rewards that were seen.
+    Bootstrapping: where a segment ends without termination (:func:`bootstrap_steps`:
+    a truncation ``done & ~terminated``, the batch's unfinished last step, the last
+    valid step before padding) and ``next_value`` (``V(s_{t+1})`` for every step) is
+    given, ``gamma * next_value`` is added at that end, as TorchRL's estimators do.
+    Terminations and reward-reset points never bootstrap. Without ``next_value`` the
+    return is the plain sum of the rewards that were seen.
 
     Args:
         reward: ``[*B, T, F]`` rewards.
         done: ``[*B, T, F]`` end-of-episode flags (termination or truncation).
         gamma: discount factor in ``[0, 1]``.
         terminated: ``[*B, T, F]`` termination flags; defaults to ``done`` (no truncation).
-        next_value: ``[*B, T, F]`` value of the next state, used only at truncated ends.
+        next_value: ``[*B, T, F]`` value of the next state, used only where bootstrapping.
         reward_to_go: reward-to-go ``G_t`` (causality) or total segment return ``G``.
         reset_on_reward: end a segment at every non-zero reward.
+        valid: ``[*B, T, F]`` (or broadcastable) mask of real steps; padding gets 0.
         time_dim: dimension of time.
 
     Returns:
@@ -83,16 +131,14 @@ def discounted_return(
         raise ValueError(f"reward and done must share a shape, got {tuple(reward.shape)} and {tuple(done.shape)}")
     if terminated is None:
         terminated = done
-    ends = segment_ends(reward, done, reset_on_reward=reset_on_reward)
-
+    kwargs = dict(reset_on_reward=reset_on_reward, valid=valid, time_dim=time_dim)
+    ends_t = segment_ends(reward, done, **kwargs).movedim(time_dim, 0)
     r = reward.movedim(time_dim, 0)
-    ends_t = ends.movedim(time_dim, 0).clone()
-    ends_t[-1] = True  # the batch ends here: nothing after the last step is known
+    if valid is not None:
+        r = torch.where(valid.bool().expand_as(reward).movedim(time_dim, 0), r, torch.zeros_like(r))
     if next_value is not None:
-        # bootstrap where an episode stops without terminating (truncation, batch end)
-        point_over = (r != 0) if reset_on_reward else torch.zeros_like(ends_t)
-        truncated = ends_t & ~terminated.bool().movedim(time_dim, 0) & ~point_over
-        boot = torch.where(truncated, next_value.movedim(time_dim, 0).to(r.dtype), torch.zeros_like(r))
+        needs = bootstrap_steps(reward, done, terminated, **kwargs).movedim(time_dim, 0)
+        boot = torch.where(needs, next_value.movedim(time_dim, 0).to(r.dtype), torch.zeros_like(r))
     else:
         boot = torch.zeros_like(r)
 

@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.value import ValueEstimatorBase
 
-from pg_modules.advantages.functional import discounted_return, masked_mean, standardize
+from pg_modules.advantages.functional import bootstrap_steps, discounted_return, masked_mean, standardize
 
 __all__ = ["MonteCarloReturn", "BASELINES"]
 
@@ -42,7 +42,9 @@ class MonteCarloReturn(ValueEstimatorBase):
             mean return, taken before this batch updates it), ``"value"`` (a learned
             ``V(s)`` from ``value_network``).
         running_mean_decay: decay of the running-mean baseline, in ``[0, 1)``.
-        standardize: standardize the advantage over the batch's valid steps.
+        standardize: standardize the advantage over the batch's valid steps. This
+            removes the advantage's mean, so on top of it the constant baselines
+            (``batch_mean``, ``running_mean``) change nothing; ``value`` still does.
         value_network: ``V(s)`` module writing ``"state_value"``; needed for
             ``baseline="value"``; with it, truncated episodes and the batch's unfinished
             last steps are bootstrapped from ``V(s_{T+1})``.
@@ -68,6 +70,11 @@ class MonteCarloReturn(ValueEstimatorBase):
         mask: NestedKey = ("collector", "mask")
 
     default_keys = _AcceptedKeys
+
+    @property
+    def out_keys(self):
+        keys = [self.tensor_keys.advantage, self.tensor_keys.value_target]
+        return keys + ([self.tensor_keys.value] if self.value_network is not None else [])
 
     def __init__(
         self,
@@ -124,8 +131,14 @@ class MonteCarloReturn(ValueEstimatorBase):
             raise RuntimeError(f"expected a tensordict with a time dimension, got batch_size {tensordict.batch_size}")
         keys = self.tensor_keys
         reward = tensordict.get(("next", keys.reward))
-        if reward.ndim == tensordict.batch_dims and tensordict.batch_dims > 1:
+        if reward.ndim == tensordict.batch_dims:
+            if tensordict.batch_dims < 2 or tensordict.batch_size[-1] != 1:
+                raise ValueError(
+                    f"rewards need a trailing feature dimension, [*B, T, 1] as in TorchRL: "
+                    f"got {tuple(reward.shape)} for a batch of {tuple(tensordict.batch_size)}"
+                )
             # keyword-argument call: the batch size was inferred with the feature dim in it
+            tensordict = tensordict.copy()
             tensordict.batch_size = tensordict.batch_size[:-1]
         time_dim = self._get_time_dim(None, tensordict)
         done = tensordict.get(("next", keys.done))
@@ -133,21 +146,16 @@ class MonteCarloReturn(ValueEstimatorBase):
         mask = tensordict.get(keys.mask, None)
         if mask is not None:
             mask = mask.reshape(reward.shape[: tensordict.batch_dims] + (1,) * (reward.ndim - tensordict.batch_dims))
+        steps = dict(reset_on_reward=self.reset_on_reward, valid=mask, time_dim=time_dim)
 
         value = next_value = None
         if self.value_network is not None:
             value = self._value(tensordict, params)
-            next_value = self._bootstrap_value(tensordict, done, terminated, mask, target_params if target_params is not None else params, time_dim)
+            needs = bootstrap_steps(reward, done, terminated, **steps)
+            next_value = self._bootstrap_value(tensordict, needs, target_params if target_params is not None else params)
 
         returns = discounted_return(
-            reward,
-            done,
-            self.gamma,
-            terminated=terminated,
-            next_value=next_value,
-            reward_to_go=self.reward_to_go,
-            reset_on_reward=self.reset_on_reward,
-            time_dim=time_dim,
+            reward, done, self.gamma, terminated=terminated, next_value=next_value, reward_to_go=self.reward_to_go, **steps
         )
         advantage = returns - self._baseline(returns, value, mask)
         if self.standardize:
@@ -180,18 +188,10 @@ class MonteCarloReturn(ValueEstimatorBase):
         with self._params_context(params):
             return self.value_network(tensordict.select(*self.value_network.in_keys)).get(self.tensor_keys.value)
 
-    def _bootstrap_value(self, tensordict, done, terminated, mask, params, time_dim):
-        """``V(s_{t+1})`` where a segment stops without terminating, zeros elsewhere.
-
-        Only those steps go through the critic: truncations and the batch's last step.
-        """
-        needs = (done.bool() & ~terminated.bool()).clone()
-        needs.select(time_dim, -1).fill_(True)
-        needs = needs & ~terminated.bool()
-        if mask is not None:
-            needs = needs & mask.bool()
-        needs = needs.squeeze(-1) if needs.ndim > tensordict.batch_dims else needs
-        next_value = torch.zeros_like(done, dtype=torch.get_default_dtype())
+    def _bootstrap_value(self, tensordict, needs, params):
+        """``V(s_{t+1})`` at the steps in ``needs``, zeros elsewhere: only those go through the critic."""
+        needs = needs.reshape(tensordict.batch_size)
+        next_value = torch.zeros(*tensordict.batch_size, 1, dtype=torch.get_default_dtype(), device=needs.device)
         if needs.any():
             next_td = tensordict.get("next")[needs].select(*self.value_network.in_keys)
             with self._params_context(params):

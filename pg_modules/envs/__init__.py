@@ -6,6 +6,6 @@ Example:
     ('gym', 'pong')
 """
 
-from pg_modules.envs.factory import BACKENDS, is_discrete, make_env
+from pg_modules.envs.factory import BACKENDS, make_env
 
-__all__ = ["BACKENDS", "make_env", "is_discrete"]
+__all__ = ["BACKENDS", "make_env"]

@@ -25,17 +25,11 @@ from __future__ import annotations
 
 import gymnasium as gym
 import torch
-from torchrl.data import Categorical, OneHot
-from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum, StepCounter
 
-__all__ = ["BACKENDS", "make_env", "is_discrete"]
+__all__ = ["BACKENDS", "make_env"]
 
 BACKENDS = ("gym", "pong")
-
-
-def is_discrete(action_spec) -> bool:
-    """True for integer-index or one-hot action specs."""
-    return isinstance(action_spec, (Categorical, OneHot))
 
 
 def make_env(cfg, *, seed: int = 0, num_envs: int | None = None, device: str | torch.device = "cpu") -> EnvBase:
@@ -46,7 +40,9 @@ def make_env(cfg, *, seed: int = 0, num_envs: int | None = None, device: str | t
     num_envs = cfg.num_envs if num_envs is None else num_envs
     if cfg.backend == "gym":
         env = _gym_env(cfg.id, num_envs, cfg.get("max_episode_steps"), device)
-    elif cfg.backend == "pong":
+        env.set_seed(seed)
+        return env
+    if cfg.backend == "pong":
         from pg_modules.envs.pong import make_pong_env
 
         env = make_pong_env(
@@ -58,10 +54,8 @@ def make_env(cfg, *, seed: int = 0, num_envs: int | None = None, device: str | t
             action_subset=tuple(cfg.action_subset),
             device=device,
         )
-    else:
-        raise ValueError(f"env.backend must be one of {BACKENDS}, got {cfg.backend!r}")
-    env.set_seed(seed)
-    return env
+        return env  # seeded by make_pong_env
+    raise ValueError(f"env.backend must be one of {BACKENDS}, got {cfg.backend!r}")
 
 
 def _gym_env(env_id: str, num_envs: int, max_episode_steps: int | None, device) -> EnvBase:
@@ -69,8 +63,9 @@ def _gym_env(env_id: str, num_envs: int, max_episode_steps: int | None, device) 
         return gym.make(env_id, max_episode_steps=max_episode_steps)
 
     vector_env = gym.vector.SyncVectorEnv([make] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
-    base = GymWrapper(vector_env, device=device, categorical_action_encoding=True)
+    env = GymWrapper(vector_env, device=device, categorical_action_encoding=True)
     transforms = [RewardSum(), StepCounter()]
-    if base.observation_spec["observation"].dtype == torch.float64:
+    if env.observation_spec["observation"].dtype == torch.float64:
         transforms.insert(0, DoubleToFloat())
-    return TransformedEnv(base, Compose(*transforms))
+    # GymWrapper of a vector env is already a TransformedEnv: extend it rather than nest
+    return env.append_transform(Compose(*transforms))

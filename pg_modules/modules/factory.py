@@ -29,7 +29,9 @@ NETWORKS = ("mlp", "karpathy", "atari_cnn")
 def build_network(cfg, observation_shape, out_features: int) -> nn.Module:
     """A network from ``cfg.name`` in :data:`NETWORKS` for one observation's shape."""
     if cfg.name == "mlp":
-        return mlp(math.prod(observation_shape), out_features, hidden=cfg.hidden, activation=cfg.activation)
+        net = mlp(math.prod(observation_shape), out_features, hidden=cfg.hidden, activation=cfg.activation)
+        # frames (e.g. Pong's [1, 80, 80]) are flattened first
+        return nn.Sequential(nn.Flatten(-len(observation_shape)), net) if len(observation_shape) > 1 else net
     if cfg.name == "karpathy":
         return karpathy_net(out_features, hidden=cfg.hidden, in_shape=observation_shape)
     if cfg.name == "atari_cnn":

@@ -25,9 +25,9 @@ class ReinforceLoss(PolicyGradientLoss):
     baselines through :class:`~pg_modules.advantages.MonteCarloReturn`); with one, the
     critic ``V(s)`` is the learned baseline, regressed on the Monte-Carlo return
     (``loss_critic``). The stored ``action`` is scored under the current parameters
-    (never resampled). The advantage is read from the input when present (computed
-    by the trainer), otherwise computed by :attr:`value_estimator`; it is always
-    treated as a constant.
+    (never resampled). As in TorchRL, an ``advantage`` already in the input is used
+    as it is (the estimator is then skipped); otherwise :attr:`value_estimator`
+    computes it. It is always treated as a constant.
 
     Args:
         actor_network: a probabilistic actor (e.g. from :mod:`pg_modules.modules`).
@@ -187,7 +187,7 @@ class ReinforceLoss(PolicyGradientLoss):
         if advantage.shape != log_prob.shape and advantage.shape[-1:] == (1,):
             advantage = advantage.squeeze(-1)
         out = TensorDict({"loss_actor": -log_prob * advantage}, batch_size=[])
-        entropy = self._entropy(dist, log_prob)
+        entropy = self._entropy(dist)
         if self.entropy_coeff != 0:
             out.set("loss_entropy", -self.entropy_coeff * entropy)
         if self.has_critic:
@@ -201,12 +201,13 @@ class ReinforceLoss(PolicyGradientLoss):
         return out
 
     @staticmethod
-    def _entropy(dist, log_prob: torch.Tensor) -> torch.Tensor:
-        """Exact entropy where the distribution has one, else the sample estimate ``-log pi``."""
+    def _entropy(dist) -> torch.Tensor:
+        """Exact entropy where the distribution has one, else ``-log pi(a~)`` of a fresh
+        reparameterised sample (as TorchRL's PPO does), whose gradient is that of the entropy."""
         try:
             return dist.entropy()
         except NotImplementedError:
-            return -log_prob
+            return -dist.log_prob(dist.rsample())
 
     def loss_critic(self, tensordict: TensorDictBase) -> torch.Tensor:
         """Unreduced ``d(V(s), value_target)`` of shape ``[*B]`` (the critic's loss)."""

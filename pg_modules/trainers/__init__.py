@@ -4,7 +4,7 @@ Example:
     >>> from pg_modules.trainers import OnPolicyTrainer
 """
 
-from pg_modules.trainers.common import NonFiniteLossError, evaluate, plot_run
+from pg_modules.trainers.common import NonFiniteLossError, ResumeError, evaluate, plot_run
 from pg_modules.trainers.on_policy import OnPolicyTrainer
 
-__all__ = ["OnPolicyTrainer", "NonFiniteLossError", "evaluate", "plot_run"]
+__all__ = ["OnPolicyTrainer", "NonFiniteLossError", "ResumeError", "evaluate", "plot_run"]

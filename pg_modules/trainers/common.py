@@ -8,7 +8,6 @@ Example:
 from __future__ import annotations
 
 import glob
-import math
 import os
 import random
 import tempfile
@@ -24,6 +23,7 @@ from tqdm.auto import tqdm
 __all__ = [
     "OPTIMIZERS",
     "NonFiniteLossError",
+    "ResumeError",
     "resolve_device",
     "make_optimizer",
     "evaluate",
@@ -43,6 +43,10 @@ LOG_NAME = "logs"
 
 class NonFiniteLossError(RuntimeError):
     """A loss came out NaN or infinite; nothing is stepped and the last checkpoint is kept."""
+
+
+class ResumeError(ValueError):
+    """``resume=`` names a checkpoint that this run's config cannot continue."""
 
 
 def resolve_device(name: str) -> torch.device:
@@ -209,7 +213,3 @@ def find_checkpoint(path: str | Path) -> Path:
 
 def load_checkpoint(path: str | Path, map_location=None) -> dict:
     return torch.load(find_checkpoint(path), map_location=map_location, weights_only=False)
-
-
-def is_finite(value: torch.Tensor) -> bool:
-    return bool(torch.isfinite(value).all()) and not math.isnan(float(value.detach().sum()))

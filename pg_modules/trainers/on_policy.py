@@ -28,6 +28,7 @@ from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import build_loss, needs_critic
 from pg_modules.trainers.common import (
     NonFiniteLossError,
+    ResumeError,
     RunLogger,
     evaluate,
     load_checkpoint,
@@ -48,10 +49,17 @@ class OnPolicyTrainer:
     """Trains an on-policy algorithm (REINFORCE) from a full run config.
 
     Example:
-        >>> from hydra import compose, initialize_config_dir  # doctest: +SKIP
-        >>> with initialize_config_dir(config_dir="conf", version_base=None):  # doctest: +SKIP
-        ...     cfg = compose("config", overrides=["total_frames=2000"])
-        >>> OnPolicyTrainer(cfg, "runs/demo").train()  # doctest: +SKIP
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> from hydra import compose, initialize_config_dir
+        >>> conf = str(Path(__file__).resolve().parents[2] / "conf")
+        >>> with initialize_config_dir(config_dir=conf, version_base=None):
+        ...     cfg = compose("config", overrides=["total_frames=600", "env.num_envs=2", "eval.episodes=1",
+        ...                                        "collector.episodes_per_batch=2", "logger.progress_bar=false"])
+        >>> result = OnPolicyTrainer(cfg, tempfile.mkdtemp()).train()  # doctest: +ELLIPSIS
+        [eval] ...
+        >>> result["frames"] >= 600
+        True
     """
 
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
@@ -77,6 +85,7 @@ class OnPolicyTrainer:
         self.updates = 0
         self.running_reward: float | None = None
         self.last_eval: float | None = None
+        self.last_eval_frames: int | None = None
         self.solved_at: int | None = None
         if cfg.resume:
             self._restore(load_checkpoint(cfg.resume, map_location=self.device))
@@ -131,7 +140,7 @@ class OnPolicyTrainer:
                     self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
                 if self.frames >= cfg.total_frames or (cfg.eval.stop_when_solved and self.solved_at is not None):
                     break
-            if self.last_eval is None or self.next_eval <= self.frames:
+            if self.last_eval_frames != self.frames:  # always report the final policy
                 self._evaluate(logger)
             self.save()
         finally:
@@ -192,6 +201,7 @@ class OnPolicyTrainer:
         rewards = evaluate(self._eval_env, self.actor, cfg.eval.max_steps)
         self.actor.train()
         self.last_eval, spread = float(rewards.mean()), float(rewards.std(correction=0))
+        self.last_eval_frames = self.frames
         logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": spread}, self.frames)
         logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
         solved = cfg.env.get("solved_reward")
@@ -210,6 +220,7 @@ class OnPolicyTrainer:
             "updates": self.updates,
             "running_reward": self.running_reward,
             "last_eval": self.last_eval,
+            "last_eval_frames": self.last_eval_frames,
             "solved_at": self.solved_at,
             "rng": rng_state(),
             "config": OmegaConf.to_container(self.cfg, resolve=True),
@@ -223,16 +234,24 @@ class OnPolicyTrainer:
         saved = state["config"]
         for group in ("algo", "env", "network", "head"):
             if saved[group]["name"] != self.cfg[group]["name"]:
-                raise ValueError(
-                    f"resume: the checkpoint was trained with {group}={saved[group]['name']}, "
+                raise ResumeError(
+                    f"resume = {self.cfg.resume}: the checkpoint was trained with {group}={saved[group]['name']}, "
                     f"this run asks for {group}={self.cfg[group]['name']}"
                 )
-        self.loss.load_state_dict(state["loss"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        try:
+            self.loss.load_state_dict(state["loss"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as error:
+            first_line = str(error).strip().splitlines()[0]
+            raise ResumeError(
+                f"resume = {self.cfg.resume}: the checkpoint does not fit this run's model or optimizer "
+                f"(changed network, head, baseline or optimizer?): {first_line}"
+            ) from error
         self.frames = state["frames"]
         self.updates = state["updates"]
         self.running_reward = state["running_reward"]
         self.last_eval = state["last_eval"]
+        self.last_eval_frames = state["last_eval_frames"]
         self.solved_at = state["solved_at"]
         set_rng_state(state["rng"])
 

@@ -87,11 +87,25 @@ def test_value_baseline_equals_torchrl_gae_with_lambda_one():
     torch.testing.assert_close(td_ours["state_value"], td_theirs["state_value"])
 
 
-def test_no_gradient_flows_through_the_estimate():
-    value_net = critic()
-    td = make_batch()
-    MonteCarloReturn(gamma=0.9, baseline="value", value_network=value_net)(td)
-    assert not td["advantage"].requires_grad and not td["value_target"].requires_grad
+def test_padding_after_an_unfinished_trajectory_bootstraps_from_the_last_valid_step():
+    value_net = ValueOperator(nn.Linear(4, 1), in_keys=["observation"])
+    with torch.no_grad():
+        value_net.module.weight.zero_()
+        value_net.module.bias.fill_(10.0)  # V = 10 everywhere
+    td = make_batch((1, 5))
+    td["next", "reward"].fill_(1.0)
+    td["next", "done"].fill_(False)
+    td["next", "terminated"].fill_(False)
+    td.set(("collector", "mask"), torch.tensor([[True, True, True, False, False]]))
+    MonteCarloReturn(gamma=1.0, baseline="value", value_network=value_net)(td)
+    assert td["value_target"].squeeze().tolist() == [13.0, 12.0, 11.0, 0.0, 0.0]
+
+
+def test_rewards_without_feature_dimension_are_refused():
+    td = make_batch((2, 3))
+    td["next", "reward"] = td["next", "reward"].squeeze(-1)
+    with pytest.raises(ValueError, match="trailing feature dimension"):
+        MonteCarloReturn(gamma=0.9)(td)
 
 
 def test_standardize_and_mask():

@@ -89,3 +89,15 @@ def test_bernoulli_needs_exactly_two_actions():
     net = OmegaConf.create({"name": "mlp", "hidden": [8], "activation": "tanh"})
     with pytest.raises(ValueError, match="two actions"):
         build_actor(net, OmegaConf.create({"name": "bernoulli"}), Unbounded((4,)), Categorical(3))
+
+
+def test_mlp_flattens_frames():
+    from omegaconf import OmegaConf
+
+    from pg_modules.modules import build_actor
+    from torchrl.data import Unbounded
+
+    net = OmegaConf.create({"name": "mlp", "hidden": [8], "activation": "relu"})
+    actor = build_actor(net, OmegaConf.create({"name": "bernoulli"}), Unbounded((1, 80, 80)), Categorical(2))
+    frames = TensorDict({"observation": torch.rand(3, 1, 80, 80)}, [3])
+    assert actor(frames)["action"].shape == (3,)

@@ -114,10 +114,12 @@ class LossContract:
 
     def test_target_params_get_no_gradient(self):
         loss = self.make_loss()
+        targets = [(name, p) for name, p in loss.named_parameters() if name.startswith("target_")]
+        if not targets:
+            pytest.skip(f"{type(loss).__name__} has no target networks")
         total_loss(loss(self.make_batch())).backward()
-        for name, p in loss.named_parameters():
-            if name.startswith("target_"):
-                assert p.grad is None, name
+        for name, p in targets:
+            assert p.grad is None, name
 
     # ------------------------------------------------------------ contract
     def test_input_is_not_mutated(self):
@@ -144,6 +146,9 @@ class LossContract:
                 continue
             out = loss(self.make_batch())
             assert torch.isfinite(total_loss(out)), value_type
+        # and the loss's own default estimator always works
+        loss = self.make_loss().make_value_estimator()
+        assert torch.isfinite(total_loss(loss(self.make_batch())))
 
     def test_reset_parameters_recursive_changes_every_parameter(self):
         loss = self.make_loss()

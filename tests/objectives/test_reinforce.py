@@ -133,7 +133,22 @@ def test_gaussian_head_trains_sigma():
     batch = make_transitions((2, 6), OBS)
     batch.set("action", torch.rand(2, 6, 2) * 2 - 1)
     loss(batch)["loss_actor"].backward()
-    assert any("log_sigma" in n and p.grad is not None for n, p in loss.named_parameters())
+    sigma_grads = [p.grad for n, p in loss.named_parameters() if "log_sigma" in n]
+    assert sigma_grads and sigma_grads[0].abs().sum() > 0
+
+
+def test_entropy_bonus_of_tanh_normal_pushes_sigma_up():
+    """TanhNormal has no closed-form entropy: the sample estimate must still carry its gradient."""
+    from pg_modules.modules import tanh_normal_actor
+
+    actor = tanh_normal_actor(nn.Linear(OBS, 4), Bounded(-1, 1, (2,)))
+    loss = ReinforceLoss(actor, entropy_coeff=1.0)
+    batch = make_transitions((4, 50), OBS)
+    batch.set("action", torch.rand(4, 50, 2) * 1.8 - 0.9)
+    loss(batch)["loss_entropy"].backward()
+    bias = loss.actor_network_params.get(("module", "0", "module", "0", "bias"))
+    # NormalParamExtractor: outputs 2..3 map to the scale; more entropy means a larger scale
+    assert bias.grad[2:].sum() < 0
 
 
 @pytest.mark.parametrize("kwargs, match", [({"reduction": "avg"}, "reduction"), ({"loss_critic_type": "huber"}, "loss_critic_type")])

@@ -25,8 +25,9 @@ def test_cartpole_smoke_writes_config_logs_plot_and_checkpoint(tmp_path):
     assert (tmp_path / ".hydra" / "config.yaml").read_text().count("gamma: 0.99") == 1
     assert (tmp_path / "learning_curve.png").stat().st_size > 0
     assert len(scalars(tmp_path, "train/episode_reward")) >= 1
-    assert len(scalars(tmp_path, "eval/reward_mean")) >= 2
+    evals = scalars(tmp_path, "eval/reward_mean")
     state = load_checkpoint(tmp_path)
+    assert len(evals) >= 2 and evals[-1, 0] == state["frames"], "the final policy is evaluated"
     assert state["frames"] >= 1200 and state["updates"] >= 1
     assert not list(tmp_path.glob(".checkpoint-*")), "temporary checkpoint files left behind"
 
@@ -52,7 +53,15 @@ def test_resume_continues_the_run(tmp_path):
 def test_resume_refuses_another_env(tmp_path):
     assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
     result = run_cli(*TINY_CARTPOLE, "env=pendulum", "head=gaussian", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'b'}")
-    assert result.returncode != 0 and "env=cartpole" in result.stderr
+    assert result.returncode == 2
+    lines = [line for line in result.stderr.splitlines() if line.strip() and "Warning" not in line and "warn" not in line]
+    assert lines[-1].startswith("config error: resume = ") and "env=cartpole" in lines[-1]
+
+
+def test_resume_refuses_a_different_model(tmp_path):
+    assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
+    result = run_cli(*TINY_CARTPOLE, "network.hidden=[16]", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'b'}")
+    assert result.returncode == 2 and "does not fit this run's model" in result.stderr
 
 
 def test_gaussian_head_on_continuous_env_runs(tmp_path):
@@ -104,3 +113,10 @@ def test_pong_from_pixels_smoke(tmp_path):
     state = load_checkpoint(tmp_path)
     assert state["updates"] >= 1
     assert state["config"]["network"]["name"] == "karpathy" and state["config"]["head"]["name"] == "bernoulli"
+
+
+@pytest.mark.slow
+def test_cartpole_default_run_is_solved(tmp_path):
+    """The README's promise: the default config reaches a 475 evaluation (about 40k frames, a minute)."""
+    result = OnPolicyTrainer(compose_cfg("logger.progress_bar=false"), tmp_path).train()
+    assert result["solved_at"] is not None and result["solved_at"] <= 300_000
