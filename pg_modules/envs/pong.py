@@ -22,7 +22,7 @@ Example:
     >>> env = make_pong_env(num_envs=2, seed=0)
     >>> td = env.rollout(3)
     >>> td["observation"].shape, td["observation"].dtype
-    (torch.Size([2, 3, 1, 80, 80]), torch.float32)
+    (torch.Size([2, 3, 1, 80, 80]), torch.int8)
     >>> env.close()
 """
 
@@ -79,12 +79,12 @@ class KarpathyPreprocess(Transform):
         I[I != 0] = 1            # paddles and ball -> 1
 
     Input: uint8 frames of shape ``[*B, 210, 160, 3]`` (or ``[*B, S, 210, 160, 3]``
-    with ``stacked=True``). Output: float32 frames of shape ``[*B, 1, 80, 80]``
+    with ``stacked=True``). Output: ``dtype`` (float32 by default) frames of shape ``[*B, 1, 80, 80]``
     (resp. ``[*B, S, 80, 80]``), channel-first so a CNN can consume them directly;
     an MLP can flatten the last three dims. Values are exactly 0.0 or 1.0.
 
     The observation spec of ``out_keys`` is updated to
-    ``Bounded(0, 1, shape=[*B, C, 80, 80], dtype=float32)``.
+    ``Bounded(0, 1, shape=[*B, C, 80, 80], dtype=dtype)``.
 
     Args:
         in_keys (sequence of NestedKey, optional): keys holding the raw frames.
@@ -122,6 +122,7 @@ class KarpathyPreprocess(Transform):
         out_keys: Sequence | None = None,
         *,
         stacked: bool = False,
+        dtype: torch.dtype = torch.float32,
     ):
         self._auto_in_key = in_keys is None
         if in_keys is None:
@@ -130,8 +131,9 @@ class KarpathyPreprocess(Transform):
             out_keys = ["observation"]
         super().__init__(in_keys=list(in_keys), out_keys=list(out_keys))
         self.stacked = stacked
-        # lookup table: pixel value (red channel) -> 0.0 (background/black) or 1.0
-        lut = torch.ones(256, dtype=torch.float32)
+        self.dtype = dtype
+        # lookup table: pixel value (red channel) -> 0 (background/black) or 1
+        lut = torch.ones(256, dtype=dtype)
         lut[[0, *self.BACKGROUND]] = 0.0
         self.register_buffer("_lut", lut, persistent=False)
 
@@ -191,7 +193,7 @@ class KarpathyPreprocess(Transform):
                 low=0.0,
                 high=1.0,
                 shape=self._out_shape(in_spec.shape),
-                dtype=torch.float32,
+                dtype=self.dtype,
                 device=in_spec.device,
             )
         return observation_spec
@@ -224,7 +226,7 @@ class FrameDifference(Transform):
         out_keys (sequence of NestedKey, optional): where the difference is
             written. Defaults to ``in_keys`` (in-place replacement).
 
-    The output spec is ``Bounded(-1, 1)`` float32 with the input shape (this
+    The output spec is ``Bounded(-1, 1)`` with the input's shape and dtype (this
     bound holds for binary frames such as those of :class:`KarpathyPreprocess`).
 
     Example:
@@ -581,6 +583,7 @@ def make_pong_env(
     max_episode_frames: int = 108_000,
     num_threads: int = 0,
     backend: str = "ale_vector",
+    observation_dtype: torch.dtype = torch.int8,
     device: torch.device | str = "cpu",
 ) -> EnvBase:
     """Batched Karpathy-style Pong-from-pixels env (TorchRL).
@@ -598,7 +601,7 @@ def make_pong_env(
     5. :class:`~torchrl.envs.StepCounter` -- ``"step_count"`` (no step limit);
     6. :class:`~torchrl.envs.ExcludeTransform` dropping the ALE info entries.
 
-    Output keys (``B = num_envs``): ``"observation"`` float32 ``[B, 1, 80, 80]``
+    Output keys (``B = num_envs``): ``"observation"`` ``observation_dtype`` ``[B, 1, 80, 80]``
     (values in {-1, 0, 1}), ``"action"`` int64 ``[B]``, ``("next", "reward")``
     float32 ``[B, 1]`` (+1/-1 when a point is scored), ``"done"``,
     ``"terminated"``, ``"truncated"`` bool ``[B, 1]``, ``"episode_reward"``
@@ -642,6 +645,10 @@ def make_pong_env(
             (108k frames, which Pong games essentially never reach). The two
             backends map a seed to different (equally valid) random streams.
             Defaults to ``"ale_vector"``.
+        observation_dtype (torch.dtype): dtype of the difference frames, whose
+            values are -1, 0 and 1. Defaults to ``torch.int8``: a quarter of
+            float32's memory in collected batches (networks cast to float on
+            input, see :mod:`pg_modules.modules.networks`).
         device (torch.device or str): device of the output tensors. Defaults to
             ``"cpu"``.
 
@@ -679,7 +686,7 @@ def make_pong_env(
         device=device,
     )
     transforms = Compose(
-        KarpathyPreprocess(stacked=backend == "ale_vector"),
+        KarpathyPreprocess(stacked=backend == "ale_vector", dtype=observation_dtype),
         FrameDifference(),
         ActionSubset(action_subset),
         RewardSum(),

@@ -19,7 +19,7 @@ from torchrl.modules import ProbabilisticActor, ValueOperator
 
 from pg_modules.modules.actors import HEAD_BUILDERS, head_output_features
 from pg_modules.modules.critics import value_critic
-from pg_modules.modules.networks import atari_cnn, karpathy_net, mlp
+from pg_modules.modules.networks import ToFloat, atari_cnn, karpathy_net, mlp
 
 __all__ = ["NETWORKS", "build_network", "build_actor", "build_critic"]
 
@@ -31,7 +31,7 @@ def build_network(cfg, observation_shape, out_features: int) -> nn.Module:
     if cfg.name == "mlp":
         net = mlp(math.prod(observation_shape), out_features, hidden=cfg.hidden, activation=cfg.activation)
         # frames (e.g. Pong's [1, 80, 80]) are flattened first
-        return nn.Sequential(nn.Flatten(-len(observation_shape)), net) if len(observation_shape) > 1 else net
+        return nn.Sequential(ToFloat(), nn.Flatten(-len(observation_shape)), net) if len(observation_shape) > 1 else net
     if cfg.name == "karpathy":
         return karpathy_net(out_features, hidden=cfg.hidden, in_shape=observation_shape)
     if cfg.name == "atari_cnn":

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-__all__ = ["ACTIVATIONS", "mlp", "karpathy_net", "atari_cnn", "FlattenBatch"]
+__all__ = ["ACTIVATIONS", "mlp", "karpathy_net", "atari_cnn", "FlattenBatch", "ToFloat"]
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -48,12 +48,13 @@ def karpathy_net(out_features: int = 1, hidden: int = 200, in_shape: Sequence[in
     """
     in_features = int(torch.Size(in_shape).numel())
     net = nn.Sequential(
+        ToFloat(),
         nn.Flatten(-len(in_shape)),
         nn.Linear(in_features, hidden),
         nn.ReLU(),
         nn.Linear(hidden, out_features),
     )
-    for layer in (net[1], net[3]):
+    for layer in (net[2], net[4]):
         nn.init.xavier_normal_(layer.weight)
         nn.init.zeros_(layer.bias)
     return net
@@ -96,6 +97,19 @@ class FlattenBatch(nn.Module):
         self.event_dims = event_dims
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = ToFloat()(x)
         batch = x.shape[: x.ndim - self.event_dims]
         out = self.module(x.reshape(-1, *x.shape[x.ndim - self.event_dims :]))
         return out.reshape(*batch, *out.shape[1:])
+
+
+class ToFloat(nn.Module):
+    """Casts integer observations (Pong's int8 difference frames) to the default float dtype.
+
+    Example:
+        >>> ToFloat()(torch.tensor([-1, 0, 1], dtype=torch.int8))
+        tensor([-1.,  0.,  1.])
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x if x.is_floating_point() else x.to(torch.get_default_dtype())

@@ -91,6 +91,8 @@ def test_preprocess_matches_numpy(pong_frames):
     assert out.shape == (len(pong_frames), 1, 80, 80)
     assert out.dtype == torch.float32
     torch.testing.assert_close(out[:, 0], expected, rtol=0, atol=0)
+    small = KarpathyPreprocess(dtype=torch.int8)(TensorDict(observation=pong_frames, batch_size=pong_frames.shape[:1]))
+    torch.testing.assert_close(small["observation"][:, 0].float(), expected, rtol=0, atol=0)
     # the frame-stack input layout of the native vector env
     out = KarpathyPreprocess(in_keys=["px"], out_keys=["x"], stacked=True)(
         TensorDict(px=pong_frames.unsqueeze(1), batch_size=pong_frames.shape[:1])
@@ -273,7 +275,7 @@ def test_base_env_receives_ale_ids(pong_env, diff_env):
         td["action"], tdb["action"] = idx[t], ale_ids[t]
         td, td_ = pong_env.step_and_maybe_reset(td)
         tdb, tdb_ = diff_env.step_and_maybe_reset(tdb)
-        torch.testing.assert_close(td["next", "observation"], tdb["next", "diff"])
+        torch.testing.assert_close(td["next", "observation"].float(), tdb["next", "diff"])
         torch.testing.assert_close(td["next", "reward"], tdb["next", "reward"])
         assert (td["action"] == idx[t]).all()  # the policy's index is kept
         td, tdb = td_, tdb_
@@ -287,7 +289,8 @@ def test_shapes_and_specs(pong_env):
     td = pong_env.rollout(12, break_when_any_done=False)
     assert td.batch_size == (3, 12)
     assert td["observation"].shape == (3, 12, 1, 80, 80)
-    assert td["observation"].dtype == torch.float32
+    assert td["observation"].dtype == torch.int8  # values -1, 0, 1: a quarter of float32's memory
+    assert set(td["observation"].unique().tolist()) <= {-1, 0, 1}
     assert td["next", "reward"].shape == (3, 12, 1)
     assert td["next", "reward"].dtype == torch.float32
     for key in ("done", "terminated", "truncated"):
