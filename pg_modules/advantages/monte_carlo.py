@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
@@ -12,6 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.value import ValueEstimatorBase
 
 from pg_modules.advantages.functional import bootstrap_steps, discounted_return, masked_mean, standardize
+from pg_modules.utils import with_params
 
 __all__ = ["MonteCarloReturn", "BASELINES"]
 
@@ -181,11 +181,8 @@ class MonteCarloReturn(ValueEstimatorBase):
         self.running_mean.mul_(self.running_mean_decay).add_((1 - self.running_mean_decay) * batch_mean)
         return baseline
 
-    def _params_context(self, params):
-        return params.to_module(self.value_network) if params is not None else nullcontext()
-
     def _value(self, tensordict, params):
-        with self._params_context(params):
+        with with_params(self.value_network, params):
             return self.value_network(tensordict.select(*self.value_network.in_keys)).get(self.tensor_keys.value)
 
     def _bootstrap_value(self, tensordict, needs, params):
@@ -194,7 +191,7 @@ class MonteCarloReturn(ValueEstimatorBase):
         next_value = torch.zeros(*tensordict.batch_size, 1, dtype=torch.get_default_dtype(), device=needs.device)
         if needs.any():
             next_td = tensordict.get("next")[needs].select(*self.value_network.in_keys)
-            with self._params_context(params):
+            with with_params(self.value_network, params):
                 values = self.value_network(next_td).get(self.tensor_keys.value)
             next_value[needs] = values.to(next_value.dtype)
         return next_value

@@ -27,11 +27,11 @@ Example:
 
 from __future__ import annotations
 
-from contextlib import nullcontext
-
 import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import LossModule
+
+from pg_modules.utils import with_params
 
 __all__ = ["PolicyGradientLoss", "total_loss", "LOSS_PREFIX"]
 
@@ -84,9 +84,8 @@ class PolicyGradientLoss(LossModule):
 
     def _params(self, network_name: str):
         """Context running ``self.<network_name>`` with the loss's parameters for it."""
-        if not self.functional:
-            return nullcontext()
-        return getattr(self, f"{network_name}_params").to_module(getattr(self, network_name))
+        params = getattr(self, f"{network_name}_params") if self.functional else None
+        return with_params(getattr(self, network_name), params)
 
     def _reduce_losses(self, out: TensorDictBase, tensordict: TensorDictBase) -> TensorDictBase:
         """Reduce each ``loss_*`` entry with ``self.reduction`` (honouring TorchRL's loss masks)."""
