@@ -117,7 +117,8 @@ class OnPolicyTrainer:
         collector_frames = 0
         start = time.perf_counter()
         try:
-            for batch in self.collector:
+            # a resumed run that already reached its budget only re-evaluates and saves
+            for batch in self.collector if self.frames < cfg.total_frames else ():
                 # the collector's own count includes steps of episodes still in flight
                 collector_frames_now = self.collector._frames
                 self.frames += collector_frames_now - collector_frames
