@@ -2,11 +2,11 @@
 # composed, and each run folder keeps it in .hydra/config.yaml.
 defaults:
   - _self_
-  - algo: reinforce
   - network: mlp
   - head: categorical
   - optim: adam
-  # the env comes after network/head/optim: its defaults pick the ones that suit it
+  # algo and env come after network/head/optim: their defaults pick the ones that suit them
+  - algo: reinforce
   - env: cartpole
   # algorithm x env tuning (conf/tuned/<algo>_<env>.yaml), when there is one
   - optional tuned: ${algo}_${env}
@@ -17,9 +17,11 @@ threads: 1                # torch CPU threads; 0: torch's default. The envs' own
 total_frames: 300000      # budget in env frames (agent steps, all envs together)
 resume: null              # a run folder (or its checkpoint.pt) to continue
 
-collector:
-  episodes_per_batch: 20  # whole episodes per gradient step (Karpathy: 10)
-  frames_per_batch: 512   # how many env steps the collector takes between checks
+collector:                # batches from TorchRL's Collector; each algo sets its mode
+  mode: episodes          # episodes: whole episodes per update (REINFORCE) | steps: steps_per_env steps of every env (A2C, PPO)
+  episodes_per_batch: 20  # mode=episodes: whole episodes per update (Karpathy: 10)
+  frames_per_batch: 512   # mode=episodes: env steps the collector takes between checks
+  steps_per_env: 5        # mode=steps: a batch is env.num_envs x steps_per_env frames
 
 eval:
   interval_frames: 5000   # deterministic evaluation every this many frames (0: only at the end)

@@ -27,7 +27,7 @@ from pg_modules.advantages import BASELINES
 from pg_modules.envs.factory import BACKENDS
 from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, SIGMA_MODES
 from pg_modules.modules.networks import ACTIVATIONS
-from pg_modules.objectives.factory import ALGOS, RETURN_TYPES
+from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
 from pg_modules.trainers.common import OPTIMIZERS, find_checkpoint
 
 __all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice"]
@@ -36,6 +36,8 @@ ACTION_SPACES = ("discrete", "continuous")
 #: networks that read 80x80 frames, hence only the pixel env
 IMAGE_NETWORKS = ("karpathy", "atari_cnn")
 LOSS_TYPES = ("l2", "l1", "smooth_l1")
+#: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
+COLLECTOR_MODES = ("episodes", "steps")
 #: ALE Pong's minimal action set: NOOP, FIRE, RIGHT (up), LEFT (down), RIGHTFIRE, LEFTFIRE
 PONG_ACTIONS = 6
 
@@ -98,8 +100,10 @@ def validate(cfg: DictConfig) -> None:
         _fail("device", device, "MPS is not available on this machine: use auto or cpu")
     check_int(cfg, "threads", 0)
     check_int(cfg, "total_frames", 1)
+    check_choice(cfg, "collector.mode", COLLECTOR_MODES)
     check_int(cfg, "collector.episodes_per_batch", 1)
     check_int(cfg, "collector.frames_per_batch", 1)
+    check_int(cfg, "collector.steps_per_env", 1)
     check_int(cfg, "eval.interval_frames", 0)
     check_int(cfg, "eval.episodes", 1)
     check_int(cfg, "eval.max_steps", 1)
@@ -121,15 +125,40 @@ def validate(cfg: DictConfig) -> None:
 
 def _validate_algo(cfg):
     check_choice(cfg, "algo.name", ALGOS)
+    name = cfg.algo.name
     check_range(cfg, "algo.gamma", 0.0, 1.0)
-    check_choice(cfg, "algo.return_type", RETURN_TYPES)
-    check_bool(cfg, "algo.reset_on_reward")
-    check_choice(cfg, "algo.baseline", BASELINES)
-    check_range(cfg, "algo.running_mean_decay", 0.0, 1.0, high_open=True)
-    check_bool(cfg, "algo.standardize")
     check_range(cfg, "algo.entropy_coeff", 0.0)
     check_range(cfg, "algo.critic_coeff", 0.0)
     check_choice(cfg, "algo.loss_critic_type", LOSS_TYPES)
+    if name == "reinforce":
+        check_choice(cfg, "algo.return_type", RETURN_TYPES)
+        check_bool(cfg, "algo.reset_on_reward")
+        check_choice(cfg, "algo.baseline", BASELINES)
+        check_range(cfg, "algo.running_mean_decay", 0.0, 1.0, high_open=True)
+        check_bool(cfg, "algo.standardize")
+        if cfg.collector.mode != "episodes":
+            _fail("collector.mode", cfg.collector.mode, "algo=reinforce needs whole episodes: use collector.mode=episodes")
+    if name != "reinforce":
+        check_bool(cfg, "algo.separate_losses")
+    if name in ("a2c", "online_ac", "ppo"):
+        check_choice(cfg, "algo.estimator", tuple(ESTIMATORS))
+        check_range(cfg, "algo.lmbda", 0.0, 1.0)
+        check_int(cfg, "algo.nstep", 1)
+        check_choice(cfg, "algo.critic_target", CRITIC_TARGETS)
+    if name == "ppo":
+        check_range(cfg, "algo.clip_epsilon", 0.0, 1.0, low_open=True, high_open=True)
+        check_range(cfg, "algo.clip_value", 0.0, low_open=True, optional=True)
+        check_bool(cfg, "algo.normalize_advantage")
+        check_int(cfg, "algo.epochs", 1)
+        check_int(cfg, "algo.minibatch_size", 1)
+        if cfg.collector.mode != "steps":
+            _fail("collector.mode", cfg.collector.mode, "algo=ppo draws minibatches from fixed-size rollouts: use collector.mode=steps")
+        batch = cfg.env.num_envs * cfg.collector.steps_per_env
+        if cfg.algo.minibatch_size > batch:
+            _fail(
+                "algo.minibatch_size", cfg.algo.minibatch_size,
+                f"must be at most the batch, env.num_envs x collector.steps_per_env = {batch}",
+            )
 
 
 def _validate_env(cfg):
@@ -175,6 +204,10 @@ def _validate_model(cfg):
     if head == "gaussian":
         check_choice(cfg, "head.sigma", SIGMA_MODES)
         check_range(cfg, "head.init_sigma", 0.0, low_open=True)
+        check_bool(cfg, "head.clip")
+    check_bool(cfg, "network.shared_trunk")
+    if cfg.network.shared_trunk and cfg.network.name == "mlp" and not cfg.network.hidden:
+        _fail("network.hidden", cfg.network.hidden, "network.shared_trunk=true needs at least one hidden layer to share")
 
 
 def _validate_optim(cfg):
@@ -185,3 +218,4 @@ def _validate_optim(cfg):
     if cfg.optim.name == "rmsprop":
         check_range(cfg, "optim.alpha", 0.0, 1.0, high_open=True)
     check_range(cfg, "optim.max_grad_norm", 0.0, low_open=True, optional=True)
+    check_bool(cfg, "optim.anneal_lr")

@@ -1,11 +1,33 @@
-"""Environments: one factory from the env config (:func:`make_env`), and Pong from pixels.
+"""Environments: one factory from the env config (:func:`make_env`), a lean gymnasium vector env,
+running normalisation transforms, and Pong from pixels.
 
 Example:
     >>> from pg_modules.envs import make_env, BACKENDS
     >>> BACKENDS
-    ('gym', 'pong')
+    ('gym', 'gym_wrapper', 'pong')
 """
 
-from pg_modules.envs.factory import BACKENDS, make_env
+from pg_modules.envs.factory import BACKENDS, GYM_BACKENDS, make_env, make_eval_env
+from pg_modules.envs.gym_vector import CartPoleMaskedReset, GymVectorEnv, make_vector_env
+from pg_modules.envs.normalization import (
+    ObservationRunningNorm,
+    RewardRunningScale,
+    load_normalization_state_dict,
+    normalization_state_dict,
+    share_normalization,
+)
 
-__all__ = ["BACKENDS", "make_env"]
+__all__ = [
+    "BACKENDS",
+    "GYM_BACKENDS",
+    "CartPoleMaskedReset",
+    "GymVectorEnv",
+    "ObservationRunningNorm",
+    "RewardRunningScale",
+    "load_normalization_state_dict",
+    "make_env",
+    "make_eval_env",
+    "make_vector_env",
+    "normalization_state_dict",
+    "share_normalization",
+]

@@ -1,9 +1,11 @@
 """Actor heads, critics and networks (TorchRL modules).
 
 Example:
-    >>> from pg_modules.modules import HEADS
+    >>> from pg_modules.modules import CRITIC_KINDS, HEADS
     >>> HEADS
     ('categorical', 'bernoulli', 'gaussian', 'tanh_normal')
+    >>> CRITIC_KINDS
+    ('state_value', 'action_value', 'state_action_value')
 """
 
 from pg_modules.modules.actors import (
@@ -12,34 +14,46 @@ from pg_modules.modules.actors import (
     HEADS,
     SIGMA_MODES,
     BernoulliAction,
+    ClippedNormal,
     GaussianScale,
+    OneHotCategoricalAction,
     bernoulli_actor,
     categorical_actor,
     gaussian_actor,
     tanh_normal_actor,
+    unbatch_action_spec,
 )
-from pg_modules.modules.critics import value_critic
-from pg_modules.modules.factory import NETWORKS, build_actor, build_critic, build_network
-from pg_modules.modules.networks import FlattenBatch, atari_cnn, karpathy_net, mlp
+from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
+from pg_modules.modules.factory import NETWORKS, build_actor, build_actor_critic, build_critic, build_network
+from pg_modules.modules.networks import ConcatInputs, FlattenBatch, atari_cnn, karpathy_net, mlp, split_output_layer
 
 __all__ = [
     "HEADS",
     "DISCRETE_HEADS",
     "CONTINUOUS_HEADS",
     "SIGMA_MODES",
+    "CRITIC_KINDS",
     "NETWORKS",
     "BernoulliAction",
+    "ClippedNormal",
+    "OneHotCategoricalAction",
     "GaussianScale",
     "FlattenBatch",
+    "ConcatInputs",
     "categorical_actor",
     "bernoulli_actor",
     "gaussian_actor",
     "tanh_normal_actor",
+    "unbatch_action_spec",
     "value_critic",
+    "action_value_critic",
+    "state_action_value_critic",
     "mlp",
     "karpathy_net",
     "atari_cnn",
+    "split_output_layer",
     "build_network",
     "build_actor",
     "build_critic",
+    "build_actor_critic",
 ]

@@ -1,5 +1,22 @@
 """The one place that turns the ``network`` and ``head`` configs into actors and critics.
 
+Config keys read (``cfg.get`` defaults for the optional ones):
+
+* ``network``: ``name`` (:data:`NETWORKS`); ``hidden`` and ``activation`` for ``mlp``,
+  ``hidden`` for ``karpathy`` / ``atari_cnn``; ``shared_trunk`` (default ``false``, read
+  by :func:`build_actor_critic` only).
+* ``head``: ``name`` (:data:`~pg_modules.modules.actors.HEADS`); for ``gaussian``:
+  ``sigma`` (default ``"learned"``), ``init_sigma`` (default ``1.0``), ``clip``
+  (default ``true``: actions clipped into a ``Bounded`` spec).
+
+Specs may be one env's (``env.observation_spec_unbatched["observation"]``,
+``env.action_spec_unbatched``) or a batched env's (``env.observation_spec["observation"]``,
+``env.action_spec``): the batch shape is read off the action spec (see
+:func:`~pg_modules.modules.actors.unbatch_action_spec`) and stripped from the observation
+spec. An observation spec may also be a ``Composite`` (``env.observation_spec``), whose
+shape is the batch shape; a batched leaf observation spec without an action spec (a
+``state_value`` critic) needs that form.
+
 Example:
     >>> from omegaconf import OmegaConf
     >>> from torchrl.data import Categorical, Unbounded
@@ -7,27 +24,38 @@ Example:
     >>> head = OmegaConf.create({"name": "categorical"})
     >>> actor = build_actor(net, head, Unbounded((4,)), Categorical(2))
     >>> critic = build_critic(net, Unbounded((4,)))
+    >>> batched = build_actor(net, head, Unbounded((8, 4)), Categorical(2, shape=(8,)))  # env.action_spec of 8 envs
 """
 
 from __future__ import annotations
 
 import math
 
+import torch
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, TensorDictModuleBase
+from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.data import TensorSpec
-from torchrl.modules import ProbabilisticActor, ValueOperator
+from torchrl.data import Categorical, Composite, TensorSpec
+from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
-from pg_modules.modules.actors import HEAD_BUILDERS, head_output_features
-from pg_modules.modules.critics import value_critic
-from pg_modules.modules.networks import ToFloat, atari_cnn, karpathy_net, mlp
+from pg_modules.modules.actors import HEAD_BUILDERS, gaussian_actor, head_output_features, unbatch_action_spec
+from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
+from pg_modules.modules.networks import ToFloat, atari_cnn, karpathy_net, mlp, split_output_layer
 
-__all__ = ["NETWORKS", "build_network", "build_actor", "build_critic"]
+__all__ = ["NETWORKS", "CRITIC_KINDS", "build_network", "build_actor", "build_critic", "build_actor_critic"]
 
 NETWORKS = ("mlp", "karpathy", "atari_cnn")
 
 
 def build_network(cfg, observation_shape, out_features: int) -> nn.Module:
-    """A network from ``cfg.name`` in :data:`NETWORKS` for one observation's shape."""
+    """A network from ``cfg.name`` in :data:`NETWORKS` for one observation's shape.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> net = build_network(OmegaConf.create({"name": "mlp", "hidden": [8], "activation": "relu"}), (4,), 2)
+        >>> net(torch.zeros(3, 4)).shape
+        torch.Size([3, 2])
+    """
     if cfg.name == "mlp":
         net = mlp(math.prod(observation_shape), out_features, hidden=cfg.hidden, activation=cfg.activation)
         # frames (e.g. Pong's [1, 80, 80]) are flattened first
@@ -39,21 +67,204 @@ def build_network(cfg, observation_shape, out_features: int) -> nn.Module:
     raise ValueError(f"network.name must be one of {NETWORKS}, got {cfg.name!r}")
 
 
-def build_actor(network_cfg, head_cfg, observation_spec: TensorSpec, action_spec: TensorSpec) -> ProbabilisticActor:
-    """Policy head ``head_cfg.name`` on a ``network_cfg`` network.
+def build_actor(
+    network_cfg,
+    head_cfg,
+    observation_spec: TensorSpec,
+    action_spec: TensorSpec,
+    *,
+    in_key: NestedKey = "observation",
+    action_key: NestedKey = "action",
+    log_prob_key: NestedKey | None = None,
+) -> ProbabilisticActor:
+    """Policy head ``head_cfg.name`` on its own ``network_cfg`` network.
 
-    ``observation_spec`` and ``action_spec`` are one env's specs (no batch dims).
+    Reads ``in_key``, writes ``action_key`` and ``log_prob_key`` (``None``: TorchRL's
+    default, ``"action_log_prob"`` for the action key ``"action"``). Specs: one env's or
+    a batched env's (module docstring).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl.data import Bounded, Unbounded
+        >>> net = OmegaConf.create({"name": "mlp", "hidden": [16], "activation": "tanh"})
+        >>> head = OmegaConf.create({"name": "gaussian", "sigma": "learned", "init_sigma": 0.5})
+        >>> actor = build_actor(net, head, Unbounded((3,)), Bounded(-2, 2, (1,)), log_prob_key="logp")
+        >>> actor.out_keys[-2:]
+        ['action', 'logp']
     """
-    if head_cfg.name == "bernoulli" and int(action_spec.space.n) != 2:
-        raise ValueError(f"head=bernoulli chooses between two actions; this env has {int(action_spec.space.n)}")
-    sigma = head_cfg.get("sigma", "learned")
-    out_features = head_output_features(head_cfg.name, action_spec, sigma)
-    net = build_network(network_cfg, tuple(observation_spec.shape), out_features)
-    if head_cfg.name == "gaussian":
-        return HEAD_BUILDERS["gaussian"](net, action_spec, sigma=sigma, init_sigma=head_cfg.init_sigma)
-    return HEAD_BUILDERS[head_cfg.name](net, action_spec)
+    batch_shape, action_spec = _action_spec(action_spec, action_key)
+    observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
+    out_features = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
+    net = build_network(network_cfg, observation_shape, out_features)
+    return _head(head_cfg, net, action_spec, in_key=in_key, action_key=action_key, log_prob_key=log_prob_key)
 
 
-def build_critic(network_cfg, observation_spec: TensorSpec) -> ValueOperator:
-    """``V(s)`` critic with its own ``network_cfg`` network (no weights shared with the actor)."""
-    return value_critic(build_network(network_cfg, tuple(observation_spec.shape), 1))
+def build_critic(
+    network_cfg,
+    observation_spec: TensorSpec,
+    *,
+    kind: str = "state_value",
+    action_spec: TensorSpec | None = None,
+    in_key: NestedKey = "observation",
+    action_key: NestedKey = "action",
+    out_key: NestedKey | None = None,
+) -> ValueOperator:
+    """Critic ``kind`` in :data:`CRITIC_KINDS` with its own ``network_cfg`` network (no weights shared).
+
+    * ``"state_value"``: ``V(s)``, writes ``"state_value"`` ``[*B, 1]``.
+    * ``"action_value"``: ``Q(s, .)`` over a discrete ``action_spec`` (``Categorical`` or
+      ``OneHot``), writes ``"action_value"`` ``[*B, n]``.
+    * ``"state_action_value"``: ``Q(s, a)`` on ``cat(observation, action)`` for a
+      ``Bounded`` / ``Unbounded`` (or ``OneHot``) action, reading ``in_key`` and
+      ``action_key``; writes ``"state_action_value"`` ``[*B, 1]``. Needs vector observations.
+
+    ``out_key`` (``None``: the kind's own name) sets the key written. The Q critics
+    need ``action_spec``; a ``state_value`` critic uses it, when given, only to find
+    the batch dims of a batched observation spec.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl.data import Bounded, Unbounded
+        >>> net = OmegaConf.create({"name": "mlp", "hidden": [16], "activation": "tanh"})
+        >>> q = build_critic(net, Unbounded((3,)), kind="state_action_value", action_spec=Bounded(-2, 2, (1,)))
+        >>> q.in_keys, q.out_keys
+        (['observation', 'action'], ['state_action_value'])
+    """
+    batch_shape = torch.Size()
+    if action_spec is not None:
+        batch_shape, action_spec = _action_spec(action_spec, action_key)
+    observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
+    out_features, extra_in = _critic_features(kind, action_spec)
+    if extra_in:
+        if len(observation_shape) != 1:
+            raise ValueError(
+                f"kind=state_action_value concatenates observation and action: it needs vector observations, "
+                f"got shape {observation_shape}"
+            )
+        observation_shape = (observation_shape[0] + extra_in,)
+    net = build_network(network_cfg, observation_shape, out_features)
+    return _critic(kind, net, in_key=in_key, action_key=action_key, out_key=out_key)
+
+
+def build_actor_critic(
+    network_cfg,
+    head_cfg,
+    observation_spec: TensorSpec,
+    action_spec: TensorSpec,
+    *,
+    critic_kind: str = "state_value",
+    in_key: NestedKey = "observation",
+    action_key: NestedKey = "action",
+    log_prob_key: NestedKey | None = None,
+    critic_out_key: NestedKey | None = None,
+    hidden_key: NestedKey = "hidden",
+) -> tuple[ProbabilisticTensorDictSequential, TensorDictModuleBase]:
+    """``(actor, critic)`` for ``head_cfg`` and ``critic_kind``, sharing a trunk if ``network_cfg.shared_trunk``.
+
+    Without ``shared_trunk`` (the default): :func:`build_actor` and :func:`build_critic`,
+    two networks. With it: one ``network_cfg`` network without its output layer (for
+    ``mlp`` the hidden layers) writes ``hidden_key``; the actor's head is that network's
+    output layer, the critic's a new ``nn.Linear`` (on ``cat(hidden, action)`` for
+    ``state_action_value``). Both are parts of a TorchRL
+    :class:`~torchrl.modules.ActorValueOperator`, returned as its
+    ``get_policy_operator()`` and ``get_value_operator()``: their first module is the
+    same trunk. A loss built with TorchRL's ``separate_losses=True`` then keeps the
+    critic's gradient out of the trunk (the actor's loss alone trains it).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl.data import Categorical, Unbounded
+        >>> net = OmegaConf.create({"name": "mlp", "hidden": [32, 32], "activation": "tanh", "shared_trunk": True})
+        >>> actor, critic = build_actor_critic(net, OmegaConf.create({"name": "categorical"}), Unbounded((4,)), Categorical(2))
+        >>> actor.module[0] is critic.module[0]
+        True
+    """
+    if not network_cfg.get("shared_trunk", False):
+        actor = build_actor(
+            network_cfg, head_cfg, observation_spec, action_spec, in_key=in_key, action_key=action_key, log_prob_key=log_prob_key
+        )
+        critic = build_critic(
+            network_cfg,
+            observation_spec,
+            kind=critic_kind,
+            action_spec=action_spec,
+            in_key=in_key,
+            action_key=action_key,
+            out_key=critic_out_key,
+        )
+        return actor, critic
+    batch_shape, action_spec = _action_spec(action_spec, action_key)
+    observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
+    out_features, extra_in = _critic_features(critic_kind, action_spec)
+    actor_outputs = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
+    trunk, actor_layer = split_output_layer(build_network(network_cfg, observation_shape, actor_outputs))
+    critic_layer = nn.Linear(actor_layer.in_features + extra_in, out_features)
+    operator = ActorValueOperator(
+        TensorDictModule(trunk, in_keys=[in_key], out_keys=[hidden_key]),
+        _head(head_cfg, actor_layer, action_spec, in_key=hidden_key, action_key=action_key, log_prob_key=log_prob_key),
+        _critic(critic_kind, critic_layer, in_key=hidden_key, action_key=action_key, out_key=critic_out_key),
+    )
+    return operator.get_policy_operator(), operator.get_value_operator()
+
+
+# ----------------------------------------------------------------------------- helpers
+def _action_spec(action_spec: TensorSpec, action_key: NestedKey) -> tuple[torch.Size, TensorSpec]:
+    """(batch shape, the action's leaf spec) of an action spec (leaf or ``Composite``), batched or not."""
+    if isinstance(action_spec, Composite):
+        action_spec = action_spec[action_key]
+    batch_shape, _ = unbatch_action_spec(action_spec)
+    return batch_shape, action_spec
+
+
+def _observation_shape(observation_spec: TensorSpec, in_key: NestedKey, batch_shape: torch.Size) -> tuple[int, ...]:
+    """One observation's shape: ``observation_spec``'s without the leading ``batch_shape``."""
+    if isinstance(observation_spec, Composite):
+        batch_shape, observation_spec = observation_spec.shape, observation_spec[in_key]
+    shape = tuple(observation_spec.shape)
+    if shape[: len(batch_shape)] != tuple(batch_shape):
+        raise ValueError(
+            f"the action spec is batched {tuple(batch_shape)} but the observation spec has shape {shape}: "
+            "pass both specs of one env (*_spec_unbatched) or both of the batched env"
+        )
+    return shape[len(batch_shape) :]
+
+
+def _critic_features(kind: str, action_spec: TensorSpec | None) -> tuple[int, int]:
+    """(network outputs, action features concatenated to the input) of a critic ``kind``."""
+    if kind not in CRITIC_KINDS:
+        raise ValueError(f"critic kind must be one of {CRITIC_KINDS}, got {kind!r}")
+    if kind == "state_value":
+        return 1, 0
+    if action_spec is None:
+        raise ValueError(f"a {kind} critic needs the action_spec")
+    _, action_spec = unbatch_action_spec(action_spec)
+    if kind == "action_value":
+        if action_spec.domain != "discrete":
+            raise ValueError(f"an action_value critic has one output per discrete action; got {type(action_spec).__name__}")
+        return int(action_spec.space.n), 0
+    if isinstance(action_spec, Categorical):
+        raise ValueError("a state_action_value critic concatenates the action: use kind='action_value' for Categorical actions")
+    return 1, action_spec.shape[-1]
+
+
+def _head(head_cfg, net: nn.Module, action_spec: TensorSpec, **keys) -> ProbabilisticActor:
+    name = head_cfg.name  # checked by head_output_features, which sized net
+    if name == "gaussian":
+        return gaussian_actor(
+            net,
+            action_spec,
+            sigma=head_cfg.get("sigma", "learned"),
+            init_sigma=head_cfg.get("init_sigma", 1.0),
+            clip=head_cfg.get("clip", True),
+            **keys,
+        )
+    return HEAD_BUILDERS[name](net, action_spec, **keys)
+
+
+def _critic(kind: str, net: nn.Module, *, in_key: NestedKey, action_key: NestedKey, out_key: NestedKey | None) -> ValueOperator:
+    out_key = kind if out_key is None else out_key
+    if kind == "state_value":
+        return value_critic(net, in_key, out_key=out_key)
+    if kind == "action_value":
+        return action_value_critic(net, in_key, out_key=out_key)
+    return state_action_value_critic(net, (in_key, action_key), out_key=out_key)

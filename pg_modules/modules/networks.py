@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP
 
-__all__ = ["ACTIVATIONS", "mlp", "karpathy_net", "atari_cnn", "FlattenBatch", "ToFloat"]
+__all__ = ["ACTIVATIONS", "mlp", "karpathy_net", "atari_cnn", "FlattenBatch", "ToFloat", "ConcatInputs", "split_output_layer"]
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -113,3 +113,48 @@ class ToFloat(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x if x.is_floating_point() else x.to(torch.get_default_dtype())
+
+
+class ConcatInputs(nn.Module):
+    """Concatenates its inputs along the last dimension, then runs ``module`` on the result.
+
+    What a state-action critic needs: :class:`~torchrl.modules.ValueOperator` passes one
+    tensor per in-key (``observation``, ``action``). Integer inputs (one-hot actions) are
+    cast to the default float dtype first.
+
+    Example:
+        >>> ConcatInputs(nn.Linear(5, 1))(torch.zeros(3, 4), torch.zeros(3, 1)).shape
+        torch.Size([3, 1])
+    """
+
+    def __init__(self, module: nn.Module):
+        super().__init__()
+        self.module = module
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return self.module(torch.cat([ToFloat()(x) for x in inputs], dim=-1))
+
+
+def split_output_layer(net: nn.Module) -> tuple[nn.Module, nn.Linear]:
+    """Splits a network built here into its trunk (all but the last layer) and its output ``Linear``.
+
+    Works on :func:`mlp` (also behind the frame-flattening ``nn.Sequential`` of the
+    factory), :func:`karpathy_net` and :func:`atari_cnn`: ``trunk(x)`` returns the last
+    hidden features and ``head(trunk(x)) == net(x)``, with the same parameters.
+
+    Example:
+        >>> trunk, head = split_output_layer(mlp(4, 2, hidden=[32, 16]))
+        >>> trunk(torch.zeros(3, 4)).shape, head.in_features
+        (torch.Size([3, 16]), 16)
+    """
+    if isinstance(net, FlattenBatch):
+        trunk, head = split_output_layer(net.module)
+        return FlattenBatch(trunk, net.event_dims), head
+    if isinstance(net, nn.Sequential) and len(net) > 1:
+        *layers, last = list(net)
+        if isinstance(last, nn.Linear):
+            return nn.Sequential(*layers), last
+        if isinstance(last, (nn.Sequential, FlattenBatch)):
+            trunk, head = split_output_layer(last)
+            return nn.Sequential(*layers, trunk), head
+    raise ValueError(f"no hidden layer to share in {type(net).__name__}: a trunk needs at least one hidden layer")

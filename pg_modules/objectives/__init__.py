@@ -1,10 +1,28 @@
 """Loss modules (TorchRL :class:`~torchrl.objectives.LossModule` subclasses), one per file.
 
+``ReinforceLoss``, ``A2CLoss``, ``PPOLoss`` and ``ClipPPOLoss`` are drop-ins for TorchRL's
+classes of the same name (arguments, defaults, keys, outputs); ``QActorCriticLoss`` is ours.
+
 Example:
-    >>> from pg_modules.objectives import ReinforceLoss, total_loss
+    >>> from pg_modules.objectives import A2CLoss, ClipPPOLoss, QActorCriticLoss, ReinforceLoss, total_loss
 """
 
-from pg_modules.objectives.common import LOSS_PREFIX, PolicyGradientLoss, total_loss
+from pg_modules.objectives.a2c import A2CLoss
+from pg_modules.objectives.common import LOSS_NAMES, LOSS_PREFIX, PolicyGradientLoss, estimator_class, total_loss
+from pg_modules.objectives.ppo import ClipPPOLoss, PPOLoss
+from pg_modules.objectives.qac import QActorCriticLoss, SarsaTarget
 from pg_modules.objectives.reinforce import ReinforceLoss
 
-__all__ = ["PolicyGradientLoss", "ReinforceLoss", "total_loss", "LOSS_PREFIX"]
+__all__ = [
+    "PolicyGradientLoss",
+    "ReinforceLoss",
+    "A2CLoss",
+    "PPOLoss",
+    "ClipPPOLoss",
+    "QActorCriticLoss",
+    "SarsaTarget",
+    "estimator_class",
+    "total_loss",
+    "LOSS_PREFIX",
+    "LOSS_NAMES",
+]

@@ -1,41 +1,100 @@
-"""What every pg_modules loss shares: key forwarding, functional parameters, loss names.
+"""What every pg_modules loss shares: construction, key forwarding, estimators, critic loss, names.
 
-Loss-key naming scheme (one for all our losses), next to TorchRL's names:
+Output names. Each loss writes the names of TorchRL's class of the same name, so that
+code written for ``torchrl.objectives`` runs unchanged; :data:`LOSS_NAMES` is the table:
 
-=================  =========================================================  ===============================
-our key            meaning                                                    TorchRL's name for it
-=================  =========================================================  ===============================
-``loss_actor``     policy-gradient term ``-log pi(a|s) * A`` (or ``-Q(s, mu)``)  ``loss_actor`` (Reinforce, DDPG),
-                                                                              ``loss_objective`` (A2C, PPO)
-``loss_critic``    value regression ``c * d(V(s), target)``                   ``loss_value`` (Reinforce, DDPG),
-                                                                              ``loss_critic`` (A2C, PPO)
-``loss_entropy``   ``-c * H(pi(.|s))``                                        ``loss_entropy``
-=================  =========================================================  ===============================
+====================  ==================  ==================  ================  =========================
+loss                  policy term         critic term         entropy term      TorchRL's class
+====================  ==================  ==================  ================  =========================
+``ReinforceLoss``     ``loss_actor``      ``loss_value``      ``loss_entropy``  same names (the entropy
+                                                                                term is ours: TorchRL's
+                                                                                ReinforceLoss has none)
+``A2CLoss``           ``loss_objective``  ``loss_critic``     ``loss_entropy``  same names
+``PPOLoss``,          ``loss_objective``  ``loss_critic``     ``loss_entropy``  same names
+``ClipPPOLoss``
+``QActorCriticLoss``  ``loss_objective``  ``loss_critic``     ``loss_entropy``  none (ours alone): the
+                                                                                names of TorchRL's other
+                                                                                actor-critics (A2C, PPO)
+====================  ==================  ==================  ================  =========================
 
-Every ``loss_*`` entry is reduced with ``reduction`` (``"none"`` keeps the batch
-shape) and carries gradient; every other entry (``entropy``, ``advantage_mean`` ...)
-is a detached scalar metric. The total loss to minimise is the sum of the
-``loss_*`` entries (:func:`total_loss`).
+The policy term is ``-log pi(a|s) * A`` (``-ratio * A``, clipped, for PPO; ``A = Q(s, a)``
+for QAC), the critic term a regression of the critic on its target, the entropy term
+``-c * H(pi(.|s))``. Every ``loss_*`` entry is reduced with ``reduction`` (``"none"``
+keeps the batch shape) and carries gradient; the other entries (``entropy``,
+``clip_fraction``, ``ESS`` ...) are detached metrics, the same ones TorchRL writes. The
+total loss to minimise is the sum of the ``loss_*`` entries (:func:`total_loss`).
 
 Example:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> total_loss(TensorDict({"loss_actor": torch.tensor(1.0), "loss_critic": torch.tensor(2.0),
+    >>> total_loss(TensorDict({"loss_objective": torch.tensor(1.0), "loss_critic": torch.tensor(2.0),
     ...                        "entropy": torch.tensor(5.0)}, []))
     tensor(3.)
+    >>> LOSS_NAMES["ReinforceLoss"]["critic"]
+    'loss_value'
 """
 
 from __future__ import annotations
 
-import torch
-from tensordict import TensorDictBase
-from torchrl.objectives import LossModule
+import inspect
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
 
+import torch
+from tensordict import TensorDictBase, TensorDictParams, unravel_key
+from tensordict.nn import CompositeDistribution, TensorDictModule, composite_lp_aggregate
+from tensordict.utils import NestedKey
+from torchrl.modules.distributions.utils import has_analytic_entropy, sample_and_log_prob
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import (
+    _GAMMA_LMBDA_DEPREC_ERROR,
+    ValueEstimators,
+    default_value_kwargs,
+    distance_loss,
+    get_value_estimator_entry,
+)
+from torchrl.objectives.value import ValueEstimatorBase
+
+import pg_modules.advantages as advantages
+from pg_modules.advantages import MonteCarloReturn
 from pg_modules.utils import with_params
 
-__all__ = ["PolicyGradientLoss", "total_loss", "LOSS_PREFIX"]
+__all__ = [
+    "PolicyGradientLoss",
+    "SampleLogProbDefault",
+    "PolicyGradientKeys",
+    "total_loss",
+    "estimator_class",
+    "check_entropy_coeff",
+    "LOSS_PREFIX",
+    "LOSS_NAMES",
+    "OUR_ESTIMATORS",
+    "REDUCTIONS",
+]
 
 LOSS_PREFIX = "loss_"
+REDUCTIONS = ("none", "mean", "sum")
+LOSS_CRITIC_TYPES = ("l1", "l2", "smooth_l1")
+
+_TORCHRL_PG_NAMES = {"actor": "loss_objective", "critic": "loss_critic", "entropy": "loss_entropy"}
+#: loss class -> output name of its policy, critic and entropy terms (see the module docstring)
+LOSS_NAMES = {
+    "ReinforceLoss": {"actor": "loss_actor", "critic": "loss_value", "entropy": "loss_entropy"},
+    "A2CLoss": _TORCHRL_PG_NAMES,
+    "PPOLoss": _TORCHRL_PG_NAMES,
+    "ClipPPOLoss": _TORCHRL_PG_NAMES,
+    "QActorCriticLoss": _TORCHRL_PG_NAMES,
+}
+
+#: ValueEstimators member -> our class of that name. MAGAE and VTrace have none in
+#: :mod:`pg_modules.advantages`: TorchRL's classes serve (as in TorchRL's losses).
+OUR_ESTIMATORS = {
+    ValueEstimators.TD0: advantages.TD0,
+    ValueEstimators.TD1: advantages.TD1,
+    ValueEstimators.TDLambda: advantages.TDLambda,
+    ValueEstimators.GAE: advantages.GAE,
+}
 
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
@@ -43,17 +102,98 @@ def total_loss(losses: TensorDictBase) -> torch.Tensor:
     return sum(value for key, value in losses.items() if key.startswith(LOSS_PREFIX))
 
 
-class PolicyGradientLoss(LossModule):
-    """Base of our losses: TorchRL's :class:`~torchrl.objectives.LossModule` plus three helpers.
+def estimator_class(value_type: ValueEstimators) -> type[ValueEstimatorBase]:
+    """The class a loss builds for ``make_value_estimator(value_type)``: ours (TD0, TD1,
+    TDLambda, GAE from :mod:`pg_modules.advantages`), TorchRL's for MAGAE and VTrace.
 
+    Example:
+        >>> estimator_class(ValueEstimators.GAE).__module__, estimator_class(ValueEstimators.VTrace).__module__
+        ('pg_modules.advantages.temporal_difference', 'torchrl.objectives.value.advantages')
+    """
+    return OUR_ESTIMATORS.get(value_type) or get_value_estimator_entry(value_type).cls
+
+
+def _coerce_value_type(value_type):
+    if isinstance(value_type, str):
+        for member in ValueEstimators:
+            if value_type.lower() == member.name.lower():
+                return member
+        raise KeyError(f"unknown value estimator {value_type!r}: one of {[m.name for m in ValueEstimators]}")
+    return value_type
+
+
+class SampleLogProbDefault:
+    """``_AcceptedKeys`` mixin: ``sample_log_prob`` defaults as in TorchRL (``"action_log_prob"``
+    unless :func:`~tensordict.nn.composite_lp_aggregate` is on)."""
+
+    def __post_init__(self):
+        if getattr(self, "sample_log_prob", "") is None:
+            self.sample_log_prob = "sample_log_prob" if composite_lp_aggregate(nowarn=True) else "action_log_prob"
+
+
+@dataclass
+class PolicyGradientKeys(SampleLogProbDefault):
+    """The configurable tensordict keys of the Reinforce, A2C and PPO losses: TorchRL's
+    names and defaults for those classes (``loss.set_keys(value="v")``...).
+
+    Attributes:
+        advantage: read from the input, or written there by the value estimator. ``"advantage"``.
+        value_target: the critic's regression target, likewise. ``"value_target"``.
+        value: the critic's output ``V(s)``, and the old value ``clip_value`` clips around.
+            ``"state_value"``.
+        sample_log_prob: the behaviour policy's log-probability (PPO's ratio; V-trace).
+            ``"action_log_prob"`` (A2C and PPO take the actor's own key).
+        action: the stored action, scored under the current policy, never resampled.
+            ``"action"`` (A2C and PPO take the actor's own key).
+        reward, done, terminated: under ``"next"``, read by the value estimator.
+    """
+
+    advantage: NestedKey = "advantage"
+    value_target: NestedKey = "value_target"
+    value: NestedKey = "state_value"
+    sample_log_prob: NestedKey | None = None
+    action: NestedKey = "action"
+    reward: NestedKey = "reward"
+    done: NestedKey = "done"
+    terminated: NestedKey = "terminated"
+
+
+class PolicyGradientLoss(LossModule):
+    """Base of our losses: TorchRL's :class:`~torchrl.objectives.LossModule` plus what they share.
+
+    * construction: TorchRL's deprecated arguments (``actor=``, ``critic=``, ``gamma=``,
+      ``advantage_key=`` ...), functional networks (``convert_to_functional``, target
+      parameters for ``delay_value`` / ``delay_actor``, critic parameters shared with the
+      actor detached for ``separate_losses``), ``reduction=None`` meaning ``"mean"``;
     * :attr:`ESTIMATOR_KEYS`, the one table of keys forwarded from the loss's
-      ``tensor_keys`` to its value estimator (estimator key -> loss key). Keys that an
-      estimator does not accept (TorchRL's have no ``mask``) are skipped, so TorchRL's
-      estimators and ours plug in alike.
-    * :meth:`_params`, the functional-parameters boilerplate: a context in which a
-      network runs with the loss's (possibly functional) parameters.
-    * :meth:`_reduce_losses`, the reduction of every ``loss_*`` entry (see the module
-      docstring for the naming scheme).
+      ``tensor_keys`` to its value estimator (estimator key -> loss key); keys an
+      estimator does not accept are skipped, so TorchRL's estimators and ours plug in alike;
+    * :meth:`make_value_estimator`: ``ValueEstimators`` members build our estimator of that
+      name (:func:`estimator_class`) with TorchRL's default hyperparameters; estimator
+      classes and instances (ours, TorchRL's) are taken as they are;
+    * the policy (:meth:`_policy`), its entropy (:meth:`_entropy`: closed form, else
+      TorchRL's Monte-Carlo estimate over ``samples_mc_entropy`` samples), the advantage
+      (:meth:`_advantage`: the input's, else the estimator's; ``advantage_norm``), the
+      critic regression with ``clip_value`` (:meth:`_value_loss`), the reduction of every
+      ``loss_*`` entry (:meth:`_reduce_losses`).
+
+    Subclasses set :attr:`loss_names` (a row of :data:`LOSS_NAMES`) and
+    :meth:`_default_out_keys`.
+
+    The keyword arguments TorchRL's Reinforce, A2C and PPO losses share, with their meaning:
+
+    * ``loss_critic_type``: ``"l1"``, ``"l2"`` or ``"smooth_l1"`` (the default);
+    * ``separate_losses``: critic parameters shared with the actor (a common trunk) get
+      no gradient from the critic loss;
+    * ``functional``: functionalise the networks (default ``True``);
+    * ``reduction``: ``"none"`` (the batch shape), ``"mean"`` or ``"sum"``; ``None`` is ``"mean"``;
+    * ``clip_value``: clip ``V(s)`` to ``value +- clip_value`` around the input's ``value``
+      and keep the larger of the clipped and unclipped losses (a float);
+    * ``samples_mc_entropy``: samples of the entropy estimate for distributions without a
+      closed form (TanhNormal...);
+    * ``actor``, ``critic``: deprecated aliases of the networks; ``gamma`` and
+      ``advantage_key``, ``value_target_key`` (``value_key``): deprecated, they raise as in
+      TorchRL (use ``make_value_estimator`` and ``set_keys``).
     """
 
     #: estimator key -> attribute of this loss's ``tensor_keys`` that feeds it
@@ -64,8 +204,129 @@ class PolicyGradientLoss(LossModule):
         "reward": "reward",
         "done": "done",
         "terminated": "terminated",
+        "sample_log_prob": "sample_log_prob",
     }
+    #: the ValueEstimators members accepted by ``make_value_estimator`` (TorchRL's list)
+    SUPPORTED_VALUE_ESTIMATORS = tuple(ValueEstimators)
+    #: whether ``forward`` leaves the estimator's outputs in the caller's tensordict
+    #: (TorchRL's ReinforceLoss does; its A2C and PPO losses work on a shallow copy)
+    writes_estimates_to_input = False
+    #: attribute name of the critic (``qvalue_network`` for QAC)
+    critic_name = "critic_network"
+    #: how error messages name the loss (TorchRL's wording)
+    _message_name = "the loss"
+    #: constructor arguments of TorchRL's losses that :meth:`__init__` handles, by name
+    SHARED_OPTIONS = ("functional", "reduction", "loss_critic_type", "gamma", "separate_losses")
+    DEPRECATED_KEY_ARGUMENTS = ("advantage_key", "value_target_key", "value_key")
+    loss_names: dict
 
+    actor_network: TensorDictModule
+    actor_network_params: TensorDictParams | None
+    target_actor_network_params: TensorDictParams | None
+    critic_network: TensorDictModule | None
+    critic_network_params: TensorDictParams | None
+    target_critic_network_params: TensorDictParams | None
+
+    samples_mc_entropy = 1
+    _in_keys = None
+    _out_keys = None
+
+    # ------------------------------------------------------------ construction
+    @staticmethod
+    def _resolve_networks(actor_network, critic_network, actor=None, critic=None, kwargs=None):
+        """TorchRL's deprecated ``actor=`` / ``critic=`` and removed ``*_coef`` arguments."""
+        kwargs = dict(kwargs or {})
+        for removed in ("entropy_coef", "critic_coef"):
+            if removed in kwargs:
+                raise TypeError(
+                    f"'{removed}' has been removed in torchrl v0.11. Please use '{removed}f' instead."
+                )
+        if kwargs:  # TorchRL ignores them silently
+            warnings.warn(f"ignored unknown keyword arguments {sorted(kwargs)}", UserWarning, stacklevel=3)
+        return (actor if actor is not None else actor_network, critic if critic is not None else critic_network)
+
+    @classmethod
+    def shared_options(cls, arguments: dict) -> dict:
+        """The :attr:`SHARED_OPTIONS` and deprecated ``*_key`` arguments among a subclass
+        constructor's ``locals()``, as keywords of :meth:`__init__`."""
+        options = {name: arguments[name] for name in cls.SHARED_OPTIONS if name in arguments}
+        deprecated = {name[: -len("_key")]: arguments[name] for name in cls.DEPRECATED_KEY_ARGUMENTS if name in arguments}
+        return {**options, "deprecated_keys": deprecated}
+
+    def __init__(
+        self,
+        actor_network,
+        critic_network,
+        *,
+        functional: bool,
+        reduction: str | None,
+        loss_critic_type: str,
+        gamma: float | None = None,
+        deprecated_keys: dict | None = None,
+        separate_losses: bool = False,
+        delay_actor: bool = False,
+        delay_critic: bool = False,
+    ) -> None:
+        """Validates the options every loss has and registers the actor and the critic,
+        functionalised when ``functional`` (target parameters for the ``delay_*`` ones)."""
+        if reduction is None:
+            reduction = "mean"
+        if reduction not in REDUCTIONS:
+            raise ValueError(f"reduction must be one of {REDUCTIONS} (or None for 'mean'), got {reduction!r}")
+        if loss_critic_type not in LOSS_CRITIC_TYPES:
+            raise ValueError(f"loss_critic_type must be one of {LOSS_CRITIC_TYPES}, got {loss_critic_type!r}")
+        self._functional = functional
+        super().__init__()
+        if gamma is not None:
+            raise TypeError(_GAMMA_LMBDA_DEPREC_ERROR)
+        self._set_deprecated_ctor_keys(**(deprecated_keys or {}))
+        self.reduction = reduction
+        self.loss_critic_type = loss_critic_type
+        self.separate_losses = separate_losses
+        name = self.critic_name
+        if functional:
+            self.convert_to_functional(actor_network, "actor_network", create_target_params=delay_actor)
+        else:
+            self.actor_network = actor_network
+            self.actor_network_params = self.target_actor_network_params = None
+        if functional and critic_network is not None:
+            # with separate_losses, critic parameters shared with the actor are detached copies
+            shared = list(actor_network.parameters()) if separate_losses else None
+            self.convert_to_functional(critic_network, name, create_target_params=delay_critic, compare_against=shared)
+        else:
+            setattr(self, name, critic_network)
+            setattr(self, f"{name}_params", None)
+            setattr(self, f"target_{name}_params", None)
+
+    def _keys_from_actor(self) -> None:
+        """``action`` and ``sample_log_prob`` from the actor's keys, as TorchRL's A2C and PPO do."""
+        try:
+            log_prob_keys, action_keys = self.actor_network.log_prob_keys, self.actor_network.dist_sample_keys
+        except AttributeError:
+            return
+        if len(log_prob_keys) > 1:
+            raise NotImplementedError(
+                f"actor_network samples several actions ({action_keys}): composite action distributions "
+                "are not supported by pg_modules losses (use torchrl.objectives for them)"
+            )
+        self.set_keys(sample_log_prob=log_prob_keys[0], action=action_keys[0])
+
+    @property
+    def functional(self) -> bool:
+        return self._functional
+
+    @property
+    def _critic(self) -> TensorDictModule | None:
+        """The critic network (``None`` for a REINFORCE without baseline network)."""
+        return getattr(self, self.critic_name)
+
+    def _params(self, network_name: str, params: TensorDictBase | None = None):
+        """Context running ``self.<network_name>`` with ``params`` (default: the loss's own)."""
+        if params is None and self.functional:
+            params = getattr(self, f"{network_name}_params")
+        return with_params(getattr(self, network_name), params)
+
+    # ------------------------------------------------------------------ keys
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         estimator = self._value_estimator
         if estimator is not None:
@@ -77,19 +338,262 @@ class PolicyGradientLoss(LossModule):
                     if key in accepted and hasattr(self.tensor_keys, attr)
                 }
             )
-        self._set_in_keys()
+        self._in_keys = None
 
-    def _set_in_keys(self) -> None:  # pragma: no cover - every subclass defines it
+    def _extra_in_keys(self) -> list:
+        """Inputs beyond the action, the actor's and the estimator's rewards and flags: the
+        critic's, at ``s`` and at ``s'`` (the estimator bootstraps there)."""
+        critic = self._critic
+        return [] if critic is None else [*critic.in_keys, *[("next", key) for key in critic.in_keys]]
+
+    def _set_in_keys(self) -> None:
+        keys = self.tensor_keys
+        actor_keys = self.actor_network.in_keys
+        in_keys = [
+            keys.action,
+            *[("next", key) for key in (keys.reward, keys.done, keys.terminated)],
+            *actor_keys,
+            *[("next", key) for key in actor_keys],
+            *self._extra_in_keys(),
+        ]
+        self._in_keys = list(dict.fromkeys(unravel_key(key) for key in in_keys))
+
+    @property
+    def in_keys(self):
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values):
+        self._in_keys = values
+
+    @property
+    def out_keys(self):
+        return self._default_out_keys() if self._out_keys is None else self._out_keys
+
+    @out_keys.setter
+    def out_keys(self, values):
+        self._out_keys = None if values is None else list(values)
+
+    def reset_out_keys(self):
+        self._out_keys = None
+        return super().reset_out_keys()
+
+    def _default_out_keys(self) -> list:  # pragma: no cover - every subclass defines it
         raise NotImplementedError
 
-    def _params(self, network_name: str):
-        """Context running ``self.<network_name>`` with the loss's parameters for it."""
-        params = getattr(self, f"{network_name}_params") if self.functional else None
-        return with_params(getattr(self, network_name), params)
+    def _entropy_out_keys(self) -> list:
+        return ["entropy", self.loss_names["entropy"]]
 
+    # ------------------------------------------------------------ estimators
+    def _default_value_type(self):
+        return self.default_value_estimator
+
+    def _default_value_estimator(self):
+        self.make_value_estimator(None)
+
+    def _estimator_kwargs(self, value_type: type, hyperparams: dict) -> dict:
+        """Defaults for an estimator built from its class: the critic as ``value_network``
+        (and, for :class:`~pg_modules.advantages.MonteCarloReturn`, as its baseline)."""
+        accepts = inspect.signature(value_type).parameters
+        passes_on = any(param.kind is inspect.Parameter.VAR_KEYWORD for param in accepts.values())
+        if self._critic is not None and ("value_network" in accepts or passes_on):
+            hyperparams.setdefault("value_network", self._critic)
+            if issubclass(value_type, MonteCarloReturn):
+                hyperparams.setdefault("baseline", "value")
+        return hyperparams
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        """Builds the estimator that fills in ``advantage`` and ``value_target``.
+
+        ``value_type`` is ``None`` (the loss's default), a
+        :class:`~torchrl.objectives.value.ValueEstimatorBase` instance (used as it is), a
+        subclass (built with ``hyperparams``; the critic is its ``value_network`` unless
+        given), or a :class:`~torchrl.objectives.utils.ValueEstimators` member (or its
+        name): our class of that name (TorchRL's for MAGAE and VTrace), with TorchRL's
+        default hyperparameters (:func:`~torchrl.objectives.utils.default_value_kwargs`)
+        updated by ``hyperparams``. Members the loss does not support raise
+        ``NotImplementedError``. Returns the loss.
+        """
+        if value_type is None:
+            value_type = self._default_value_type()
+        device = self._default_device
+        if device is not None:
+            hyperparams.setdefault("device", device)
+        if isinstance(value_type, ValueEstimatorBase):
+            estimator = value_type
+            self.value_type = type(value_type)
+        elif isinstance(value_type, type) and issubclass(value_type, ValueEstimatorBase):
+            estimator = value_type(**self._estimator_kwargs(value_type, hyperparams))
+            self.value_type = value_type
+        else:
+            value_type = _coerce_value_type(value_type)
+            if value_type not in self.SUPPORTED_VALUE_ESTIMATORS:
+                raise NotImplementedError(
+                    f"Value type {value_type!r} is not implemented for loss {type(self).__name__}. "
+                    f"Supported value types: {sorted(member.name for member in self.SUPPORTED_VALUE_ESTIMATORS)}."
+                )
+            self._check_enum_estimator(value_type)
+            estimator = estimator_class(value_type).for_loss(self, **{**default_value_kwargs(value_type), **hyperparams})
+            self.value_type = value_type
+        self._value_estimator = estimator
+        self._forward_value_estimator_keys()
+        return self
+
+    def _check_enum_estimator(self, value_type) -> None:
+        """Hook: refuse a ValueEstimators member the loss cannot use as it is built."""
+
+    def _estimate(self, tensordict: TensorDictBase) -> None:
+        """Runs the value estimator on ``tensordict`` with the critic's (detached) parameters."""
+        params = getattr(self, f"{self.critic_name}_params") if self.functional else None
+        self.value_estimator(
+            tensordict,
+            params=None if params is None else params.detach(),
+            target_params=getattr(self, f"target_{self.critic_name}_params"),
+        )
+
+    def _advantage(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """The input's ``advantage`` (never recomputed), else the estimator's, written into
+        ``tensordict``; rescaled by ``advantage_norm`` when set."""
+        advantage = tensordict.get(self.tensor_keys.advantage, None)
+        computed = advantage is None
+        if computed:
+            self._estimate(tensordict)
+            advantage = tensordict.get(self.tensor_keys.advantage)
+        if getattr(self, "advantage_norm", None) is not None:
+            advantage = self._scale_advantage(advantage, tensordict, update=computed)
+        return advantage
+
+    def _scale_advantage(self, advantage, tensordict, *, update: bool) -> torch.Tensor:
+        """``advantage / advantage_norm.scale()``; the statistics learn the fresh value targets
+        (valid rows only) in training mode, when the loss ran its own estimator (TorchRL's rule)."""
+        if update and self.training:
+            value_target = tensordict.get(self.tensor_keys.value_target, None)
+            if value_target is None:
+                raise KeyError(
+                    f"advantage_norm requires the value target ({self.tensor_keys.value_target!r}) in the input "
+                    "tensordict to update the return statistics; the value estimator is expected to write it."
+                )
+            valid = None
+            for key in self._loss_mask_keys():
+                mask = tensordict.get(key, None)
+                if mask is not None:
+                    mask = mask.bool()
+                    while mask.ndim >= value_target.ndim and mask.shape[-1] == 1:
+                        mask = mask.squeeze(-1)
+                    valid = mask if valid is None else valid & mask
+            self.advantage_norm.update(value_target if valid is None else value_target[valid])
+        return advantage / self.advantage_norm.scale()
+
+    # --------------------------------------------------------------- policy
+    def _policy(self, tensordict: TensorDictBase, *, isolate: bool = False, params=None):
+        """``(log pi(a|s), pi(.|s))`` for the stored action, under the current parameters
+        (or ``params``). The actor writes its intermediate outputs into ``tensordict``
+        unless ``isolate`` (TorchRL's A2C runs it on a copy of its inputs)."""
+        source = tensordict.select(*self.actor_network.in_keys, strict=False) if isolate else tensordict
+        with self._params("actor_network", params):
+            dist = self.actor_network.get_dist(source)
+        if isinstance(dist, CompositeDistribution):
+            raise NotImplementedError(
+                "actor_network returns a CompositeDistribution: composite action distributions are not "
+                "supported by pg_modules losses (use torchrl.objectives for them)"
+            )
+        action = tensordict.get(self.tensor_keys.action)
+        if action.requires_grad:
+            raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
+        return dist.log_prob(action), dist
+
+    def _entropy(self, dist) -> torch.Tensor:
+        """``H(pi(.|s))`` with a trailing singleton: the closed form where there is a finite
+        one, else TorchRL's Monte-Carlo estimate ``-mean log pi(a~)`` over
+        ``samples_mc_entropy`` fresh samples (reparameterised when possible, so that the
+        estimate carries the entropy's gradient)."""
+        if has_analytic_entropy(dist):
+            entropy = dist.entropy()
+            if entropy.isfinite().all():
+                return entropy.unsqueeze(-1)
+        _, log_prob = sample_and_log_prob(dist, (self.samples_mc_entropy,), reparameterize=dist.has_rsample)
+        return -log_prob.mean(0).unsqueeze(-1)
+
+    def _add_entropy(self, out: TensorDictBase, dist) -> None:
+        entropy = self._entropy(dist)
+        out.set("entropy", entropy.detach().mean())
+        out.set(self.loss_names["entropy"], -self.entropy_coeff * entropy)
+
+    # --------------------------------------------------------------- critic
+    def _value_loss(self, tensordict: TensorDictBase, critic_input: TensorDictBase):
+        """``critic_coeff * d(V(s), value_target)`` (unreduced), clipped with ``clip_value``
+        around the input's ``value`` as TorchRL does; returns it with the clip fraction
+        (``None`` without clipping), ``V(s)`` and the target."""
+        keys = self.tensor_keys
+        old_value = None
+        if self.clip_value:
+            old_value = tensordict.get(keys.value, None)
+            if old_value is None:
+                raise KeyError(
+                    f"clip_value is set to {self.clip_value}, but the key {keys.value} was not found in the input "
+                    f"tensordict. Make sure that the value_key passed to {self._message_name} exists in the input "
+                    "tensordict."
+                )
+        target = tensordict.get(keys.value_target, None)
+        if target is None:
+            raise KeyError(
+                f"the key {keys.value_target} was not found in the input tensordict. Make sure you provided the "
+                "right key and the value_target (i.e. the target return) has been retrieved accordingly: value "
+                "estimators such as GAE, TD0/TD1/TDLambda and MonteCarloReturn write a 'value_target' entry."
+            )
+        with self._params(self.critic_name):
+            value = self._critic(critic_input).get(keys.value)
+        loss = distance_loss(target, value, loss_function=self.loss_critic_type)
+        clip_fraction = None
+        if self.clip_value:
+            delta = value - old_value
+            clipped = delta.clamp(-self.clip_value, self.clip_value)
+            with torch.no_grad():
+                clip_fraction = (delta != clipped).to(value.dtype).mean()
+            clipped_loss = distance_loss(target, old_value + clipped, loss_function=self.loss_critic_type)
+            loss = torch.maximum(loss, clipped_loss)  # the more pessimistic of the two
+        if self.critic_coeff is not None:
+            loss = self.critic_coeff * loss
+        return loss, clip_fraction, value, target
+
+    def loss_critic(self, tensordict: TensorDictBase):
+        """``(critic loss, clip fraction)``, unreduced; the critic reads its inputs from
+        ``tensordict`` (as TorchRL's Reinforce and A2C losses, whose method this is)."""
+        loss, clip_fraction, _, _ = self._value_loss(
+            tensordict, tensordict.select(*self._critic.in_keys, strict=False)
+        )
+        return loss, clip_fraction
+
+    def _add_critic_loss(self, out: TensorDictBase, tensordict: TensorDictBase) -> None:
+        loss, clip_fraction, *extra = self.loss_critic(tensordict)
+        out.set(self.loss_names["critic"], loss)
+        if clip_fraction is not None:
+            out.set("value_clip_fraction", clip_fraction)
+        if extra and extra[0] is not None:
+            out.set("explained_variance", extra[0])
+
+    # ------------------------------------------------------------ reduction
     def _reduce_losses(self, out: TensorDictBase, tensordict: TensorDictBase) -> TensorDictBase:
-        """Reduce each ``loss_*`` entry with ``self.reduction`` (honouring TorchRL's loss masks)."""
-        for key in list(out.keys()):
-            if key.startswith(LOSS_PREFIX):
-                out.set(key, self._reduce_loss(out.get(key), tensordict))
-        return out
+        """Reduce each ``loss_*`` entry with ``self.reduction`` (honouring TorchRL's loss masks);
+        the trailing singleton goes, so ``"none"`` gives the batch shape."""
+        return out.named_apply(
+            lambda name, value: self._reduce_loss(value, tensordict).squeeze(-1)
+            if name.startswith(LOSS_PREFIX)
+            else value
+        )
+
+
+def check_entropy_coeff(entropy_coeff):
+    """``0.01`` for ``None`` (TorchRL's default); a per-head mapping needs composite action
+    distributions, which pg_modules losses do not support."""
+    if entropy_coeff is None:
+        return 0.01
+    if isinstance(entropy_coeff, Mapping):
+        raise NotImplementedError(
+            "entropy_coeff as a mapping (one coefficient per action head) needs composite action "
+            "distributions, which pg_modules losses do not support: pass one number"
+        )
+    return entropy_coeff
+

@@ -1,47 +1,104 @@
-"""Loss modules from the ``algo`` config (the one place that maps algorithm names to losses).
+"""The algorithm table: ``algo`` config -> critic kind, loss module and value estimator.
+
+It is the one place that knows which loss, critic and estimator each ``algo=`` name
+uses; :func:`build_model` turns the ``network`` / ``head`` configs into the actor and
+critic (through :mod:`pg_modules.modules.factory`, the one builder of heads and critics).
 
 Example:
     >>> from omegaconf import OmegaConf
     >>> cfg = OmegaConf.create({"name": "reinforce", "baseline": "none"})
-    >>> needs_critic(cfg)
-    False
+    >>> critic_kind(cfg, "discrete") is None
+    True
+    >>> critic_kind(OmegaConf.create({"name": "qac"}), "discrete")
+    'action_value'
 """
 
 from __future__ import annotations
 
-from pg_modules.advantages import MonteCarloReturn
+from pg_modules.advantages import GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda
+from pg_modules.modules import build_actor, build_actor_critic
+from pg_modules.objectives.a2c import A2CLoss
+from pg_modules.objectives.ppo import ClipPPOLoss
+from pg_modules.objectives.qac import QActorCriticLoss
 from pg_modules.objectives.reinforce import ReinforceLoss
 
-__all__ = ["ALGOS", "RETURN_TYPES", "needs_critic", "build_loss"]
+__all__ = ["ALGOS", "ESTIMATORS", "RETURN_TYPES", "CRITIC_TARGETS", "critic_kind", "build_model", "build_loss", "needs_next_observation"]
 
-ALGOS = ("reinforce",)
+ALGOS = ("reinforce", "a2c", "online_ac", "qac", "ppo")
 #: ``algo.return_type``: weight each step by the episode's total return or by its reward-to-go
 RETURN_TYPES = ("total", "reward_to_go")
+#: ``algo.estimator`` of the advantage actor-critics (a2c, online_ac, ppo)
+ESTIMATORS = {"td0": TD0, "td1": TD1, "td_lambda": TDLambda, "gae": GAE, "nstep": NStep, "mc": MonteCarloReturn}
+#: ``algo.critic_target``: the estimator's own bootstrapped target, or the Monte-Carlo return
+CRITIC_TARGETS = ("td", "mc")
 
 
-def needs_critic(cfg) -> bool:
-    """Whether the algorithm config asks for a learned ``V(s)``."""
-    return cfg.name == "reinforce" and cfg.baseline == "value"
+def critic_kind(cfg, action_space: str) -> str | None:
+    """Which critic ``algo`` trains: ``state_value`` V(s), ``action_value`` Q(s, .) (discrete
+    actions), ``state_action_value`` Q(s, a) (continuous), or ``None``."""
+    if cfg.name == "reinforce":
+        return "state_value" if cfg.baseline == "value" else None
+    if cfg.name == "qac":
+        return "action_value" if action_space == "discrete" else "state_action_value"
+    return "state_value"
+
+
+def needs_next_observation(cfg, critic) -> bool:
+    """Whether a batch must keep ``("next", "observation")`` (anything that bootstraps from s')."""
+    return critic is not None
+
+
+def build_model(cfg, env):
+    """``(actor, critic)`` for a run config on a (batched) env; the critic may be ``None``."""
+    observation_spec = env.observation_spec["observation"]
+    kind = critic_kind(cfg.algo, cfg.env.action_space)
+    if kind is None:
+        return build_actor(cfg.network, cfg.head, observation_spec, env.action_spec), None
+    return build_actor_critic(cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind)
 
 
 def build_loss(cfg, actor, critic=None):
-    """The loss for ``cfg.name``, with its value estimator configured from ``cfg``."""
-    if cfg.name != "reinforce":
+    """The loss for ``cfg.name`` (an ``algo`` config), with its value estimator configured."""
+    if cfg.name not in ALGOS:
         raise ValueError(f"algo.name must be one of {ALGOS}, got {cfg.name!r}")
-    loss = ReinforceLoss(
-        actor,
-        critic,
+    if cfg.name == "reinforce":
+        loss = ReinforceLoss(actor, critic, loss_critic_type=cfg.loss_critic_type)
+        loss.make_value_estimator(
+            MonteCarloReturn,
+            gamma=cfg.gamma,
+            reward_to_go=cfg.return_type == "reward_to_go",
+            reset_on_reward=cfg.reset_on_reward,
+            baseline=cfg.baseline,
+            running_mean_decay=cfg.running_mean_decay,
+            standardize=cfg.standardize,
+        )
+        return loss
+    common = dict(
         entropy_coeff=cfg.entropy_coeff,
         critic_coeff=cfg.critic_coeff,
         loss_critic_type=cfg.loss_critic_type,
+        separate_losses=cfg.separate_losses,
     )
-    loss.make_value_estimator(
-        MonteCarloReturn,
-        gamma=cfg.gamma,
-        reward_to_go=cfg.return_type == "reward_to_go",
-        reset_on_reward=cfg.reset_on_reward,
-        baseline=cfg.baseline,
-        running_mean_decay=cfg.running_mean_decay,
-        standardize=cfg.standardize,
-    )
+    if cfg.name == "qac":
+        return QActorCriticLoss(actor, critic, gamma=cfg.gamma, **common)
+    if cfg.name == "ppo":
+        loss = ClipPPOLoss(
+            actor, critic, clip_epsilon=cfg.clip_epsilon, clip_value=cfg.clip_value,
+            normalize_advantage=cfg.normalize_advantage, **common,
+        )
+    else:
+        loss = A2CLoss(actor, critic, **common)
+    loss.make_value_estimator(_estimator(cfg, critic))
     return loss
+
+
+def _estimator(cfg, critic):
+    estimator = ESTIMATORS[cfg.estimator]
+    if estimator is MonteCarloReturn:
+        return MonteCarloReturn(gamma=cfg.gamma, baseline="value", value_network=critic)
+    hyperparams = {"gamma": cfg.gamma, "value_network": critic, "critic_target": cfg.critic_target}
+    if estimator in (GAE, TDLambda):
+        hyperparams["lmbda"] = cfg.lmbda
+    if estimator is NStep:
+        hyperparams["n"] = cfg.nstep
+    return estimator(**hyperparams)

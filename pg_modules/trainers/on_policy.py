@@ -1,12 +1,23 @@
-"""On-policy trainer: a TorchRL Collector of whole episodes, one gradient step per batch.
+"""On-policy trainer: REINFORCE, A2C, online actor-critic, Q actor-critic and PPO in one loop.
 
 Design note: the loop is our own, not :class:`torchrl.trainers.Trainer` with hooks.
-The whole algorithm fits in :meth:`OnPolicyTrainer.train` (collect, loss, step,
-evaluate, checkpoint) and reads top to bottom like CleanRL; TorchRL's Trainer would
-spread the same steps over half a dozen registered hooks. Whole-episode batches come
-from TorchRL itself (``Collector(trajs_per_batch=..., traj_format="cat")``): every
-batch holds complete episodes, contiguous along its one dimension, with unfinished
-episodes held back for the next batch.
+The whole algorithm fits in :meth:`OnPolicyTrainer.train` (collect, update, evaluate,
+checkpoint) and reads top to bottom like CleanRL; TorchRL's Trainer would spread the
+same steps over half a dozen registered hooks.
+
+Batches come from TorchRL's :class:`~torchrl.collectors.Collector` in one of two
+modes (``collector.mode``), the only difference between the algorithms' loops:
+
+* ``episodes``: whole episodes (``Collector(trajs_per_batch=..., traj_format="cat")``),
+  contiguous along one dimension, unfinished episodes held back for the next batch
+  (REINFORCE's Monte-Carlo returns need them whole);
+* ``steps``: ``env.num_envs x collector.steps_per_env`` frames, shaped ``[envs, time]``
+  (A2C's n-step batches, online actor-critic with one step, PPO's rollouts).
+
+An update is one gradient step on the batch (the loss computes its own advantage),
+or, when the algo config has ``epochs`` / ``minibatch_size`` (PPO), the advantage is
+computed once on the batch and the loss runs on minibatches drawn without
+replacement from a TorchRL replay buffer, ``epochs`` times over.
 """
 
 from __future__ import annotations
@@ -21,11 +32,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
 from pg_modules.envs import make_env
-from pg_modules.modules import build_actor, build_critic
 from pg_modules.objectives import total_loss
-from pg_modules.objectives.factory import build_loss, needs_critic
+from pg_modules.objectives.factory import build_loss, build_model, needs_next_observation
 from pg_modules.trainers.common import (
     NonFiniteLossError,
     ResumeError,
@@ -46,7 +57,7 @@ RUNNING_REWARD_DECAY = 0.99
 
 
 class OnPolicyTrainer:
-    """Trains an on-policy algorithm (REINFORCE) from a full run config.
+    """Trains an on-policy algorithm (``algo=reinforce|a2c|online_ac|qac|ppo``) from a full run config.
 
     Example:
         >>> import tempfile
@@ -73,12 +84,19 @@ class OnPolicyTrainer:
         random.seed(cfg.seed)
 
         self.env = make_env(cfg.env, seed=cfg.seed)
-        observation_spec = self.env.observation_spec_unbatched["observation"]
-        action_spec = self.env.action_spec_unbatched
-        self.actor = build_actor(cfg.network, cfg.head, observation_spec, action_spec).to(self.device)
-        critic = build_critic(cfg.network, observation_spec).to(self.device) if needs_critic(cfg.algo) else None
-        self.loss = build_loss(cfg.algo, self.actor, critic).to(self.device)
+        actor, critic = build_model(cfg, self.env)
+        self.actor = actor.to(self.device)
+        self.loss = build_loss(cfg.algo, self.actor, critic.to(self.device) if critic is not None else None).to(self.device)
         self.optimizer = make_optimizer(cfg.optim, self.loss.parameters())
+        self.epochs = cfg.algo.get("epochs", 1)
+        self.minibatch_size = cfg.algo.get("minibatch_size")
+        self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
+        if self.minibatch_size is not None:
+            self.minibatches = ReplayBuffer(
+                storage=LazyTensorStorage(self.frames_per_batch, device=self.device),
+                sampler=SamplerWithoutReplacement(),
+                batch_size=self.minibatch_size,
+            )
         self._eval_env = None
 
         self.frames = 0  # env frames collected over the whole run, resumes included
@@ -92,21 +110,13 @@ class OnPolicyTrainer:
         self.next_eval = _next_multiple(self.frames, cfg.eval.interval_frames)
         self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
 
-        self.collector = Collector(
-            self.env,
-            self.actor,
-            frames_per_batch=cfg.collector.frames_per_batch,
-            total_frames=-1,
-            trajs_per_batch=cfg.collector.episodes_per_batch,
-            traj_format="cat",
-            policy_device=self.device,
-            storing_device=self.device,
-            env_device="cpu",
-            auto_register_policy_transforms=False,
-            # without a critic nothing reads ("next", "observation"): don't store it twice
-            compact_obs=critic is None,
-        )
+        self.collector = make_collector(cfg, self.env, self.actor, self.device, needs_next_observation(cfg.algo, critic))
         self.collector.set_seed(cfg.seed + self.frames)
+
+    @property
+    def frames_per_batch(self) -> int:
+        """Frames of one batch in ``collector.mode=steps``."""
+        return self.cfg.env.num_envs * self.cfg.collector.steps_per_env
 
     # ------------------------------------------------------------------ loop
     def train(self) -> dict:
@@ -160,24 +170,27 @@ class OnPolicyTrainer:
         }
 
     def _update(self, batch: TensorDictBase) -> dict:
-        losses = self.loss(batch)
-        loss = total_loss(losses)
-        if not torch.isfinite(loss):
-            parts = ", ".join(f"{key}={float(value.detach()):.4g}" for key, value in losses.items())
-            raise NonFiniteLossError(
-                f"non-finite loss at frame {self.frames} ({parts}); "
-                f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
-            )
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        max_norm = self.cfg.optim.max_grad_norm
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.loss.parameters(), max_norm if max_norm else math.inf)
-        self.optimizer.step()
+        self._anneal_learning_rate(self.frames - batch.numel())
+        if self.minibatches is None:
+            losses, grad_norm = self._gradient_step(batch)
+        else:
+            # PPO: advantage and value target once for the batch (TorchRL's losses use them
+            # when present), then `epochs` passes over shuffled minibatches
+            with torch.no_grad():
+                self.loss.value_estimator(batch)
+            self.minibatches.empty()
+            self.minibatches.extend(batch.reshape(-1))
+            steps = []
+            for _ in range(self.epochs * math.ceil(batch.numel() / self.minibatch_size)):
+                steps.append(self._gradient_step(self.minibatches.sample()))
+            losses = torch.stack([step[0] for step in steps]).mean(dim=0)  # averaged over the gradient steps
+            grad_norm = torch.stack([step[1] for step in steps]).mean()
         self.collector.update_policy_weights_()
         self.updates += 1
 
         metrics = {f"train/{key}": float(value.detach()) for key, value in losses.items()}
         metrics["train/grad_norm"] = float(grad_norm)
+        metrics["train/lr"] = self.optimizer.param_groups[0]["lr"]
         # episode totals at the done steps, from root entries (compact_obs drops ("next", ...) ones)
         done = batch.get(("next", "done")).squeeze(-1)
         episode_rewards = (batch.get("episode_reward") + batch.get(("next", "reward")))[done].squeeze(-1).tolist()
@@ -193,6 +206,30 @@ class OnPolicyTrainer:
             metrics["train/running_reward"] = self.running_reward
             metrics["train/episodes"] = len(episode_rewards)
         return metrics
+
+    def _gradient_step(self, batch: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
+        losses = self.loss(batch)
+        loss = total_loss(losses)
+        if not torch.isfinite(loss):
+            parts = ", ".join(f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items())
+            raise NonFiniteLossError(
+                f"non-finite loss at frame {self.frames} ({parts}); "
+                f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
+            )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        max_norm = self.cfg.optim.max_grad_norm
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.loss.parameters(), max_norm if max_norm else math.inf)
+        self.optimizer.step()
+        return losses.detach(), grad_norm.detach()
+
+    def _anneal_learning_rate(self, frames_before_batch: int) -> None:
+        """``optim.anneal_lr``: the learning rate falls linearly towards 0 at ``total_frames``
+        (CleanRL's rule: the first batch is trained with the full rate)."""
+        if self.cfg.optim.anneal_lr:
+            remaining = max(0.0, 1.0 - frames_before_batch / self.cfg.total_frames)
+            for group in self.optimizer.param_groups:
+                group["lr"] = self.cfg.optim.lr * remaining
 
     def _evaluate(self, logger: RunLogger) -> None:
         cfg = self.cfg
@@ -255,6 +292,29 @@ class OnPolicyTrainer:
         self.last_eval_frames = state["last_eval_frames"]
         self.solved_at = state["solved_at"]
         set_rng_state(state["rng"])
+
+
+def make_collector(cfg, env, policy, device, store_next_observation: bool) -> Collector:
+    """TorchRL's Collector in the mode of ``cfg.collector.mode`` (see the module docstring)."""
+    options = dict(
+        total_frames=-1,
+        policy_device=device,
+        storing_device=device,
+        env_device="cpu",
+        auto_register_policy_transforms=False,
+        # when nothing reads ("next", "observation") (no critic), don't store it twice
+        compact_obs=not store_next_observation,
+    )
+    if cfg.collector.mode == "episodes":
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=cfg.collector.frames_per_batch,
+            trajs_per_batch=cfg.collector.episodes_per_batch,
+            traj_format="cat",
+            **options,
+        )
+    return Collector(env, policy, frames_per_batch=cfg.env.num_envs * cfg.collector.steps_per_env, **options)
 
 
 def _next_multiple(frames: int, interval: int) -> float:

@@ -47,3 +47,39 @@ def random_batch(shape, *, p_done=0.1, p_truncated=0.05, p_reward=1.0, seed=0):
     done = terminated | truncated
     next_value = rng.normal(size=shape)
     return reward, done, terminated, next_value
+
+
+def nstep_return_row(reward, done, terminated, next_value, gamma, n):
+    """n-step return of one [T] row: ``sum_{k<n} gamma^k r_{t+k} + gamma^n V(s_{t+n})``,
+    stopped at the first episode end (a termination adds nothing, a truncation or the
+    row's last step adds ``gamma^(k+1) V(s')`` of that step)."""
+    T = len(reward)
+    out = np.zeros(T)
+    for t in range(T):
+        total, discount = 0.0, 1.0
+        for i in range(t, min(t + n, T)):
+            total += discount * reward[i]
+            discount *= gamma
+            if terminated[i]:
+                break
+            if done[i] or i == T - 1 or i == t + n - 1:
+                total += discount * next_value[i]
+                break
+        out[t] = total
+    return out
+
+
+def gae_row(reward, done, terminated, value, next_value, gamma, lmbda):
+    """GAE of one [T] row, straight from the definition ``A_t = sum_k (gamma lmbda)^k delta_{t+k}``
+    inside the step's trajectory (ended by ``done`` or the row's end)."""
+    T = len(reward)
+    delta = np.asarray(reward, dtype=np.float64) + gamma * (1 - np.asarray(terminated, dtype=np.float64)) * next_value - value
+    out = np.zeros(T)
+    for t in range(T):
+        weight = 1.0
+        for i in range(t, T):
+            out[t] += weight * delta[i]
+            if done[i]:
+                break
+            weight *= gamma * lmbda
+    return out

@@ -1,5 +1,7 @@
 """train.py end to end at tiny budgets, resume, and a short learning run."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -120,3 +122,74 @@ def test_cartpole_default_run_is_solved(tmp_path):
     """The README's promise: the default config reaches a 475 evaluation (about 40k frames, a minute)."""
     result = OnPolicyTrainer(compose_cfg("logger.progress_bar=false"), tmp_path).train()
     assert result["solved_at"] is not None and result["solved_at"] <= 300_000
+
+
+# ------------------------------------------------------------------ actor-critic family
+TINY_STEPS = [
+    "total_frames=640", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
+    "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false",
+]
+
+
+@pytest.mark.parametrize(
+    "algo, loss_keys",
+    [
+        ("a2c", {"loss_objective", "loss_critic"}),
+        ("online_ac", {"loss_objective", "loss_critic"}),
+        ("qac", {"loss_objective", "loss_critic"}),
+        ("ppo", {"loss_objective", "loss_critic"}),
+    ],
+)
+@pytest.mark.parametrize("env", ["cartpole", "pendulum"])
+def test_actor_critic_algorithms_train_on_discrete_and_continuous_envs(tmp_path, algo, loss_keys, env):
+    extra = ["algo.minibatch_size=32", "algo.epochs=2"] if algo == "ppo" else []
+    if algo == "online_ac":
+        extra.append("collector.steps_per_env=1")  # its own: one update per env step
+    if env == "pendulum":
+        extra.append("env.max_episode_steps=40")
+    cfg = compose_cfg(f"algo={algo}", f"env={env}", *TINY_STEPS, *extra)
+    trainer = OnPolicyTrainer(cfg, tmp_path)
+    result = trainer.train()
+    assert result["frames"] >= 640 and np.isfinite(result["eval_reward"])
+    logged = {path.stem for path in (tmp_path / "logs" / "scalars" / "train").glob("loss_*.csv")}
+    assert loss_keys <= logged, logged
+    assert result["updates"] == math.ceil(640 / (4 * cfg.collector.steps_per_env))
+    state = load_checkpoint(tmp_path)
+    assert state["config"]["algo"]["name"] == algo
+
+
+def test_ppo_takes_epochs_times_minibatches_gradient_steps_per_batch(tmp_path):
+    cfg = compose_cfg("algo=ppo", *TINY_STEPS, "total_frames=128", "algo.epochs=3", "algo.minibatch_size=24",
+                      "optim=adam")
+    trainer = OnPolicyTrainer(cfg, tmp_path)
+    trainer.train()
+    steps = {int(state["step"]) for state in trainer.optimizer.state.values()}
+    # 2 batches of 64 frames, 3 epochs of ceil(64 / 24) = 3 minibatches
+    assert steps == {2 * 3 * 3}
+
+
+def test_anneal_lr_falls_linearly_to_zero(tmp_path):
+    cfg = compose_cfg("algo=a2c", *TINY_STEPS, "optim.anneal_lr=true", "optim.lr=0.01")
+    OnPolicyTrainer(cfg, tmp_path).train()
+    lr = scalars(tmp_path, "train/lr")
+    assert lr[0, 1] == pytest.approx(0.01) and np.all(np.diff(lr[:, 1]) < 0)
+    np.testing.assert_allclose(lr[:, 1], 0.01 * (1 - (lr[:, 0] - 64) / 640), rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "algo, overrides",
+    [
+        ("a2c", ["total_frames=25000"]),
+        ("online_ac", ["total_frames=20000", "optim=adam", "optim.lr=0.001"]),
+        ("qac", ["total_frames=25000", "optim=adam", "optim.lr=0.001"]),
+    ],
+)
+def test_actor_critics_reward_rises_on_cartpole(tmp_path, algo, overrides):
+    """Learning tests: a few thousand updates lift CartPole's episode reward well above random (~22)."""
+    torch.set_num_threads(1)
+    cfg = compose_cfg(f"algo={algo}", *overrides, "eval.interval_frames=0", "eval.episodes=5", "logger.progress_bar=false")
+    OnPolicyTrainer(cfg, tmp_path).train()
+    rewards = scalars(tmp_path, "train/episode_reward")[:, 1]
+    early, late = rewards[:5].mean(), rewards[-5:].mean()
+    assert early < 40
+    assert late > 2 * early and late > 60, (early, late)

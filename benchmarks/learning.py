@@ -1,0 +1,80 @@
+"""Learning benchmarks: env steps until the deterministic evaluation first reaches a threshold.
+
+Runs ``train.py`` (the real CLI) once per seed and reads each run's
+``eval/reward_mean`` CSV. Presets (the issues' goals: median over 5 seeds):
+
+* ``reinforce_cartpole``: REINFORCE CartPole-v1, 475 within a median 100k (every seed within 300k);
+* ``ppo_cartpole``: PPO CartPole-v1 (rl-zoo's tuned recipe), 500 within a median 30k;
+* ``a2c_inverted_pendulum``: A2C InvertedPendulum-v5, 1000 within a median 100k.
+
+    python benchmarks/learning.py ppo_cartpole --seeds 0 1 2 3 4 [--jobs 2] [override ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: preset -> (overrides, threshold, median goal in steps, budget in steps)
+PRESETS = {
+    "reinforce_cartpole": (["algo=reinforce", "env=cartpole", "eval.interval_frames=5000"], 475.0, 100_000, 300_000),
+    "ppo_cartpole": (["algo=ppo", "env=cartpole", "eval.interval_frames=2048"], 500.0, 30_000, 100_000),
+    "a2c_inverted_pendulum": (["algo=a2c", "env=inverted_pendulum", "eval.interval_frames=5000"], 1000.0, 100_000, 200_000),
+}
+
+
+def run_seed(seed: int, preset: str, out: Path, overrides: list[str]) -> dict:
+    preset_overrides, threshold, _, budget = PRESETS[preset]
+    run_dir = out / preset / f"seed{seed}"
+    cmd = [
+        sys.executable, str(ROOT / "train.py"), *preset_overrides, f"seed={seed}", f"total_frames={budget}",
+        "eval.episodes=10", "eval.stop_when_solved=true", "logger.progress_bar=false",
+        f"hydra.run.dir={run_dir}", *overrides,
+    ]
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"OMP_NUM_THREADS": "1", **os.environ})
+    wall = time.perf_counter() - start
+    evals = np.loadtxt(run_dir / "logs" / "scalars" / "eval" / "reward_mean.csv", delimiter=",", ndmin=2)
+    solved = evals[evals[:, 1] >= threshold]
+    frames = np.loadtxt(run_dir / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
+    return {
+        "seed": seed,
+        "solved_at": int(solved[0, 0]) if len(solved) else None,
+        "best_eval": float(evals[:, 1].max()),
+        "frames": int(frames[-1, 0]),
+        "wall_s": wall,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("preset", choices=sorted(PRESETS))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--jobs", type=int, default=2, help="runs in parallel (one torch thread each)")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "runs")
+    parser.add_argument("overrides", nargs="*", help="extra Hydra overrides, e.g. optim.lr=0.005")
+    args = parser.parse_args()
+    _, threshold, goal, budget = PRESETS[args.preset]
+    with ThreadPoolExecutor(args.jobs) as pool:
+        results = list(pool.map(lambda s: run_seed(s, args.preset, args.out, args.overrides), args.seeds))
+    for r in results:
+        print(f"seed {r['seed']}: reached {threshold:g} at {r['solved_at']} steps (best eval {r['best_eval']:.1f}, "
+              f"{r['frames']} frames in {r['wall_s']:.0f} s, {r['frames'] / r['wall_s']:.0f} frames/s wall)")
+    steps = [r["solved_at"] if r["solved_at"] is not None else float("inf") for r in results]
+    median, worst = statistics.median(steps), max(steps)
+    print(f"{args.preset}: median steps to {threshold:g}: {median:.0f} (goal <= {goal}: {'met' if median <= goal else 'NOT met'})")
+    print(f"worst seed: {worst:.0f} (budget {budget}: {'all reached' if worst <= budget else 'NOT all reached'})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,33 @@
+# @package _global_
+# rl-baselines3-zoo's tuned PPO for HalfCheetah: 1 env, n_steps 512, batch 64, 20 epochs,
+# gamma 0.98, gae_lambda 0.92, lr 2.06e-5, clip 0.1, ent 4e-4, vf 0.58, max_grad_norm 0.8,
+# log_std_init -2, ReLU 256-256 (separate actor and critic)
+defaults:
+  - override /network@_global_.network: mlp
+env:
+  num_envs: 1
+collector:
+  steps_per_env: 512
+network:
+  hidden: [256, 256]
+  activation: relu
+head:
+  sigma: learned
+  init_sigma: 0.1353352832366127   # exp(-2)
+algo:
+  gamma: 0.98
+  lmbda: 0.92
+  epochs: 20
+  minibatch_size: 64
+  clip_epsilon: 0.1
+  entropy_coeff: 0.000401762
+  critic_coeff: 0.58096
+  loss_critic_type: l2
+optim:
+  lr: 2.0633e-05
+  max_grad_norm: 0.8
+total_frames: 1000000
+eval:
+  interval_frames: 50000
+  episodes: 5
+  stop_when_solved: false

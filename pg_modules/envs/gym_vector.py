@@ -1,0 +1,424 @@
+"""A lean TorchRL env over a gymnasium vector env, with episode statistics built in.
+
+:class:`GymVectorEnv` steps a gymnasium vector env directly (no :class:`~torchrl.envs.GymWrapper`,
+no transforms on the hot path): its specs are built once from the gymnasium spaces, numpy
+outputs become tensors with :func:`torch.from_numpy` (float64 observations and rewards are cast
+to float32), and it computes ``episode_reward`` (like :class:`~torchrl.envs.RewardSum`) and
+``step_count`` (like :class:`~torchrl.envs.StepCounter`) itself.
+
+Resets follow TorchRL's contract rather than gymnasium's autoreset: the vector env runs with
+autoreset *disabled*, so a done step returns the true final observation in
+``("next", "observation")``, and TorchRL's partial reset (``reset`` with a ``"_reset"`` mask,
+which :meth:`~torchrl.envs.EnvBase.step_and_maybe_reset` and the collectors issue) resets exactly
+the sub-envs of the mask (``vector_env.reset(options={"reset_mask": mask})``). The root
+observation of the following step is then the reset one. Gymnasium's numpy ``CartPoleVectorEnv``
+(the ``vector_entry_point`` of CartPole-v0/v1) only autoresets at the next step; it runs behind
+:class:`CartPoleMaskedReset`, which gives it the same masked reset (the same random draws as its
+own autoreset, without the extra no-op step).
+
+Entries (batch size ``[num_envs]``)::
+
+    observation              float32 (float64 observation spaces are cast)
+    action                   int64 Categorical (Discrete) | float32 Bounded (Box)
+    ("next", "reward")       [N, 1] float32
+    done/terminated/truncated [N, 1] bool (root and "next")
+    episode_reward           [N, 1] float32: the return so far (0 at a reset), root and "next"
+    step_count               [N, 1] int64: steps so far (0 at a reset), root and "next"
+
+:meth:`GymVectorEnv.step_and_maybe_reset` (what :class:`~torchrl.collectors.Collector` calls) is a
+fused version of TorchRL's step + ``step_mdp`` + partial reset with the same output; inside a
+:class:`~torchrl.envs.TransformedEnv` TorchRL's generic path runs over the same ``_step`` /
+``_reset``. The ``info`` dicts of the vector env are not read (``GymWrapper`` turns some of them
+into extra observation entries, e.g. MuJoCo's ``x_velocity``). ``rollout(...,
+break_when_all_done=True)`` (evaluation) works: its ``"_step"`` mask may leave out sub-envs whose
+episode ended (they are restarted behind the scenes and their entries are kept as they were).
+
+Speed: with ``device=None`` the env is device-less, and a :class:`~torchrl.collectors.Collector`
+built without devices then skips its per-step cast of every frame to a storing device (see
+``benchmarks/env_step_rate.py``).
+
+Example:
+    >>> env = GymVectorEnv("CartPole-v1", num_envs=2)
+    >>> _ = env.set_seed(0)
+    >>> td = env.rollout(30, break_when_any_done=False)
+    >>> td["observation"].shape, td["action"].dtype, td["next", "reward"].shape
+    (torch.Size([2, 30, 4]), torch.int64, torch.Size([2, 30, 1]))
+    >>> bool(((td["next", "episode_reward"] == td["next", "step_count"]).all()))  # CartPole: reward 1 per step
+    True
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["CartPoleMaskedReset", "GymVectorEnv", "VECTORIZATIONS", "make_vector_env"]
+
+#: ``vectorization`` values of :func:`make_vector_env` / :class:`GymVectorEnv`
+VECTORIZATIONS = ("auto", "vector_entry_point", "sync")
+
+_DISABLED = gym.vector.AutoresetMode.DISABLED
+_INT64_MAX = torch.iinfo(torch.int64).max
+
+
+class CartPoleMaskedReset(gym.vector.VectorWrapper):
+    """Gymnasium's numpy ``CartPoleVectorEnv`` with autoreset disabled and masked resets.
+
+    ``CartPoleVectorEnv`` only supports next-step autoreset: the step after a done one ignores
+    the actions of the finished sub-envs and returns their reset observation with reward 0.
+    This wrapper instead leaves finished sub-envs alone and resets them on
+    ``reset(options={"reset_mask": mask})``, drawing their initial states exactly as the
+    autoreset would (``np_random.uniform(low, high, size=(4, mask.sum()))``), so its episodes are
+    those of the plain vector env with the no-op autoreset steps removed.
+
+    Example:
+        >>> venv = CartPoleMaskedReset(gym.make_vec("CartPole-v1", 3, vectorization_mode="vector_entry_point"))
+        >>> obs, _ = venv.reset(seed=0)
+        >>> obs2, _ = venv.reset(options={"reset_mask": np.array([True, False, False])})
+        >>> bool((obs2[1:] == obs[1:]).all()), bool((obs2[0] != obs[0]).any())
+        (True, True)
+    """
+
+    def __init__(self, env: gym.vector.VectorEnv):
+        from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+        if not isinstance(env.unwrapped, CartPoleVectorEnv):
+            raise TypeError(f"CartPoleMaskedReset wraps gymnasium's CartPoleVectorEnv, got {env.unwrapped}")
+        super().__init__(env)
+        self.metadata = {**env.metadata, "autoreset_mode": _DISABLED}
+        self._cartpole = env.unwrapped
+
+    def step(self, actions):
+        out = self.env.step(actions)
+        # no autoreset at the next step: TorchRL resets the finished sub-envs through reset()
+        self._cartpole.prev_done[:] = False
+        return out
+
+    def reset(self, *, seed=None, options=None):
+        if options is None or "reset_mask" not in options:
+            return self.env.reset(seed=seed, options=options)
+        options = dict(options)
+        mask = options.pop("reset_mask")
+        if seed is not None or options:
+            raise ValueError("CartPoleMaskedReset: a masked reset takes no seed and no other options")
+        mask = np.asarray(mask, dtype=np.bool_)
+        if mask.shape != (self.num_envs,) or not mask.any():
+            raise ValueError(f"reset_mask must be a bool array of shape ({self.num_envs},) with a True, got {mask}")
+        cp = self._cartpole
+        cp.state[:, mask] = cp.np_random.uniform(low=cp.low, high=cp.high, size=(4, int(mask.sum())))
+        cp.steps[mask] = 0
+        cp.prev_done[:] = False
+        return cp.state.T.astype(np.float32), {}
+
+
+def _has_numpy_vector_entry_point(env_id: str) -> bool:
+    spec = gym.spec(env_id)
+    entry = spec.vector_entry_point
+    return isinstance(entry, str) and entry.endswith(":CartPoleVectorEnv") and "classic_control" in entry
+
+
+def make_vector_env(
+    env_id: str,
+    num_envs: int,
+    *,
+    max_episode_steps: int | None = None,
+    vectorization: str = "auto",
+    **env_kwargs,
+) -> gym.vector.VectorEnv:
+    """A gymnasium vector env with autoreset disabled and ``reset_mask`` resets.
+
+    ``vectorization``: ``"vector_entry_point"`` (gymnasium's numpy-vectorised implementation;
+    CartPole-v0/v1, behind :class:`CartPoleMaskedReset`), ``"sync"`` (``num_envs`` copies of
+    ``gym.make(env_id)`` in a ``SyncVectorEnv``), or ``"auto"`` (the former where it exists).
+    ``max_episode_steps`` ``None`` keeps the registered time limit.
+
+    Example:
+        >>> type(make_vector_env("CartPole-v1", 2)).__name__, type(make_vector_env("Pendulum-v1", 2)).__name__
+        ('CartPoleMaskedReset', 'SyncVectorEnv')
+    """
+    if vectorization not in VECTORIZATIONS:
+        raise ValueError(f"vectorization must be one of {VECTORIZATIONS}, got {vectorization!r}")
+    if vectorization == "auto":
+        vectorization = "vector_entry_point" if _has_numpy_vector_entry_point(env_id) else "sync"
+    kwargs = dict(env_kwargs)
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = max_episode_steps
+    if vectorization == "vector_entry_point":
+        if not _has_numpy_vector_entry_point(env_id):
+            raise ValueError(f"{env_id} has no numpy vector_entry_point this env supports: use vectorization='sync'")
+        return CartPoleMaskedReset(gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", **kwargs))
+
+    def make():
+        return gym.make(env_id, **kwargs)
+
+    return gym.vector.SyncVectorEnv([make] * num_envs, autoreset_mode=_DISABLED)
+
+
+def _space_spec(space: gym.Space, shape, *, what: str):
+    """A TorchRL spec of batch ``shape`` for a single-env gymnasium space (float64 -> float32)."""
+    if isinstance(space, gym.spaces.Discrete):
+        if int(space.start) != 0:
+            raise NotImplementedError(f"{what}: Discrete spaces with start != 0 are not supported")
+        return Categorical(int(space.n), shape=torch.Size(shape), dtype=torch.int64)
+    if isinstance(space, gym.spaces.Box):
+        dtype = torch.float32 if space.dtype in (np.float64, np.float32, np.float16) else torch.from_numpy(np.zeros((), space.dtype)).dtype
+        full = torch.Size([*shape, *space.shape])
+        low = torch.as_tensor(np.asarray(space.low), dtype=dtype).expand(full).clone()
+        high = torch.as_tensor(np.asarray(space.high), dtype=dtype).expand(full).clone()
+        if dtype.is_floating_point and bool(low.isinf().all()) and bool(high.isinf().all()):
+            return Unbounded(shape=full, dtype=dtype)  # as GymWrapper (MuJoCo observations)
+        return Bounded(low=low, high=high, shape=full, dtype=dtype)
+    raise NotImplementedError(
+        f"{what}: gymnasium space {space} is not supported by GymVectorEnv (Box and Discrete are); "
+        "use env.backend=gym_wrapper"
+    )
+
+
+class GymVectorEnv(EnvBase):
+    """A gymnasium vector env as a batched TorchRL env, with ``episode_reward`` and ``step_count``.
+
+    Args:
+        env_id: a gymnasium id (built with :func:`make_vector_env`), or ``None`` with ``vector_env``.
+        num_envs: number of sub-envs (ignored with ``vector_env``).
+
+    Keyword Args:
+        vector_env: a ready gymnasium vector env whose ``metadata["autoreset_mode"]`` is
+            ``AutoresetMode.DISABLED`` and whose ``reset`` honours ``options={"reset_mask": ...}``
+            (what :func:`make_vector_env` returns).
+        max_episode_steps: time limit (``None``: the registered one).
+        vectorization: see :func:`make_vector_env`.
+        device: device of the output tensors (stepping is on the CPU); ``None``: a device-less
+            env (CPU tensors), which lets a collector skip its per-step device casts.
+        **env_kwargs: passed to ``gym.make`` / ``gym.make_vec``.
+
+    The batch size is ``[num_envs]``. Seeding (:meth:`set_seed`) resets the vector env with that
+    seed (``SyncVectorEnv`` seeds its sub-envs ``seed, seed + 1, ...``), as ``GymWrapper`` does;
+    later resets draw from the seeded generators, so runs repeat exactly.
+
+    Example:
+        >>> env = GymVectorEnv("Pendulum-v1", num_envs=3)
+        >>> env.action_spec.shape, env.observation_spec["observation"].dtype
+        (torch.Size([3, 1]), torch.float32)
+        >>> _ = env.set_seed(1)
+        >>> td = env.rollout(200, break_when_any_done=False)  # Pendulum truncates at 200 steps
+        >>> td["next", "truncated"][:, -1].all().item(), td["next", "step_count"][:, -1].squeeze(-1).tolist()
+        (True, [200, 200, 200])
+    """
+
+    def __init__(
+        self,
+        env_id: str | None = None,
+        num_envs: int = 1,
+        *,
+        vector_env: gym.vector.VectorEnv | None = None,
+        max_episode_steps: int | None = None,
+        vectorization: str = "auto",
+        device: str | torch.device = "cpu",
+        **env_kwargs,
+    ):
+        if vector_env is None:
+            if env_id is None:
+                raise ValueError("GymVectorEnv needs an env_id or a vector_env")
+            vector_env = make_vector_env(
+                env_id, num_envs, max_episode_steps=max_episode_steps, vectorization=vectorization, **env_kwargs
+            )
+        if vector_env.metadata.get("autoreset_mode") != _DISABLED:
+            raise ValueError(
+                "GymVectorEnv needs a vector env with autoreset_mode=AutoresetMode.DISABLED and reset_mask "
+                f"resets (see make_vector_env), got {vector_env.metadata.get('autoreset_mode')}"
+            )
+        num_envs = vector_env.num_envs
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self._env = vector_env
+        self.env_id = env_id
+        self.num_envs = num_envs
+        n = torch.Size([num_envs])
+        obs_spec = _space_spec(vector_env.single_observation_space, n, what="observation")
+        self._obs_dtype = obs_spec.dtype
+        self._obs_np_dtype = torch.empty((), dtype=obs_spec.dtype).numpy().dtype
+        self._obs_shape = obs_spec.shape
+        action_spec = _space_spec(vector_env.single_action_space, n, what="action")
+        episode_reward = Unbounded(shape=(num_envs, 1), dtype=torch.float32)
+        step_count = Bounded(low=0, high=_INT64_MAX, shape=(num_envs, 1), dtype=torch.int64)
+        self.observation_spec = Composite(
+            observation=obs_spec, episode_reward=episode_reward, step_count=step_count, shape=n
+        )
+        self.state_spec = Composite(episode_reward=episode_reward.clone(), step_count=step_count.clone(), shape=n)
+        self.action_spec = action_spec
+        self.reward_spec = Unbounded(shape=(num_envs, 1), dtype=torch.float32)
+        self.done_spec = Composite(
+            done=Categorical(2, shape=(num_envs, 1), dtype=torch.bool),
+            terminated=Categorical(2, shape=(num_envs, 1), dtype=torch.bool),
+            truncated=Categorical(2, shape=(num_envs, 1), dtype=torch.bool),
+            shape=n,
+        )
+        self._on_cpu = self.device is None or self.device.type == "cpu"
+        # sub-envs whose last step ended an episode (numpy bool [N] or None); written through
+        # __dict__ because nn.Module.__setattr__ costs microseconds on the hot path
+        self.__dict__["_finished"] = None
+        self._col = (num_envs, 1)
+
+    # ------------------------------------------------------------------ conversions
+    def _obs(self, obs: np.ndarray) -> torch.Tensor:
+        # one contiguous copy at most (CartPoleVectorEnv returns a transposed array, MuJoCo float64)
+        out = torch.from_numpy(np.ascontiguousarray(obs, dtype=self._obs_np_dtype))
+        return out if out.shape == self._obs_shape else out.reshape(self._obs_shape)
+
+    def _action(self, tensordict: TensorDictBase) -> np.ndarray:
+        action = tensordict.get("action")
+        if not self._on_cpu:
+            action = action.cpu()
+        return action.numpy()
+
+    # ------------------------------------------------------------------ EnvBase API
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        step_mask = tensordict.get("_step", None)
+        if step_mask is not None:
+            step_mask = step_mask.reshape(self.num_envs).cpu()
+            if bool(step_mask.all()):
+                step_mask = None
+            else:
+                self._prepare_partial_step(step_mask.numpy())
+        obs, reward, terminated, truncated, _ = self._env.step(self._action(tensordict))
+        col = self._col
+        terminated = np.asarray(terminated, dtype=np.bool_)
+        truncated = np.asarray(truncated, dtype=np.bool_)
+        finished = terminated | truncated
+        self.__dict__["_finished"] = finished
+        reward = torch.from_numpy(np.asarray(reward, dtype=np.float32)).view(col)
+        done = torch.from_numpy(finished.copy()).view(col)
+        terminated = torch.from_numpy(terminated).view(col)
+        truncated = torch.from_numpy(truncated).view(col)
+        episode_reward = tensordict.get("episode_reward", None)
+        episode_reward = reward.clone() if episode_reward is None else episode_reward + reward
+        step_count = tensordict.get("step_count", None)
+        step_count = torch.ones(col, dtype=torch.int64) if step_count is None else step_count + 1
+        out = TensorDict._new_unsafe(
+            {
+                "observation": self._obs(obs),
+                "reward": reward,
+                "done": done,
+                "terminated": terminated,
+                "truncated": truncated,
+                "episode_reward": episode_reward,
+                "step_count": step_count,
+            },
+            batch_size=self.batch_size,
+        )
+        if step_mask is not None:
+            out = self._skip_unstepped(tensordict, out, step_mask)
+        if not self._on_cpu:
+            out = out.to(self.device)
+        return out
+
+    def _prepare_partial_step(self, step_mask: np.ndarray) -> None:
+        """A ``"_step"`` mask (``rollout(break_when_all_done=True)``) may leave out finished sub-envs.
+
+        The vector env steps all its sub-envs: the finished ones left out are restarted behind
+        TorchRL's back first (autoreset is disabled), and their outputs are discarded.
+        """
+        skip = ~step_mask
+        finished = self._finished if self._finished is not None else np.zeros(self.num_envs, dtype=np.bool_)
+        if (skip & ~finished).any():
+            raise NotImplementedError(
+                "GymVectorEnv steps all sub-envs together: a '_step' mask can only leave out sub-envs whose "
+                f"episode has ended, got _step={step_mask.tolist()} with finished={finished.tolist()}"
+            )
+        self._env.reset(options={"reset_mask": skip.copy()})
+
+    def _skip_unstepped(self, tensordict: TensorDictBase, out: TensorDictBase, step_mask: torch.Tensor) -> TensorDictBase:
+        """Outputs of the sub-envs outside ``step_mask``: their input state, reward 0 (TorchRL's skip)."""
+        stepped = step_mask.view(self._col)
+        for key in ("observation", "done", "terminated", "truncated", "episode_reward", "step_count"):
+            new = out.get(key)
+            old = tensordict.get(key, None)
+            if old is None:
+                continue
+            mask = stepped.view(-1, *([1] * (new.ndim - 1)))
+            out.set(key, torch.where(mask, new, old.to(new.device)))
+        out.set("reward", out.get("reward").masked_fill(~stepped, 0.0))
+        # the restarted sub-envs run a hidden episode: TorchRL still sees them finished
+        self.__dict__["_finished"] = self._finished | ~step_mask.numpy()
+        return out
+
+    def _reset_obs(self, reset: torch.Tensor | np.ndarray | None, seed: int | None = None) -> np.ndarray:
+        if isinstance(reset, torch.Tensor):
+            reset = reset.reshape(self.num_envs).cpu().numpy()
+        if reset is None or reset.all():
+            obs, _ = self._env.reset(seed=seed)
+            self.__dict__["_finished"] = None
+        else:
+            mask = reset.astype(np.bool_, copy=True)  # the vector env may keep or pop it
+            obs, _ = self._env.reset(options={"reset_mask": mask})
+            if self._finished is not None:
+                self.__dict__["_finished"] = self._finished & ~reset
+        return obs
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if reset is not None and not bool(reset.any()):
+            # nothing to reset: the caller keeps its entries where _reset is False
+            obs = torch.zeros(self._obs_shape, dtype=self._obs_dtype)
+        else:
+            obs = self._obs(self._reset_obs(reset, kwargs.get("seed")))
+        col = self._col
+        out = TensorDict._new_unsafe(
+            {
+                "observation": obs,
+                "episode_reward": torch.zeros(col, dtype=torch.float32),
+                "step_count": torch.zeros(col, dtype=torch.int64),
+                "done": torch.zeros(col, dtype=torch.bool),
+                "terminated": torch.zeros(col, dtype=torch.bool),
+                "truncated": torch.zeros(col, dtype=torch.bool),
+            },
+            batch_size=self.batch_size,
+        )
+        if not self._on_cpu:
+            out = out.to(self.device)
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._env.reset(seed=seed)
+        self.__dict__["_finished"] = None
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        self.is_closed = True
+        self._env.close()
+
+    # ------------------------------------------------------------------ fused hot path
+    def _step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
+        """``step`` + ``step_mdp`` + ``maybe_reset`` of :class:`~torchrl.envs.EnvBase` in one pass.
+
+        Same outputs as the generic path for every entry the env owns (observation, episode
+        statistics, done flags; root entries written by the policy are carried over as
+        ``step_mdp`` does), without its per-step key bookkeeping and checks.
+        """
+        if (
+            type(tensordict) is not TensorDict
+            or tensordict.batch_size != self.batch_size
+            or not self._on_cpu
+            or "_step" in tensordict.keys()
+        ):
+            return super()._step_and_maybe_reset(tensordict)
+        next_td = self._step(tensordict)
+        tensordict._set_str("next", next_td, validated=True, inplace=False)
+        # step_mdp: every root entry but "next", reward and done flags, then the env's own entries
+        root = tensordict.exclude("next", "done", "terminated", "truncated", "reward", "_reset")
+        finished = self._finished
+        if finished.any():
+            mask = next_td._get_str("done", None)
+            obs = self._obs(self._reset_obs(finished))
+            nobs = next_td._get_str("observation", None)
+            root._set_str("observation", torch.where(mask.view(-1, *([1] * (nobs.ndim - 1))), obs, nobs), validated=True, inplace=False)
+            root._set_str("episode_reward", next_td._get_str("episode_reward", None).masked_fill(mask, 0.0), validated=True, inplace=False)
+            root._set_str("step_count", next_td._get_str("step_count", None).masked_fill(mask, 0), validated=True, inplace=False)
+            for key in ("done", "terminated", "truncated"):
+                root._set_str(key, torch.zeros(self._col, dtype=torch.bool), validated=True, inplace=False)
+        else:
+            for key in ("observation", "episode_reward", "step_count", "done", "terminated", "truncated"):
+                root._set_str(key, next_td._get_str(key, None), validated=True, inplace=False)
+        return tensordict, root

@@ -1,0 +1,133 @@
+"""A2C (Mnih et al. 2016): advantage actor-critic, a drop-in for TorchRL's A2CLoss."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
+from torchrl.modules.value_norm import ValueNorm
+from torchrl.objectives.utils import ValueEstimators
+
+from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff
+
+__all__ = ["A2CLoss"]
+
+
+class A2CLoss(PolicyGradientLoss):
+    """A2C loss ``-log pi(a|s) * A`` with a learned ``V(s)``: :class:`torchrl.objectives.A2CLoss`'s
+    arguments, defaults, keys and outputs (``loss_objective``, ``loss_critic``, ``entropy``,
+    ``loss_entropy``).
+
+    The advantage is the input's ``advantage`` when there is one (computed once per batch,
+    e.g. by an estimator in the training loop), else the value estimator's: TorchRL's
+    default, GAE with ``gamma=0.99, lmbda=0.95`` (ours when :mod:`pg_modules.advantages`
+    has it), or any other set with :meth:`make_value_estimator` (TD0, TD1, TDLambda, GAE,
+    MAGAE, VTrace, or estimator classes/instances such as our
+    :class:`~pg_modules.advantages.MonteCarloReturn`). The input tensordict is not
+    modified. The critic regresses ``V(s)`` on ``value_target`` (``critic_coeff`` times
+    ``loss_critic_type``, clipped with ``clip_value``).
+
+    Args:
+        actor_network: a probabilistic actor.
+        critic_network: a ``V(s)`` operator writing ``"state_value"``.
+
+    Keyword Args:
+        entropy_bonus: add ``loss_entropy = -entropy_coeff * H``. Default ``True``.
+        entropy_coeff: default ``0.01`` (``None``); ``0`` turns the bonus off.
+        critic_coeff: weight of ``loss_critic`` (``1.0``); ``None`` drops the critic loss.
+        advantage_norm: a :class:`~torchrl.modules.ValueNorm` dividing the advantage by
+            its ``scale()`` (updated with the estimator's value targets in training mode).
+        others: as in TorchRL, see :class:`~pg_modules.objectives.common.PolicyGradientLoss`.
+
+    Example:
+        >>> import torch
+        >>> from torch import nn
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Categorical
+        >>> from pg_modules.modules import categorical_actor, value_critic
+        >>> loss = A2CLoss(categorical_actor(nn.Linear(4, 2), Categorical(2)), value_critic(nn.Linear(4, 1)))
+        >>> data = TensorDict({
+        ...     "observation": torch.randn(3, 5, 4), "action": torch.randint(2, (3, 5)),
+        ...     "next": {"observation": torch.randn(3, 5, 4), "reward": torch.ones(3, 5, 1),
+        ...              "done": torch.zeros(3, 5, 1, dtype=torch.bool),
+        ...              "terminated": torch.zeros(3, 5, 1, dtype=torch.bool)},
+        ... }, [3, 5])
+        >>> loss_objective, loss_critic, entropy, loss_entropy = loss(**{
+        ...     "_".join(key) if isinstance(key, tuple) else key: data.get(key) for key in loss.in_keys})
+        >>> sorted(loss(data).keys())
+        ['entropy', 'loss_critic', 'loss_entropy', 'loss_objective']
+    """
+
+    _AcceptedKeys = PolicyGradientKeys
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    default_value_estimator = ValueEstimators.GAE
+    loss_names = LOSS_NAMES["A2CLoss"]
+    _schedulable_buffers = frozenset({"entropy_coeff", "critic_coeff", "clip_value"})
+    _message_name = "A2C"
+
+    def __init__(
+        self,
+        actor_network: ProbabilisticTensorDictSequential = None,
+        critic_network: TensorDictModule = None,
+        *,
+        entropy_bonus: bool = True,
+        samples_mc_entropy: int = 1,
+        entropy_coeff: float | None = None,
+        critic_coeff: float = 1.0,
+        loss_critic_type: str = "smooth_l1",
+        advantage_norm: ValueNorm | None = None,
+        gamma: float | None = None,
+        separate_losses: bool = False,
+        advantage_key: str | None = None,
+        value_target_key: str | None = None,
+        functional: bool = True,
+        actor: ProbabilisticTensorDictSequential = None,
+        critic: ProbabilisticTensorDictSequential = None,
+        reduction: str | None = None,
+        clip_value: float | None = None,
+        **kwargs,
+    ):
+        actor_network, critic_network = self._resolve_networks(actor_network, critic_network, actor, critic, kwargs)
+        entropy_coeff = check_entropy_coeff(entropy_coeff)
+        if actor_network is None or critic_network is None:
+            raise TypeError("Missing positional arguments actor_network or critic_network.")
+        super().__init__(actor_network, critic_network, **self.shared_options(locals()))
+        self.samples_mc_entropy = samples_mc_entropy
+        self.entropy_bonus = entropy_bonus and entropy_coeff  # TorchRL keeps the truthy value
+        device = self._default_device
+        self.register_coeff_buffer("entropy_coeff", entropy_coeff, device=device)
+        self.register_coeff_buffer("critic_coeff", critic_coeff, device=device)
+        self.register_coeff_buffer("clip_value", clip_value, device=device)
+        self.advantage_norm = advantage_norm
+        self._keys_from_actor()
+
+    def _extra_in_keys(self) -> list:
+        return [] if self.critic_coeff is None else super()._extra_in_keys()
+
+    def _default_out_keys(self) -> list:
+        keys = [self.loss_names["actor"]]
+        if self.critic_coeff is not None:
+            keys.append(self.loss_names["critic"])
+        return keys + (self._entropy_out_keys() if self.entropy_bonus else [])
+
+    def get_entropy_bonus(self, dist) -> torch.Tensor:
+        """``H(pi(.|s))`` with a trailing singleton (TorchRL's method)."""
+        return self._entropy(dist)
+
+    def _log_probs(self, tensordict: TensorDictBase):
+        """``(log pi(a|s)`` with a trailing singleton``, pi(.|s))`` (TorchRL's method)."""
+        log_prob, dist = self._policy(tensordict, isolate=True)
+        return log_prob.unsqueeze(-1), dist
+
+    @dispatch()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = tensordict.copy()
+        advantage = self._advantage(tensordict)
+        log_prob, dist = self._log_probs(tensordict)
+        out = TensorDict({self.loss_names["actor"]: -(log_prob * advantage)}, batch_size=[])
+        if self.entropy_bonus:
+            self._add_entropy(out, dist)
+        if self.critic_coeff is not None:
+            self._add_critic_loss(out, tensordict)
+        return self._reduce_losses(out, tensordict)

@@ -1,0 +1,88 @@
+import pytest
+import torch
+from torchrl.modules import PercentileValueNorm
+
+from pg_modules.advantages import TD0, MonteCarloReturn, NStep
+from pg_modules.objectives import A2CLoss, ClipPPOLoss, ReinforceLoss, total_loss
+from tests.objectives.contract import LossContract, run
+from tests.objectives.models import OBS, continuous_actor, discrete_actor, state_value
+
+
+class TestA2CContract(LossContract):
+    loss_class = A2CLoss
+
+
+class TestA2CContinuousContract(TestA2CContract):
+    """TanhNormal (sampled entropy), clipped critic, an advantage rescaled by a ValueNorm."""
+
+    def make_loss(self, **kwargs):
+        kwargs.setdefault("advantage_norm", PercentileValueNorm())
+        return super().make_loss(clip_value=0.5, loss_critic_type="l2", **kwargs)
+
+    def actor(self, in_key="observation", n_in=OBS):
+        return continuous_actor(in_key, n_in)
+
+    def test_state_dict_round_trip(self):
+        pytest.skip("the ValueNorm's statistics change at every training-mode call")
+
+
+def test_critic_coeff_none_drops_the_critic_loss_and_its_inputs():
+    loss = A2CLoss(discrete_actor(), state_value("critic_obs"), critic_coeff=None)
+    assert loss.out_keys == ["loss_objective", "entropy", "loss_entropy"]
+    assert "critic_obs" not in loss.in_keys
+
+
+def test_entropy_coeff_zero_turns_the_bonus_off():
+    loss = A2CLoss(discrete_actor(), state_value(), entropy_coeff=0.0)
+    assert not loss.entropy_bonus and loss.out_keys == ["loss_objective", "loss_critic"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        ({"entropy_coef": 0.1}, TypeError, "entropy_coeff"),
+        ({"critic_coef": 0.1}, TypeError, "critic_coeff"),
+        ({"gamma": 0.9}, TypeError, "make_value_estimator"),
+        ({"advantage_key": "adv"}, RuntimeError, "set_keys"),
+        ({"clip_value": True}, ValueError, "clip_value must be a float"),
+        ({"entropy_coeff": {"head": 0.1}}, NotImplementedError, "entropy_coeff"),
+    ],
+)
+def test_bad_arguments_fail_as_in_torchrl(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        A2CLoss(discrete_actor(), state_value(), **kwargs)
+
+
+def test_missing_critic_raises_as_in_torchrl():
+    with pytest.raises(TypeError, match="Missing positional arguments"):
+        A2CLoss(discrete_actor())
+
+
+def test_stored_action_with_grad_is_refused():
+    loss = A2CLoss(discrete_actor(), state_value())
+    batch = TestA2CContract().make_batch()
+    batch.set("action", torch.randn(*batch.shape, requires_grad=True))
+    with pytest.raises(RuntimeError, match="tensordict stored action requires grad"):
+        loss(batch)
+
+
+@pytest.mark.parametrize("loss_class", [ReinforceLoss, A2CLoss, ClipPPOLoss])
+@pytest.mark.parametrize(
+    "estimator, hyperparams",
+    [
+        (NStep, {"gamma": 0.9, "n": 3}),
+        (MonteCarloReturn, {"gamma": 0.9, "baseline": "value"}),  # a critic makes it MonteCarloReturn's default
+        (TD0, {"gamma": 0.9, "critic_target": "mc"}),
+    ],
+)
+def test_our_estimator_classes_plug_into_every_loss(loss_class, estimator, hyperparams):
+    """Built from their class, they get the loss's critic as value network (MonteCarloReturn: as baseline)."""
+    loss = loss_class(discrete_actor(), state_value())
+    loss.make_value_estimator(estimator, **{k: v for k, v in hyperparams.items() if k != "baseline"})
+    assert type(loss.value_estimator) is estimator and loss.value_estimator.value_network is loss.critic_network
+    batch = TestA2CContract().make_batch()
+    out = run(loss, batch)
+    assert torch.isfinite(total_loss(out))
+    expected = batch.clone()
+    estimator(value_network=loss.critic_network, **hyperparams)(expected)  # run standalone: the same advantage
+    torch.testing.assert_close(run(loss, expected.select(*batch.keys(True, True), "advantage", "value_target")), out)
