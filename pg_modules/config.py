@@ -24,7 +24,8 @@ import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from pg_modules.advantages import BASELINES
-from pg_modules.envs.factory import BACKENDS
+from pg_modules.envs.factory import BACKENDS, GYM_BACKENDS
+from pg_modules.envs.gym_vector import VECTORIZATIONS
 from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, SIGMA_MODES
 from pg_modules.modules.networks import ACTIVATIONS
 from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
@@ -166,6 +167,14 @@ def _validate_env(cfg):
     check_choice(cfg, "env.action_space", ACTION_SPACES)
     check_int(cfg, "env.num_envs", 1)
     check_range(cfg, "env.solved_reward", optional=True)
+    if cfg.env.backend in GYM_BACKENDS:
+        for flag in ("normalize_observations", "normalize_rewards"):
+            if cfg.env.get(flag) is not None:
+                check_bool(cfg, f"env.{flag}")
+        if cfg.env.get("reward_norm_gamma") is not None:
+            check_range(cfg, "env.reward_norm_gamma", 0.0, 1.0)
+        if cfg.env.get("vectorization") is not None:
+            check_choice(cfg, "env.vectorization", VECTORIZATIONS)
     if cfg.env.backend == "pong":
         check_int(cfg, "env.frameskip", 1)
         check_range(cfg, "env.repeat_action_probability", 0.0, 1.0)

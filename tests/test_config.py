@@ -42,6 +42,29 @@ def test_pong_picks_its_network_head_and_optimizer():
         (["eval.stop_when_solved=maybe"], "eval.stop_when_solved"),
         (["env=pong", "env.action_subset=[3,7]"], "env.action_subset"),
         (["threads=-1"], "threads"),
+        # the actor-critic family
+        (["algo=a2c", "algo.estimator=vtrace"], "algo.estimator"),
+        (["algo=a2c", "algo.lmbda=1.5"], "algo.lmbda"),
+        (["algo=a2c", "algo.nstep=0"], "algo.nstep"),
+        (["algo=online_ac", "algo.critic_target=both"], "algo.critic_target"),
+        (["algo=ppo", "algo.clip_epsilon=0"], "algo.clip_epsilon"),
+        (["algo=ppo", "algo.clip_value=-1"], "algo.clip_value"),
+        (["algo=ppo", "algo.epochs=0"], "algo.epochs"),
+        (["algo=ppo", "algo.minibatch_size=100000"], "algo.minibatch_size"),
+        (["algo=ppo", "algo.normalize_advantage=maybe"], "algo.normalize_advantage"),
+        (["algo=ppo", "collector.mode=episodes"], "collector.mode"),
+        (["algo=reinforce", "collector.mode=steps"], "collector.mode"),
+        (["algo=qac", "algo.separate_losses=1"], "algo.separate_losses"),
+        (["algo=a2c", "collector.mode=chunks"], "collector.mode"),
+        (["algo=a2c", "collector.steps_per_env=0"], "collector.steps_per_env"),
+        (["algo=a2c", "optim.anneal_lr=yes"], "optim.anneal_lr"),
+        (["algo=a2c", "network.shared_trunk=sometimes"], "network.shared_trunk"),
+        (["algo=a2c", "network.shared_trunk=true", "network.hidden=[]"], "network.hidden"),
+        (["env=pendulum", "head.clip=2"], "head.clip"),
+        (["env=halfcheetah", "env.normalize_rewards=on"], "env.normalize_rewards"),
+        (["env=hopper", "env.reward_norm_gamma=2"], "env.reward_norm_gamma"),
+        (["env.vectorization=async"], "env.vectorization"),
+        (["algo=qac", "env=inverted_pendulum", "head=categorical"], "head.name"),
     ],
 )
 def test_bad_values_name_the_field(overrides, field):
@@ -73,3 +96,20 @@ def test_cli_unknown_group_option_lists_choices(tmp_path):
 def test_cli_unknown_key_is_refused(tmp_path):
     result = run_cli("algo.gama=0.9", f"hydra.run.dir={tmp_path}")
     assert result.returncode != 0 and "gama" in result.stderr
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "a2c", "online_ac", "qac", "ppo"])
+@pytest.mark.parametrize("env", ["cartpole", "pendulum", "inverted_pendulum", "hopper", "halfcheetah", "pong"])
+def test_every_algo_env_pair_composes_and_validates(algo, env):
+    cfg = compose_cfg(f"algo={algo}", f"env={env}")
+    validate(cfg)
+    assert cfg.algo.name == algo and cfg.env.name == env
+
+
+def test_recipes_pick_their_optimizer_and_the_command_line_wins():
+    assert compose_cfg("algo=a2c").optim.name == "rmsprop"  # SB3's A2C
+    assert compose_cfg("algo=qac").optim.name == "sgd"
+    assert compose_cfg("algo=ppo").optim.name == "adam"
+    assert compose_cfg("algo=a2c", "optim=adam").optim.name == "adam"
+    ppo_cartpole = compose_cfg("algo=ppo", "env=cartpole")
+    assert (ppo_cartpole.algo.epochs, ppo_cartpole.algo.lmbda, ppo_cartpole.optim.anneal_lr) == (20, 0.8, True)

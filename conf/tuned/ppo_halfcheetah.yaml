@@ -2,10 +2,11 @@
 # rl-baselines3-zoo's tuned PPO for HalfCheetah: 1 env, n_steps 512, batch 64, 20 epochs,
 # gamma 0.98, gae_lambda 0.92, lr 2.06e-5, clip 0.1, ent 4e-4, vf 0.58, max_grad_norm 0.8,
 # log_std_init -2, ReLU 256-256 (separate actor and critic)
-defaults:
-  - override /network@_global_.network: mlp
 env:
   num_envs: 1
+  normalize_observations: true   # SB3's VecNormalize (rl-zoo: normalize: true)
+  normalize_rewards: true
+  reward_norm_gamma: 0.98
 collector:
   steps_per_env: 512
 network:

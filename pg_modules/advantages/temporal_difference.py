@@ -44,6 +44,7 @@ from torchrl.objectives.value.advantages import (
     _standardize_by_group,
 )
 
+from pg_modules.utils import with_params
 from pg_modules.advantages.functional import (
     generalized_advantage_estimate,
     nstep_return_estimate,
@@ -65,6 +66,17 @@ def _check_critic_target(critic_target: str) -> str:
     if critic_target not in CRITIC_TARGETS:
         raise ValueError(f"critic_target must be one of {CRITIC_TARGETS}, got {critic_target!r}")
     return critic_target
+
+
+def _same_parameters(params, target_params) -> bool:
+    """Whether the bootstrap runs with the same parameters as ``V(s_t)``: no target params, or
+    target params that are the same tensors (a loss without ``delay_value`` passes a detached view)."""
+    if target_params is None:
+        return True
+    if params is None:
+        return False
+    mine, theirs = params.values(True, True), target_params.values(True, True)
+    return all(a.data_ptr() == b.data_ptr() and a.shape == b.shape for a, b in zip(mine, theirs, strict=True))
 
 
 class _Estimator:
@@ -89,8 +101,10 @@ class _Estimator:
             return value, next_value, tensordict.get("shifted_valid", None)
         if params is not None:
             params = params.detach()
-            if target_params is None:
-                target_params = params.clone(False)
+        if _same_parameters(params, target_params) and not self.shifted and self.value_chunk_size is None and self.num_chunks is None:
+            return self._values_one_pass(tensordict, params)
+        if params is not None and target_params is None:
+            target_params = params.clone(False)
         own_params = params is None and target_params is None
         with hold_out_net(self.value_network) if own_params else nullcontext():
             value, next_value, shifted_valid = self._call_value_nets(
@@ -105,6 +119,21 @@ class _Estimator:
         if shifted_valid is not None:
             tensordict.set("shifted_valid", shifted_valid)
         return value, next_value, shifted_valid
+
+    def _values_one_pass(self, tensordict, params):
+        """``V(s_t)`` and ``V(s_{t+1})`` with the same parameters: one forward pass over both
+        stacked, where TorchRL vmaps over two parameter sets (several times faster on the
+        small batches of A2C)."""
+        keys, net = self.tensor_keys, self.value_network
+        states = torch.stack([tensordict.select(*net.in_keys), tensordict.get("next").select(*net.in_keys)], 0)
+        # the critic's own parameters are held out of the graph, as TorchRL does (functional
+        # losses pass detached ones)
+        with with_params(net, params) if params is not None else hold_out_net(net):
+            both = net(states).get(keys.value)
+        value, next_value = both[0], both[1].detach()
+        tensordict.set(keys.value, value)
+        tensordict.set(("next", keys.value), next_value)
+        return value, next_value, None
 
     def _discount(self, tensordict: TensorDictBase, reward: Tensor) -> Tensor:
         """``gamma`` on the reward's device, ``gamma ** steps_to_next_obs`` where that entry exists."""

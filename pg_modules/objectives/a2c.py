@@ -27,6 +27,17 @@ class A2CLoss(PolicyGradientLoss):
     modified. The critic regresses ``V(s)`` on ``value_target`` (``critic_coeff`` times
     ``loss_critic_type``, clipped with ``clip_value``).
 
+    Where it sits in the gradient-variance story (the lecture notes' thread): REINFORCE
+    weights ``grad log pi(a_t|s_t)`` by the sampled return ``G_t`` (unbiased, noisy);
+    subtracting ``V(s_t)`` removes the part of that noise that the state alone explains.
+    The advantage estimator then trades variance for bias: the TD(0) advantage
+    ``r_t + gamma V(s_{t+1}) - V(s_t)`` of the *online actor-critic* (``algo=online_ac``:
+    this loss with :class:`~pg_modules.advantages.TD0`, one update per env step) samples a
+    single reward, the least variance and the most bias (it is only as right as ``V``);
+    n-step returns (:class:`~pg_modules.advantages.NStep`) and GAE's ``lambda``
+    (:class:`~pg_modules.advantages.GAE`; ``lambda = 1`` is the Monte-Carlo advantage
+    within the batch) move back towards REINFORCE.
+
     Args:
         actor_network: a probabilistic actor.
         critic_network: a ``V(s)`` operator writing ``"state_value"``.

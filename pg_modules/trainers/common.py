@@ -66,12 +66,13 @@ def make_optimizer(cfg, params) -> torch.optim.Optimizer:
         0.99
     """
     params = list(params)
+    # foreach: one kernel per step for all parameters (PyTorch picks it only on CUDA by itself)
     if cfg.name == "adam":
-        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps)
+        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, foreach=True)
     if cfg.name == "rmsprop":
-        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
+        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps, foreach=True)
     if cfg.name == "sgd":
-        return torch.optim.SGD(params, lr=cfg.lr)
+        return torch.optim.SGD(params, lr=cfg.lr, foreach=True)
     raise ValueError(f"optim.name must be one of {OPTIMIZERS}, got {cfg.name!r}")
 
 

@@ -34,7 +34,8 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
-from pg_modules.envs import make_env
+from pg_modules.envs import make_env, make_eval_env
+from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import build_loss, build_model, needs_next_observation
 from pg_modules.trainers.common import (
@@ -87,7 +88,9 @@ class OnPolicyTrainer:
         actor, critic = build_model(cfg, self.env)
         self.actor = actor.to(self.device)
         self.loss = build_loss(cfg.algo, self.actor, critic.to(self.device) if critic is not None else None).to(self.device)
-        self.optimizer = make_optimizer(cfg.optim, self.loss.parameters())
+        self.parameters = list(self.loss.parameters())
+        self.optimizer = make_optimizer(cfg.optim, self.parameters)
+        self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.epochs = cfg.algo.get("epochs", 1)
         self.minibatch_size = cfg.algo.get("minibatch_size")
         self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
@@ -110,8 +113,11 @@ class OnPolicyTrainer:
         self.next_eval = _next_multiple(self.frames, cfg.eval.interval_frames)
         self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
 
-        self.collector = make_collector(cfg, self.env, self.actor, self.device, needs_next_observation(cfg.algo, critic))
-        self.collector.set_seed(cfg.seed + self.frames)
+        # seeded before the collector takes its first reset (a resume continues on a new stream)
+        self.env.set_seed(cfg.seed + self.frames)
+        # reward normalisation scales ("next", "reward"): raw episode totals then come from ("next", ...)
+        keep_next = needs_next_observation(cfg.algo, critic) or cfg.env.get("normalize_rewards", False)
+        self.collector = make_collector(cfg, self.env, self.actor, self.device, keep_next)
 
     @property
     def frames_per_batch(self) -> int:
@@ -122,13 +128,15 @@ class OnPolicyTrainer:
     def train(self) -> dict:
         """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
         cfg = self.cfg
+        total_frames, stop_when_solved = cfg.total_frames, cfg.eval.stop_when_solved
         logger = RunLogger(self.run_dir, cfg.total_frames, self.frames, progress_bar=cfg.logger.progress_bar)
         frames_before = self.frames
         collector_frames = 0
         start = time.perf_counter()
+        fps = 0.0  # frames/s up to the last update (the final evaluation and save excluded)
         try:
             # a resumed run that already reached its budget only re-evaluates and saves
-            for batch in self.collector if self.frames < cfg.total_frames else ():
+            for batch in self.collector if self.frames < total_frames else ():
                 # the collector's own count includes steps of episodes still in flight
                 collector_frames_now = self.collector._frames
                 self.frames += collector_frames_now - collector_frames
@@ -149,7 +157,7 @@ class OnPolicyTrainer:
                 if self.frames >= self.next_checkpoint:
                     self.save()
                     self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
-                if self.frames >= cfg.total_frames or (cfg.eval.stop_when_solved and self.solved_at is not None):
+                if self.frames >= total_frames or (stop_when_solved and self.solved_at is not None):
                     break
             if self.last_eval_frames != self.frames:  # always report the final policy
                 self._evaluate(logger)
@@ -166,7 +174,7 @@ class OnPolicyTrainer:
             "eval_reward": self.last_eval,
             "running_reward": self.running_reward,
             "solved_at": self.solved_at,
-            "fps": (self.frames - frames_before) / max(time.perf_counter() - start, 1e-9),
+            "fps": fps,
         }
 
     def _update(self, batch: TensorDictBase) -> dict:
@@ -185,15 +193,19 @@ class OnPolicyTrainer:
                 steps.append(self._gradient_step(self.minibatches.sample()))
             losses = torch.stack([step[0] for step in steps]).mean(dim=0)  # averaged over the gradient steps
             grad_norm = torch.stack([step[1] for step in steps]).mean()
-        self.collector.update_policy_weights_()
+        if self.collector.policy is not self.actor:  # a copy (another device): send it the new weights
+            self.collector.update_policy_weights_()
         self.updates += 1
 
         metrics = {f"train/{key}": float(value.detach()) for key, value in losses.items()}
         metrics["train/grad_norm"] = float(grad_norm)
         metrics["train/lr"] = self.optimizer.param_groups[0]["lr"]
-        # episode totals at the done steps, from root entries (compact_obs drops ("next", ...) ones)
+        # episode totals (raw rewards) at the done steps; compact_obs keeps only the root entries
         done = batch.get(("next", "done")).squeeze(-1)
-        episode_rewards = (batch.get("episode_reward") + batch.get(("next", "reward")))[done].squeeze(-1).tolist()
+        totals = batch.get(("next", "episode_reward"), None)
+        if totals is None:
+            totals = batch.get("episode_reward") + batch.get(("next", "reward"))
+        episode_rewards = totals[done].squeeze(-1).tolist()
         if episode_rewards:
             for reward in episode_rewards:
                 self.running_reward = (
@@ -218,8 +230,7 @@ class OnPolicyTrainer:
             )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        max_norm = self.cfg.optim.max_grad_norm
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.loss.parameters(), max_norm if max_norm else math.inf)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
         self.optimizer.step()
         return losses.detach(), grad_norm.detach()
 
@@ -234,7 +245,7 @@ class OnPolicyTrainer:
     def _evaluate(self, logger: RunLogger) -> None:
         cfg = self.cfg
         if self._eval_env is None:
-            self._eval_env = make_env(cfg.env, seed=cfg.seed + 1_000_003, num_envs=cfg.eval.episodes)
+            self._eval_env = make_eval_env(cfg.env, self.env, seed=cfg.seed + 1_000_003, num_envs=cfg.eval.episodes)
         self.actor.eval()
         rewards = evaluate(self._eval_env, self.actor, cfg.eval.max_steps)
         self.actor.train()
@@ -254,6 +265,7 @@ class OnPolicyTrainer:
         return {
             "loss": self.loss.state_dict(),
             "optimizer": self.optimizer.state_dict(),
+            "normalization": normalization_state_dict(self.env),
             "frames": self.frames,
             "updates": self.updates,
             "running_reward": self.running_reward,
@@ -285,6 +297,13 @@ class OnPolicyTrainer:
                 f"resume = {self.cfg.resume}: the checkpoint does not fit this run's model or optimizer "
                 f"(changed network, head, baseline or optimizer?): {first_line}"
             ) from error
+        try:
+            load_normalization_state_dict(self.env, state.get("normalization", {}))
+        except KeyError as error:
+            raise ResumeError(
+                f"resume = {self.cfg.resume}: the checkpoint's observation/reward normalisation does not fit "
+                f"this run's env.normalize_* settings: {error}"
+            ) from error
         self.frames = state["frames"]
         self.updates = state["updates"]
         self.running_reward = state["running_reward"]
@@ -314,7 +333,17 @@ def make_collector(cfg, env, policy, device, store_next_observation: bool) -> Co
             traj_format="cat",
             **options,
         )
-    return Collector(env, policy, frames_per_batch=cfg.env.num_envs * cfg.collector.steps_per_env, **options)
+    # fixed-length batches need no trajectory ids, and each batch is used up before the next
+    # one is collected, so the collector may refill the same tensordict (about +40% steps/s
+    # on CartPole's 40-frame batches, benchmarks/env_step_rate.py)
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=cfg.env.num_envs * cfg.collector.steps_per_env,
+        track_traj_ids=False,
+        return_same_td=True,
+        **options,
+    )
 
 
 def _next_multiple(frames: int, interval: int) -> float:

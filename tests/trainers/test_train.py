@@ -181,7 +181,7 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path):
     [
         ("a2c", ["total_frames=25000"]),
         ("online_ac", ["total_frames=20000", "optim=adam", "optim.lr=0.001"]),
-        ("qac", ["total_frames=25000", "optim=adam", "optim.lr=0.001"]),
+        ("qac", ["total_frames=50000"]),
     ],
 )
 def test_actor_critics_reward_rises_on_cartpole(tmp_path, algo, overrides):

@@ -1,0 +1,80 @@
+"""A2C on CartPole-v1 against Stable-Baselines3's A2C, same hyperparameters, in one run.
+
+SB3 ``A2C("MlpPolicy")`` with its defaults (8 envs, n_steps 5, RMSprop lr 7e-4, gamma
+0.99, gae_lambda 1, ent 0, vf 0.5, max_grad_norm 0.5, separate 64-64 tanh actor and
+critic) and ``train.py algo=a2c env=cartpole`` (the same settings: conf/algo/a2c.yaml,
+conf/tuned/a2c_cartpole.yaml), 100k env steps each, seeds taking turns. Prints the
+steps/s of both (training time, the final evaluation excluded), their ratio, and the
+final deterministic 10-episode evaluation of both. Goal: ratio >= 1.2, ours reaching
+475 in at least 4 of 5 seeds. SB3 is a benchmark-only extra (``pip install -e .[bench]``).
+
+    python benchmarks/a2c_cartpole_sb3.py --seeds 0 1 2 3 4 [--frames 100000] [override ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import tempfile
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from hydra import compose, initialize_config_dir  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float]:
+    from pg_modules.trainers import OnPolicyTrainer, evaluate
+
+    with initialize_config_dir(config_dir=os.path.join(ROOT, "conf"), version_base=None):
+        cfg = compose("config", overrides=[
+            "algo=a2c", "env=cartpole", f"seed={seed}", f"total_frames={frames}", "eval.interval_frames=0",
+            "eval.episodes=10", "eval.stop_when_solved=false", "checkpoint.interval_frames=0",
+            "logger.progress_bar=false", *overrides,
+        ])
+    trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="a2c_bench_"))
+    result = trainer.train()  # its fps covers collection and updates, not the final evaluation
+    return result["fps"], result["eval_reward"]
+
+
+def run_sb3(seed: int, frames: int) -> tuple[float, float]:
+    from stable_baselines3 import A2C
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
+    model = A2C("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    start = time.perf_counter()
+    model.learn(total_timesteps=frames)
+    fps = frames / (time.perf_counter() - start)
+    eval_env = make_vec_env("CartPole-v1", n_envs=1, seed=seed + 1_000_003)
+    mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=10, deterministic=True)
+    return fps, mean
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--frames", type=int, default=100_000)
+    parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our run")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    ours, sb3 = [], []
+    for seed in args.seeds:
+        sb3.append(run_sb3(seed, args.frames))
+        ours.append(run_ours(seed, args.frames, args.overrides))
+        print(f"seed {seed}: ours {ours[-1][0]:,.0f} steps/s, eval {ours[-1][1]:.1f} | "
+              f"SB3 {sb3[-1][0]:,.0f} steps/s, eval {sb3[-1][1]:.1f}", flush=True)
+    ours_fps, sb3_fps = statistics.median(o[0] for o in ours), statistics.median(s[0] for s in sb3)
+    solved = sum(o[1] >= 475 for o in ours)
+    print(f"median steps/s: ours {ours_fps:,.0f}, SB3 {sb3_fps:,.0f}, ratio {ours_fps / sb3_fps:.2f} (goal >= 1.2)")
+    print(f"final eval >= 475: ours {solved}/{len(ours)} seeds (goal >= 4), SB3 {sum(s[1] >= 475 for s in sb3)}/{len(sb3)}")
+
+
+if __name__ == "__main__":
+    main()
