@@ -39,6 +39,7 @@ from pg_modules.envs.normalization import load_normalization_state_dict, normali
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import build_loss, build_model, needs_next_observation
 from pg_modules.trainers.common import (
+    LOG_NAME,
     NonFiniteLossError,
     ResumeError,
     RunLogger,
@@ -77,6 +78,12 @@ class OnPolicyTrainer:
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
         self.cfg = cfg
         self.run_dir = Path(run_dir)
+        if not cfg.resume and (self.run_dir / LOG_NAME).exists():
+            # TorchRL's CSV logger appends: a fresh run would mix its curve with the old one's
+            raise ResumeError(
+                f"run folder {self.run_dir} already holds a run's logs: continue it with "
+                f"resume={self.run_dir}, or choose another hydra.run.dir"
+            )
         self.device = resolve_device(cfg.device)
         if cfg.threads:
             torch.set_num_threads(cfg.threads)

@@ -193,3 +193,26 @@ def test_actor_critics_reward_rises_on_cartpole(tmp_path, algo, overrides):
     early, late = rewards[:5].mean(), rewards[-5:].mean()
     assert early < 40
     assert late > 2 * early and late > 60, (early, late)
+
+
+def test_a_fresh_run_into_a_folder_with_logs_is_refused_and_the_old_logs_kept(tmp_path):
+    assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path}").returncode == 0
+    before = (tmp_path / "logs" / "scalars" / "train" / "fps.csv").read_bytes()
+    result = run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path}")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1].startswith(f"config error: run folder {tmp_path} already holds")
+    assert (tmp_path / "logs" / "scalars" / "train" / "fps.csv").read_bytes() == before
+
+
+@pytest.mark.parametrize("algo", ["a2c", "online_ac", "qac", "ppo"])
+@pytest.mark.parametrize("env", ["inverted_pendulum", "hopper", "halfcheetah"])
+def test_actor_critics_run_on_mujoco_with_their_recipes(tmp_path, algo, env):
+    """Every algo x MuJoCo env pair composes (tuned recipes included), trains and evaluates."""
+    overrides = ["total_frames=96", "env.num_envs=2", "collector.steps_per_env=16", "eval.episodes=1",
+                 "eval.max_steps=20", "eval.interval_frames=0", "logger.progress_bar=false"]
+    if algo == "ppo":
+        overrides.append("algo.minibatch_size=16")
+    if algo == "online_ac":
+        overrides.remove("collector.steps_per_env=16")
+    result = OnPolicyTrainer(compose_cfg(f"algo={algo}", f"env={env}", *overrides), tmp_path).train()
+    assert result["frames"] >= 96 and result["updates"] >= 3 and np.isfinite(result["eval_reward"])
