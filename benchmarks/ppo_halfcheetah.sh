@@ -9,5 +9,8 @@ cd "$(dirname "$0")/.."
 seed="${1:-0}"
 shift || true
 run_dir="benchmarks/runs/ppo_halfcheetah/seed${seed}"
+# a second call continues the run in its folder (total_frames=... raises the budget)
+resume=()
+[ -f "$run_dir/checkpoint.pt" ] && resume=("resume=$run_dir")
 OMP_NUM_THREADS=1 exec taskset -c 1 python train.py algo=ppo env=halfcheetah seed="$seed" \
-    logger.progress_bar=false hydra.run.dir="$run_dir" "$@"
+    logger.progress_bar=false hydra.run.dir="$run_dir" "${resume[@]}" "$@"

@@ -6,6 +6,7 @@ defaults:
   - head: categorical
   - optim: adam
   # algo and env come after network/head/optim: their defaults pick the ones that suit them
+  # (where both pick an optimizer, the env's wins: env=pong's RMSprop)
   - algo: reinforce
   - env: cartpole
   # algorithm x env tuning (conf/tuned/<algo>_<env>.yaml), when there is one

@@ -112,8 +112,8 @@ def validate(cfg: DictConfig) -> None:
     check_int(cfg, "checkpoint.interval_frames", 0)
     check_bool(cfg, "logger.progress_bar")
 
+    _validate_env(cfg)  # first: the algo's checks use env.num_envs
     _validate_algo(cfg)
-    _validate_env(cfg)
     _validate_model(cfg)
     _validate_optim(cfg)
 
@@ -139,8 +139,7 @@ def _validate_algo(cfg):
         check_bool(cfg, "algo.standardize")
         if cfg.collector.mode != "episodes":
             _fail("collector.mode", cfg.collector.mode, "algo=reinforce needs whole episodes: use collector.mode=episodes")
-    if name != "reinforce":
-        check_bool(cfg, "algo.separate_losses")
+    check_bool(cfg, "algo.separate_losses")
     if name in ("a2c", "online_ac", "ppo"):
         check_choice(cfg, "algo.estimator", tuple(ESTIMATORS))
         check_range(cfg, "algo.lmbda", 0.0, 1.0)

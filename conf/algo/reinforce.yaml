@@ -11,5 +11,6 @@ algo:
   entropy_coeff: 0.0        # entropy bonus weight, >= 0
   critic_coeff: 1.0         # weight of the V(s) regression loss (baseline=value), >= 0
   loss_critic_type: l2      # l2 | l1 | smooth_l1
+  separate_losses: false    # with network.shared_trunk (and baseline=value): keep the critic loss's gradient out of the trunk
 collector:
   mode: episodes            # REINFORCE needs whole episodes

@@ -20,9 +20,9 @@ loops or truncated kernels) and we add, on every estimator including :class:`NSt
   key: they get zero advantage and target, and the last valid step of a row
   bootstraps from its ``("next", value)``.
 
-None of ours is registered in TorchRL's ``ValueEstimators`` table: a loss's
-``make_value_estimator(ValueEstimators.GAE)`` still builds TorchRL's; pass an instance
-(or the class) of ours to use it.
+None of ours is registered in TorchRL's ``ValueEstimators`` table: a TorchRL loss's
+``make_value_estimator(ValueEstimators.GAE)`` still builds TorchRL's (pass an instance or
+the class of ours to use it there); our losses (:mod:`pg_modules.objectives`) build ours.
 """
 
 from __future__ import annotations

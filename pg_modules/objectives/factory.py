@@ -22,9 +22,12 @@ from pg_modules.objectives.ppo import ClipPPOLoss
 from pg_modules.objectives.qac import QActorCriticLoss
 from pg_modules.objectives.reinforce import ReinforceLoss
 
-__all__ = ["ALGOS", "ESTIMATORS", "RETURN_TYPES", "CRITIC_TARGETS", "critic_kind", "build_model", "build_loss", "needs_next_observation"]
+__all__ = ["EPOCH_ALGOS", "ALGOS", "ESTIMATORS", "RETURN_TYPES", "CRITIC_TARGETS", "critic_kind", "build_model", "build_loss", "needs_next_observation"]
 
 ALGOS = ("reinforce", "a2c", "online_ac", "qac", "ppo")
+#: algorithms that take ``epochs`` passes over minibatches of each batch (``algo.epochs``,
+#: ``algo.minibatch_size``); the others take one gradient step on the whole batch
+EPOCH_ALGOS = ("ppo",)
 #: ``algo.return_type``: weight each step by the episode's total return or by its reward-to-go
 RETURN_TYPES = ("total", "reward_to_go")
 #: ``algo.estimator`` of the advantage actor-critics (a2c, online_ac, ppo)
@@ -62,7 +65,14 @@ def build_loss(cfg, actor, critic=None):
     if cfg.name not in ALGOS:
         raise ValueError(f"algo.name must be one of {ALGOS}, got {cfg.name!r}")
     if cfg.name == "reinforce":
-        loss = ReinforceLoss(actor, critic, loss_critic_type=cfg.loss_critic_type)
+        loss = ReinforceLoss(
+            actor,
+            critic,
+            loss_critic_type=cfg.loss_critic_type,
+            entropy_coeff=cfg.entropy_coeff,
+            critic_coeff=cfg.critic_coeff,
+            separate_losses=cfg.separate_losses,
+        )
         loss.make_value_estimator(
             MonteCarloReturn,
             gamma=cfg.gamma,

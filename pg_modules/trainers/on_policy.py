@@ -15,7 +15,8 @@ modes (``collector.mode``), the only difference between the algorithms' loops:
   (A2C's n-step batches, online actor-critic with one step, PPO's rollouts).
 
 An update is one gradient step on the batch (the loss computes its own advantage),
-or, when the algo config has ``epochs`` / ``minibatch_size`` (PPO), the advantage is
+or, for the algorithms of :data:`~pg_modules.objectives.factory.EPOCH_ALGOS` (PPO: ``algo.epochs``,
+``algo.minibatch_size``), the advantage is
 computed once on the batch and the loss runs on minibatches drawn without
 replacement from a TorchRL replay buffer, ``epochs`` times over.
 """
@@ -37,7 +38,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacem
 from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.objectives import total_loss
-from pg_modules.objectives.factory import build_loss, build_model, needs_next_observation
+from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model, needs_next_observation
 from pg_modules.trainers.common import (
     LOG_NAME,
     NonFiniteLossError,
@@ -54,6 +55,8 @@ from pg_modules.trainers.common import (
 
 __all__ = ["OnPolicyTrainer"]
 
+#: loss buffers that hold config values (not learned state): a resume takes them from its config
+CONFIG_BUFFERS = ("entropy_coeff", "critic_coeff", "clip_epsilon", "gamma", "lmbda")
 #: Karpathy's running reward: ``0.99 * running + 0.01 * episode_reward``
 RUNNING_REWARD_DECAY = 0.99
 
@@ -98,10 +101,9 @@ class OnPolicyTrainer:
         self.parameters = list(self.loss.parameters())
         self.optimizer = make_optimizer(cfg.optim, self.parameters)
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
-        self.epochs = cfg.algo.get("epochs", 1)
-        self.minibatch_size = cfg.algo.get("minibatch_size")
         self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
-        if self.minibatch_size is not None:
+        if cfg.algo.name in EPOCH_ALGOS:
+            self.epochs, self.minibatch_size = cfg.algo.epochs, cfg.algo.minibatch_size
             self.minibatches = ReplayBuffer(
                 storage=LazyTensorStorage(self.frames_per_batch, device=self.device),
                 sampler=SamplerWithoutReplacement(),
@@ -128,7 +130,7 @@ class OnPolicyTrainer:
 
     @property
     def frames_per_batch(self) -> int:
-        """Frames of one batch in ``collector.mode=steps``."""
+        """Frames of one batch in ``collector.mode=steps`` (the only mode of the epoch algorithms)."""
         return self.cfg.env.num_envs * self.cfg.collector.steps_per_env
 
     # ------------------------------------------------------------------ loop
@@ -144,11 +146,12 @@ class OnPolicyTrainer:
         try:
             # a resumed run that already reached its budget only re-evaluates and saves
             for batch in self.collector if self.frames < total_frames else ():
+                frames_before_batch = self.frames
                 # the collector's own count includes steps of episodes still in flight
                 collector_frames_now = self.collector._frames
                 self.frames += collector_frames_now - collector_frames
                 collector_frames = collector_frames_now
-                metrics = self._update(batch)
+                metrics = self._update(batch, frames_before_batch)
                 fps = (self.frames - frames_before) / (time.perf_counter() - start)
                 metrics["train/fps"] = fps
                 logger.log(metrics, self.frames)
@@ -164,7 +167,9 @@ class OnPolicyTrainer:
                 if self.frames >= self.next_checkpoint:
                     self.save()
                     self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
-                if self.frames >= total_frames or (stop_when_solved and self.solved_at is not None):
+                # a resumed run that was solved before goes on: only a new solve stops it
+                solved_now = self.solved_at is not None and self.solved_at > frames_before
+                if self.frames >= total_frames or (stop_when_solved and solved_now):
                     break
             if self.last_eval_frames != self.frames:  # always report the final policy
                 self._evaluate(logger)
@@ -184,8 +189,8 @@ class OnPolicyTrainer:
             "fps": fps,
         }
 
-    def _update(self, batch: TensorDictBase) -> dict:
-        self._anneal_learning_rate(self.frames - batch.numel())
+    def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict:
+        self._anneal_learning_rate(frames_before_batch)
         if self.minibatches is None:
             losses, grad_norm = self._gradient_step(batch)
         else:
@@ -289,12 +294,19 @@ class OnPolicyTrainer:
 
     def _restore(self, state: dict) -> None:
         saved = state["config"]
-        for group in ("algo", "env", "network", "head"):
+        for group in ("algo", "env", "network", "head", "optim"):
             if saved[group]["name"] != self.cfg[group]["name"]:
                 raise ResumeError(
                     f"resume = {self.cfg.resume}: the checkpoint was trained with {group}={saved[group]['name']}, "
                     f"this run asks for {group}={self.cfg[group]['name']}"
                 )
+        # the run's config is authoritative for hyperparameters the loss and optimizer also
+        # keep in their state (resume=... algo.entropy_coeff=0.01 optim.lr=1e-4 means what it says)
+        configured = {
+            key: value.clone()
+            for key, value in self.loss.state_dict().items()
+            if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS
+        }
         try:
             self.loss.load_state_dict(state["loss"])
             self.optimizer.load_state_dict(state["optimizer"])
@@ -304,6 +316,9 @@ class OnPolicyTrainer:
                 f"resume = {self.cfg.resume}: the checkpoint does not fit this run's model or optimizer "
                 f"(changed network, head, baseline or optimizer?): {first_line}"
             ) from error
+        self.loss.load_state_dict(configured, strict=False)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.cfg.optim.lr
         try:
             load_normalization_state_dict(self.env, state.get("normalization", {}))
         except KeyError as error:

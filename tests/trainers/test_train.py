@@ -216,3 +216,25 @@ def test_actor_critics_run_on_mujoco_with_their_recipes(tmp_path, algo, env):
         overrides.remove("collector.steps_per_env=16")
     result = OnPolicyTrainer(compose_cfg(f"algo={algo}", f"env={env}", *overrides), tmp_path).train()
     assert result["frames"] >= 96 and result["updates"] >= 3 and np.isfinite(result["eval_reward"])
+
+
+def test_resume_takes_hyperparameters_from_its_config_and_refuses_another_optimizer(tmp_path):
+    steps = ["algo=ppo", *TINY_STEPS, "total_frames=128", "algo.minibatch_size=32"]
+    assert run_cli(*steps, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
+    resumed = OnPolicyTrainer(
+        compose_cfg(*steps, "total_frames=256", "algo.entropy_coeff=0.25", "algo.gamma=0.5", "algo.clip_epsilon=0.3",
+                    "optim.lr=0.00123", f"resume={tmp_path / 'a'}"),
+        tmp_path / "b",
+    )
+    assert float(resumed.loss.entropy_coeff) == 0.25 and float(resumed.loss.clip_epsilon) == pytest.approx(0.3)
+    assert float(resumed.loss.value_estimator.gamma) == 0.5
+    assert resumed.optimizer.param_groups[0]["lr"] == 0.00123 and resumed.optimizer.state_dict()["state"]
+    resumed.collector.shutdown()
+    result = run_cli(*steps, "optim=rmsprop", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'c'}")
+    assert result.returncode == 2 and "optim=adam" in result.stderr.strip().splitlines()[-1]
+
+
+def test_reinforce_takes_its_entropy_and_critic_coefficients(tmp_path):
+    trainer = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "algo.entropy_coeff=0.5", "algo.critic_coeff=0.25"), tmp_path)
+    assert float(trainer.loss.entropy_coeff) == 0.5 and float(trainer.loss.critic_coeff) == 0.25
+    trainer.collector.shutdown()
