@@ -6,7 +6,7 @@ Example:
     >>> layer = nn.Linear(2, 1)
     >>> params = TensorDict.from_module(layer).detach().zero_()
     >>> with with_params(layer, params):
-    ...     float(layer.weight.sum())
+    ...     float(layer.weight.detach().sum())
     0.0
 """
 
