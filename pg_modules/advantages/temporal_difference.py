@@ -31,10 +31,11 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
+from torchrl.modules import ValueOperator
 from torchrl.objectives.utils import hold_out_net
 from torchrl.objectives.value import GAE as TorchRLGAE
 from torchrl.objectives.value import TD0Estimator, TD1Estimator, TDLambdaEstimator, ValueEstimatorBase
@@ -71,12 +72,56 @@ def _check_critic_target(critic_target: str) -> str:
 def _same_parameters(params, target_params) -> bool:
     """Whether the bootstrap runs with the same parameters as ``V(s_t)``: no target params, or
     target params that are the same tensors (a loss without ``delay_value`` passes a detached view)."""
-    if target_params is None:
+    if target_params is None or target_params is params:
         return True
     if params is None:
         return False
     mine, theirs = params.values(True, True), target_params.values(True, True)
     return all(a.data_ptr() == b.data_ptr() and a.shape == b.shape for a, b in zip(mine, theirs, strict=True))
+
+
+def params_installed(module: torch.nn.Module, params) -> bool:
+    """Whether every leaf of ``params`` already *is* (the same object) the tensor ``module`` holds
+    under that name, so that ``params.to_module(module)`` would swap each one for itself.
+
+    A loss's own functional parameters (``TensorDict.from_module(..., as_module=True)``) are
+    the module's parameters: checking that walks plain dicts (~5 us for a 3-layer MLP), where
+    the swap in and out costs ~70-100 us, three times per A2C update (about -0.2 ms of its
+    ~2.3 ms on CartPole). Anything but a plain ``TensorDict`` (or a ``TensorDictParams`` over
+    one) answers ``False``: the caller swaps as before.
+    """
+    td = getattr(params, "_param_td", params)
+    if type(td) is not TensorDict:
+        return False
+    for name, value in td._tensordict.items():
+        if isinstance(value, TensorDictBase):
+            submodule = module._modules.get(name)
+            if submodule is None or not params_installed(submodule, value):
+                return False
+        else:
+            current = module._parameters.get(name)
+            if current is None:
+                current = module._buffers.get(name)
+            if current is not value:
+                return False
+    return True
+
+
+def _with_params(module: torch.nn.Module, params):
+    """:func:`pg_modules.utils.with_params`, without the swap when ``params`` are already installed."""
+    return nullcontext() if params is None or params_installed(module, params) else with_params(module, params)
+
+
+def _plain_module(net, value_key):
+    """``net.module`` when ``net`` is a plain TensorDictModule (or ValueOperator) from one
+    tensor entry to ``value_key``, with no hooks: calling it on the tensor is ``net``'s forward."""
+    if type(net) not in (TensorDictModule, ValueOperator):
+        return None
+    if len(net.in_keys) != 1 or list(net.out_keys) != [value_key] or isinstance(net.in_keys[0], tuple):
+        return None
+    if net._forward_hooks or net._forward_pre_hooks or getattr(net, "_kwargs", None) is not None:
+        return None
+    return net.module
 
 
 class _Estimator:
@@ -99,7 +144,9 @@ class _Estimator:
                 if tensor is None:
                     raise ValueError(f"The tensor with key {key} is missing, and no value network was provided.")
             return value, next_value, tensordict.get("shifted_valid", None)
-        if params is not None:
+        if params is not None and torch.is_grad_enabled():
+            # (under no_grad, the non-differentiable default, detached or not computes the same
+            # values and no graph; keeping the loss's own tensors lets _values_one_pass skip the swap)
             params = params.detach()
         if _same_parameters(params, target_params) and not self.shifted and self.value_chunk_size is None and self.num_chunks is None:
             return self._values_one_pass(tensordict, params)
@@ -125,11 +172,19 @@ class _Estimator:
         stacked, where TorchRL vmaps over two parameter sets (several times faster on the
         small batches of A2C)."""
         keys, net = self.tensor_keys, self.value_network
-        states = torch.stack([tensordict.select(*net.in_keys), tensordict.get("next").select(*net.in_keys)], 0)
+        plain = _plain_module(net, keys.value)
+        if plain is not None:
+            # a one-in one-out TensorDictModule (ValueOperator): stack the two observation
+            # tensors and run its module, where stacking two tensordicts and dispatching costs
+            # ~0.1 ms per A2C update on CartPole; the same inputs and operations
+            key = net.in_keys[0]
+            states = torch.stack([tensordict.get(key), tensordict.get("next").get(key)], 0)
+        else:
+            states = torch.stack([tensordict.select(*net.in_keys), tensordict.get("next").select(*net.in_keys)], 0)
         # the critic's own parameters are held out of the graph, as TorchRL does (functional
         # losses pass detached ones)
-        with with_params(net, params) if params is not None else hold_out_net(net):
-            both = net(states).get(keys.value)
+        with _with_params(net, params) if params is not None else hold_out_net(net):
+            both = plain(states) if plain is not None else net(states).get(keys.value)
         value, next_value = both[0], both[1].detach()
         tensordict.set(keys.value, value)
         tensordict.set(("next", keys.value), next_value)

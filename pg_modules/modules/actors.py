@@ -32,7 +32,8 @@ Example:
 from __future__ import annotations
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict import TensorDict
+from tensordict.nn import InteractionType, NormalParamExtractor, TensorDictModule, TensorDictModuleBase, interaction_type
 from tensordict.utils import NestedKey
 from torch import distributions as D
 from torch import nn
@@ -56,6 +57,8 @@ __all__ = [
     "head_output_features",
     "unbatch_action_spec",
     "HEAD_BUILDERS",
+    "CategoricalSampler",
+    "collection_policy",
 ]
 
 DISCRETE_HEADS = ("categorical", "bernoulli")
@@ -474,3 +477,99 @@ HEAD_BUILDERS = {
     "gaussian": gaussian_actor,
     "tanh_normal": tanh_normal_actor,
 }
+
+
+# ----------------------------------------------------------------------------- collection
+class CategoricalSampler(TensorDictModuleBase):
+    """A lean stand-in for a :func:`categorical_actor` (integer actions) in a collector.
+
+    It holds the actor itself (so the parameters are the actor's, never a copy) and, under
+    ``ExplorationType.RANDOM``, does what the actor's :class:`~torchrl.modules.ProbabilisticActor`
+    does there, without building a ``torch.distributions.Categorical`` and going through
+    tensordict's dispatch machinery: it writes the same three entries (``logits``, the
+    action, its log-probability) computed with the same operations as
+    ``Categorical(logits=...)``'s ``sample`` and ``log_prob`` (logits normalised by their
+    ``logsumexp``, ``softmax`` of those, one ``torch.multinomial`` draw per row, the
+    normalised logit of the drawn action). Same draws from the same RNG state, so the same
+    actions and log-probabilities bit for bit. In any other exploration mode (evaluation:
+    the greedy action) it calls the actor. The losses keep using the actor.
+
+    Measured on CartPole (8 envs, 64-64 MLP, 1 thread): ~160 -> ~60 us per policy call,
+    collection from ~2.7 to ~1.9 ms per 40-frame batch.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Categorical
+        >>> from torchrl.envs import ExplorationType, set_exploration_type
+        >>> actor = categorical_actor(nn.Linear(4, 2), Categorical(2))
+        >>> sampler = CategoricalSampler(actor)
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     td = sampler(TensorDict({"observation": torch.zeros(3, 4)}, [3]))
+        >>> sorted(td.keys())
+        ['action', 'action_log_prob', 'logits', 'observation']
+    """
+
+    def __init__(self, actor: ProbabilisticActor):
+        super().__init__()
+        if not is_lean_categorical(actor):
+            raise ValueError("CategoricalSampler needs a categorical_actor with a Categorical (integer) action spec")
+        self.actor = actor
+        params, probabilistic = actor.module[0], actor.module[1]
+        self.net = params.module
+        self.in_key = params.in_keys[0]
+        self.logits_key = params.out_keys[0]
+        self.action_key = probabilistic.dist_sample_keys[0]
+        self.log_prob_key = probabilistic.log_prob_key
+        self.default_interaction_type = probabilistic.default_interaction_type
+        self.in_keys = list(actor.in_keys)
+        self.out_keys = list(actor.out_keys)
+        self._str_keys = all(type(key) is str for key in (self.logits_key, self.action_key, self.log_prob_key))
+
+    def forward(self, tensordict):
+        if (interaction_type() or self.default_interaction_type) is not InteractionType.RANDOM:
+            return self.actor(tensordict)
+        logits = self.net(tensordict.get(self.in_key))
+        # torch.distributions.Categorical(logits=logits): .logits, .probs, .sample(), .log_prob()
+        normalized = logits - logits.logsumexp(dim=-1, keepdim=True)
+        probs = nn.functional.softmax(normalized, dim=-1)
+        action = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, True).T.reshape(probs.shape[:-1])
+        log_prob = normalized.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        if self._str_keys and type(tensordict) is TensorDict and not tensordict.is_locked:
+            # a collector's carrier: TensorDict's own unchecked write (~-8 us per call of the ~80)
+            for key, value in ((self.logits_key, logits), (self.action_key, action), (self.log_prob_key, log_prob)):
+                tensordict._set_str(key, value, validated=True, inplace=False)
+        else:
+            tensordict.set(self.logits_key, logits)
+            tensordict.set(self.action_key, action)
+            tensordict.set(self.log_prob_key, log_prob)
+        return tensordict
+
+
+def is_lean_categorical(actor) -> bool:
+    """Whether ``actor`` is a :func:`categorical_actor` over integer actions that
+    :class:`CategoricalSampler` reproduces exactly (one net, ``torch.distributions.Categorical``,
+    log-probabilities returned, no per-module generator, one sample per call)."""
+    if not isinstance(actor, ProbabilisticActor) or len(actor.module) != 2:
+        return False
+    params, probabilistic = actor.module[0], actor.module[1]
+    return (
+        type(params) is TensorDictModule
+        and getattr(params, "_kwargs", None) is None
+        and not (params._forward_hooks or params._forward_pre_hooks or actor._forward_hooks or actor._forward_pre_hooks)
+        and len(params.in_keys) == 1
+        and list(params.out_keys) == ["logits"]
+        and list(probabilistic.in_keys) == ["logits"]
+        and probabilistic.distribution_class is D.Categorical
+        and not probabilistic.distribution_kwargs
+        and probabilistic.return_log_prob
+        and probabilistic.num_samples is None
+        and len(probabilistic.dist_sample_keys) == 1
+        and getattr(probabilistic, "_generator", None) is None
+        and getattr(probabilistic, "_generator_key", None) is None
+    )
+
+
+def collection_policy(actor):
+    """The policy a collector should run for ``actor``: a :class:`CategoricalSampler` over it
+    when it reproduces the actor exactly (see :func:`is_lean_categorical`), else the actor."""
+    return CategoricalSampler(actor) if is_lean_categorical(actor) else actor

@@ -37,6 +37,7 @@ Example:
 from __future__ import annotations
 
 import inspect
+from contextlib import nullcontext
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -58,6 +59,8 @@ from torchrl.objectives.value import ValueEstimatorBase
 
 import pg_modules.advantages as advantages
 from pg_modules.advantages import MonteCarloReturn
+from pg_modules.advantages.temporal_difference import _Estimator, _plain_module, params_installed
+from pg_modules.modules.actors import is_lean_categorical
 from pg_modules.utils import with_params
 
 __all__ = [
@@ -324,7 +327,10 @@ class PolicyGradientLoss(LossModule):
         """Context running ``self.<network_name>`` with ``params`` (default: the loss's own)."""
         if params is None and self.functional:
             params = getattr(self, f"{network_name}_params")
-        return with_params(getattr(self, network_name), params)
+        network = getattr(self, network_name)
+        if params is not None and params_installed(network, params):
+            return nullcontext()  # the loss's own parameters are the network's: no swap (see params_installed)
+        return with_params(network, params)
 
     # ------------------------------------------------------------------ keys
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -447,11 +453,24 @@ class PolicyGradientLoss(LossModule):
     def _estimate(self, tensordict: TensorDictBase) -> None:
         """Runs the value estimator on ``tensordict`` with the critic's (detached) parameters."""
         params = getattr(self, f"{self.critic_name}_params") if self.functional else None
-        self.value_estimator(
-            tensordict,
-            params=None if params is None else params.detach(),
-            target_params=getattr(self, f"target_{self.critic_name}_params"),
+        estimator = self.value_estimator
+        # ours run under no_grad unless differentiable (TorchRL's default: not), where detaching
+        # changes nothing: the parameters go as they are, and the estimator can skip swapping
+        # them in (params_installed); any other estimator gets detached ones, as in TorchRL
+        runs_without_grad = isinstance(estimator, MonteCarloReturn) or (
+            isinstance(estimator, _Estimator) and not estimator.differentiable
         )
+        if params is not None and not runs_without_grad:
+            params = params.detach()
+        target_name = f"target_{self.critic_name}_params"
+        if runs_without_grad and params is not None and target_name not in self._modules and target_name not in self.__dict__:
+            # no target network: TorchRL's target parameters are then the detached data of these
+            # same tensors, built at each call; under no_grad the parameters themselves compute the
+            # same, and the estimator sees at once that both are one set (~-40 us per A2C update)
+            target_params = params
+        else:
+            target_params = getattr(self, target_name)
+        estimator(tensordict, params=params, target_params=target_params)
 
     def _advantage(self, tensordict: TensorDictBase) -> torch.Tensor:
         """The input's ``advantage`` (never recomputed), else the estimator's, written into
@@ -491,9 +510,22 @@ class PolicyGradientLoss(LossModule):
         """``(log pi(a|s), pi(.|s))`` for the stored action, under the current parameters
         (or ``params``). The actor writes its intermediate outputs into ``tensordict``
         unless ``isolate`` (TorchRL's A2C runs it on a copy of its inputs)."""
-        source = tensordict.select(*self.actor_network.in_keys, strict=False) if isolate else tensordict
-        with self._params("actor_network", params):
-            dist = self.actor_network.get_dist(source)
+        actor = self.actor_network
+        observation = tensordict.get(actor.in_keys[0], None) if is_lean_categorical(actor) else None
+        if observation is not None:
+            # a categorical_actor (integer actions): its network on the observation and the
+            # Categorical it would build, without the tensordict round trip (select, two modules'
+            # dispatch): the same operations, ~-0.15 ms of A2C's ~1.2 ms loss forward on CartPole
+            params_module = actor.module[0]
+            with self._params("actor_network", params):
+                logits = params_module.module(observation)
+            if not isolate:
+                tensordict.set(params_module.out_keys[0], logits)
+            dist = actor.module[1].distribution_class(logits=logits)
+        else:
+            source = tensordict.select(*actor.in_keys, strict=False) if isolate else tensordict
+            with self._params("actor_network", params):
+                dist = actor.get_dist(source)
         if isinstance(dist, CompositeDistribution):
             raise NotImplementedError(
                 "actor_network returns a CompositeDistribution: composite action distributions are not "
@@ -544,7 +576,10 @@ class PolicyGradientLoss(LossModule):
                 "estimators such as GAE, TD0/TD1/TDLambda and MonteCarloReturn write a 'value_target' entry."
             )
         with self._params(self.critic_name):
-            value = self._critic(critic_input).get(keys.value)
+            if callable(critic_input) and not isinstance(critic_input, TensorDictBase):
+                value = critic_input()  # loss_critic's fast path
+            else:
+                value = self._critic(critic_input).get(keys.value)
         loss = distance_loss(target, value, loss_function=self.loss_critic_type)
         clip_fraction = None
         if self.clip_value:
@@ -561,9 +596,16 @@ class PolicyGradientLoss(LossModule):
     def loss_critic(self, tensordict: TensorDictBase):
         """``(critic loss, clip fraction)``, unreduced; the critic reads its inputs from
         ``tensordict`` (as TorchRL's Reinforce and A2C losses, whose method this is)."""
-        loss, clip_fraction, _, _ = self._value_loss(
-            tensordict, tensordict.select(*self._critic.in_keys, strict=False)
-        )
+        critic = self._critic
+        plain = _plain_module(critic, self.tensor_keys.value)
+        observation = None if plain is None else tensordict.get(critic.in_keys[0], None)
+        if observation is not None:
+            # a one-in one-out critic (ValueOperator): its module on the input tensor, where
+            # selecting a copy and dispatching costs ~30 us per A2C update; the same operations
+            critic_input = lambda: plain(observation)  # noqa: E731
+        else:
+            critic_input = tensordict.select(*critic.in_keys, strict=False)
+        loss, clip_fraction, _, _ = self._value_loss(tensordict, critic_input)
         return loss, clip_fraction
 
     def _add_critic_loss(self, out: TensorDictBase, tensordict: TensorDictBase) -> None:
@@ -578,6 +620,12 @@ class PolicyGradientLoss(LossModule):
     def _reduce_losses(self, out: TensorDictBase, tensordict: TensorDictBase) -> TensorDictBase:
         """Reduce each ``loss_*`` entry with ``self.reduction`` (honouring TorchRL's loss masks);
         the trailing singleton goes, so ``"none"`` gives the batch shape."""
+        if not out.is_locked and all(isinstance(name, str) and not isinstance(value, TensorDictBase) for name, value in out.items()):
+            # flat output (every loss here): reduce in place, as named_apply would into a new
+            # tensordict (~-50 us per A2C update on CartPole)
+            for name in [name for name in out.keys() if name.startswith(LOSS_PREFIX)]:
+                out.set(name, self._reduce_loss(out.get(name), tensordict).squeeze(-1))
+            return out
         return out.named_apply(
             lambda name, value: self._reduce_loss(value, tensordict).squeeze(-1)
             if name.startswith(LOSS_PREFIX)

@@ -37,6 +37,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacem
 
 from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
+from pg_modules.modules.actors import collection_policy
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model, needs_next_observation
 from pg_modules.trainers.common import (
@@ -94,13 +95,17 @@ class OnPolicyTrainer:
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)
 
-        self.env = make_env(cfg.env, seed=cfg.seed)
+        # fixed-length batches on the CPU from our lean gym env: a device-less env (CPU tensors),
+        # so that the collector skips its per-step casts to the storing device (+~10% collector
+        # steps/s, benchmarks/env_step_rate.py; about -0.2 ms per 40-frame A2C batch on CartPole)
+        self.env = make_env(cfg.env, seed=cfg.seed, device=None if _device_less_env(cfg, self.device) else "cpu")
         actor, critic = build_model(cfg, self.env)
         self.actor = actor.to(self.device)
         self.loss = build_loss(cfg.algo, self.actor, critic.to(self.device) if critic is not None else None).to(self.device)
         self.parameters = list(self.loss.parameters())
         self.optimizer = make_optimizer(cfg.optim, self.parameters)
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
+        self._anneal = None  # (optim.anneal_lr, optim.lr, total_frames), read at the first update
         self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
         if cfg.algo.name in EPOCH_ALGOS:
             self.epochs, self.minibatch_size = cfg.algo.epochs, cfg.algo.minibatch_size
@@ -126,7 +131,10 @@ class OnPolicyTrainer:
         self.env.set_seed(cfg.seed + self.frames)
         # reward normalisation scales ("next", "reward"): raw episode totals then come from ("next", ...)
         keep_next = needs_next_observation(cfg.algo, critic) or cfg.env.get("normalize_rewards", False)
-        self.collector = make_collector(cfg, self.env, self.actor, self.device, keep_next)
+        # the collector samples with a lean stand-in of a categorical actor (its parameters, the
+        # same draws; ~+20% steps/s on CartPole A2C, see CategoricalSampler); else the actor itself
+        self.collection_policy = collection_policy(self.actor)
+        self.collector = make_collector(cfg, self.env, self.collection_policy, self.device, keep_next)
 
     @property
     def frames_per_batch(self) -> int:
@@ -165,6 +173,7 @@ class OnPolicyTrainer:
                 if self.frames >= self.next_eval:
                     self._evaluate(logger)
                 if self.frames >= self.next_checkpoint:
+                    logger.flush()  # the logs on disk reach the checkpoint a resume continues from
                     self.save()
                     self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
                 # a resumed run that was solved before goes on: only a new solve stops it
@@ -205,7 +214,7 @@ class OnPolicyTrainer:
                 steps.append(self._gradient_step(self.minibatches.sample()))
             losses = torch.stack([step[0] for step in steps]).mean(dim=0)  # averaged over the gradient steps
             grad_norm = torch.stack([step[1] for step in steps]).mean()
-        if self.collector.policy is not self.actor:  # a copy (another device): send it the new weights
+        if self.collector.policy is not self.collection_policy:  # a copy (another device): send it the new weights
             self.collector.update_policy_weights_()
         self.updates += 1
 
@@ -240,7 +249,10 @@ class OnPolicyTrainer:
                 f"non-finite loss at frame {self.frames} ({parts}); "
                 f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
             )
-        self.optimizer.zero_grad(set_to_none=True)
+        # optimizer.zero_grad(set_to_none=True) for our parameters (the optimizer's), without its
+        # profiler and dynamo wrappers (~-15 us per update)
+        for param in self.parameters:
+            param.grad = None
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
         self.optimizer.step()
@@ -249,10 +261,14 @@ class OnPolicyTrainer:
     def _anneal_learning_rate(self, frames_before_batch: int) -> None:
         """``optim.anneal_lr``: the learning rate falls linearly towards 0 at ``total_frames``
         (CleanRL's rule: the first batch is trained with the full rate)."""
-        if self.cfg.optim.anneal_lr:
-            remaining = max(0.0, 1.0 - frames_before_batch / self.cfg.total_frames)
+        # read once: an OmegaConf lookup per update costs ~50 us (~1% of an A2C update on CartPole)
+        if self._anneal is None:
+            self._anneal = (bool(self.cfg.optim.anneal_lr), self.cfg.optim.lr, self.cfg.total_frames)
+        anneal, lr, total_frames = self._anneal
+        if anneal:
+            remaining = max(0.0, 1.0 - frames_before_batch / total_frames)
             for group in self.optimizer.param_groups:
-                group["lr"] = self.cfg.optim.lr * remaining
+                group["lr"] = lr * remaining
 
     def _evaluate(self, logger: RunLogger) -> None:
         cfg = self.cfg
@@ -335,13 +351,30 @@ class OnPolicyTrainer:
         set_rng_state(state["rng"])
 
 
+def _device_less_env(cfg, device: torch.device) -> bool:
+    """Whether the training env can be device-less: ``collector.mode=steps`` on the CPU with
+    ``env.backend=gym`` and no normalisation transforms."""
+    return (
+        cfg.collector.mode == "steps"
+        and device.type == "cpu"
+        and cfg.env.backend == "gym"
+        and not any(cfg.env.get(key, False) for key in ("normalize_observations", "normalize_rewards"))
+    )
+
+
 def make_collector(cfg, env, policy, device, store_next_observation: bool) -> Collector:
-    """TorchRL's Collector in the mode of ``cfg.collector.mode`` (see the module docstring)."""
+    """TorchRL's Collector in the mode of ``cfg.collector.mode`` (see the module docstring).
+
+    A device-less ``env`` (``env.device is None``, CPU tensors) gets a collector without
+    devices: no per-step casts (see :func:`_device_less_env`)."""
+    devices = (
+        dict(policy_device=device, storing_device=device, env_device="cpu")
+        if env.device is not None
+        else {}
+    )
     options = dict(
         total_frames=-1,
-        policy_device=device,
-        storing_device=device,
-        env_device="cpu",
+        **devices,
         auto_register_policy_transforms=False,
         # when nothing reads ("next", "observation") (no critic), don't store it twice
         compact_obs=not store_next_observation,

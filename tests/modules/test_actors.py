@@ -385,3 +385,80 @@ def test_clipped_normal_log_prob_has_finite_gradients_far_outside():
     lp = dist.log_prob(torch.tensor([1.0, 1.0, 1.0]))  # loc[1] = -50 and yet a = high: a rare event
     lp.backward()
     assert torch.isfinite(lp) and torch.isfinite(loc.grad).all() and loc.grad[1] > 0
+
+
+# ----------------------------------------------------------------- collection policy
+def _lean_pair(n_actions=3, batch=(8,)):
+    from pg_modules.modules.actors import CategoricalSampler, collection_policy
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, n_actions))
+    actor = categorical_actor(net, Categorical(n_actions))
+    sampler = collection_policy(actor)
+    assert isinstance(sampler, CategoricalSampler)
+    return actor, sampler
+
+
+def test_categorical_sampler_draws_the_actors_actions_and_log_probs_bit_for_bit():
+    from tensordict import TensorDict
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    actor, sampler = _lean_pair()
+    assert sampler.in_keys == actor.in_keys and sampler.out_keys == actor.out_keys
+    assert {id(p) for p in sampler.parameters()} == {id(p) for p in actor.parameters()}, "shares the actor's parameters"
+    obs = torch.randn(5, 8, 4)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        for seed in range(20):
+            torch.manual_seed(seed)
+            expected = actor(TensorDict({"observation": obs}, obs.shape[:-1]))
+            torch.manual_seed(seed)
+            got = sampler(TensorDict({"observation": obs}, obs.shape[:-1]))
+            assert set(got.keys()) == set(expected.keys())
+            for key in expected.keys():
+                assert got[key].dtype == expected[key].dtype and torch.equal(got[key], expected[key]), key
+            # the stored log-probability is the one the loss recomputes with the actor
+            dist = actor.get_dist(TensorDict({"observation": obs}, obs.shape[:-1]))
+            torch.testing.assert_close(dist.log_prob(got["action"]), got["action_log_prob"], rtol=0, atol=0)
+
+
+def test_categorical_sampler_matches_the_softmax_statistically():
+    from tensordict import TensorDict
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    actor, sampler = _lean_pair(n_actions=3)
+    obs = torch.randn(1, 4).expand(20000, 4)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        actions = sampler(TensorDict({"observation": obs}, [20000]))["action"]
+        probs = torch.softmax(actor.module[0].module(obs[:1]), -1)[0]
+    freq = torch.bincount(actions, minlength=3).float() / len(actions)
+    assert (freq - probs).abs().max() < 0.02
+
+
+def test_categorical_sampler_is_deterministic_outside_random_exploration():
+    from tensordict import TensorDict
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    actor, sampler = _lean_pair()
+    obs = torch.randn(8, 4)
+    with torch.no_grad():
+        for mode in (None, ExplorationType.DETERMINISTIC):
+            if mode is None:
+                got, expected = (m(TensorDict({"observation": obs}, [8])) for m in (sampler, actor))
+            else:
+                with set_exploration_type(mode):
+                    got, expected = (m(TensorDict({"observation": obs}, [8])) for m in (sampler, actor))
+            assert torch.equal(got["action"], expected["action"])
+            assert torch.equal(got["action"], actor.module[0].module(obs).argmax(-1))
+
+
+def test_collection_policy_keeps_other_actors():
+    from torchrl.data import Bounded, OneHot
+
+    from pg_modules.modules.actors import collection_policy
+
+    for actor in (
+        categorical_actor(nn.Linear(4, 2), OneHot(2)),
+        bernoulli_actor(nn.Linear(4, 1), Categorical(2)),
+        gaussian_actor(nn.Linear(4, 2), Bounded(-1, 1, (2,))),
+    ):
+        assert collection_policy(actor) is actor

@@ -86,3 +86,64 @@ def test_our_estimator_classes_plug_into_every_loss(loss_class, estimator, hyper
     expected = batch.clone()
     estimator(value_network=loss.critic_network, **hyperparams)(expected)  # run standalone: the same advantage
     torch.testing.assert_close(run(loss, expected.select(*batch.keys(True, True), "advantage", "value_target")), out)
+
+
+def _categorical_batch(seed=0):
+    from tensordict import TensorDict
+
+    from tests.objectives.models import N_ACTIONS
+
+    torch.manual_seed(seed)
+    obs = torch.randn(3, 5, OBS)
+    return TensorDict({"observation": obs, "action": torch.randint(N_ACTIONS, (3, 5))}, [3, 5])
+
+
+@pytest.mark.parametrize("isolate", [True, False])
+def test_categorical_fast_policy_path_is_the_actors_get_dist(isolate):
+    """A2C's categorical fast path (no tensordict round trip) gives the actor's log-probs,
+    entropy and gradients bit for bit, and writes the logits where the actor would."""
+    loss = A2CLoss(discrete_actor(), state_value())
+    actor = loss.actor_network
+    data = _categorical_batch()
+    fast_td = data.clone()
+    log_prob, dist = loss._policy(fast_td, isolate=isolate)
+    (log_prob.sum() + dist.entropy().sum()).backward()
+    fast_grads = [p.grad.clone() for p in actor.parameters()]
+    for p in actor.parameters():
+        p.grad = None
+    slow_td = data.clone()
+    source = slow_td.select("observation") if isolate else slow_td
+    slow = actor.get_dist(source)
+    slow_log_prob = slow.log_prob(data["action"])
+    (slow_log_prob.sum() + slow.entropy().sum()).backward()
+    assert type(dist) is type(slow)
+    assert torch.equal(log_prob, slow_log_prob) and torch.equal(dist.entropy(), slow.entropy())
+    for got, expected in zip(fast_grads, (p.grad for p in actor.parameters()), strict=True):
+        assert torch.equal(got, expected)
+    assert ("logits" in fast_td.keys()) == (not isolate) == ("logits" in slow_td.keys())
+
+
+def test_policy_and_estimator_still_run_with_params_that_are_not_the_networks():
+    """Skipping the functional swap (params_installed) only when the parameters are the network's."""
+    from pg_modules.advantages.temporal_difference import params_installed
+
+    loss = A2CLoss(discrete_actor(), state_value())
+    own = loss.actor_network_params
+    assert params_installed(loss.actor_network, own)
+    assert not params_installed(loss.actor_network, own.detach())
+    zeros = own.detach().clone().zero_()
+    assert not params_installed(loss.actor_network, zeros)
+    data = _categorical_batch()
+    log_prob, _ = loss._policy(data.clone(), isolate=True, params=zeros)
+    torch.testing.assert_close(log_prob, torch.full_like(log_prob, -torch.log(torch.tensor(3.0)).item()))
+    # the critic's own parameters go to the (non-differentiable) estimator undetached: no gradient leaks
+    data = _categorical_batch()
+    from tensordict import TensorDict
+
+    data["next"] = TensorDict({
+        "observation": torch.randn(3, 5, OBS), "reward": torch.ones(3, 5, 1),
+        "done": torch.zeros(3, 5, 1, dtype=torch.bool), "terminated": torch.zeros(3, 5, 1, dtype=torch.bool),
+    }, [3, 5])
+    out = loss(data)
+    out["loss_objective"].backward()
+    assert all(p.grad is None or not p.grad.any() for p in loss.critic_network_params.values(True, True))

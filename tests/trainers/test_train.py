@@ -238,3 +238,67 @@ def test_reinforce_takes_its_entropy_and_critic_coefficients(tmp_path):
     trainer = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "algo.entropy_coeff=0.5", "algo.critic_coeff=0.25"), tmp_path)
     assert float(trainer.loss.entropy_coeff) == 0.5 and float(trainer.loss.critic_coeff) == 0.25
     trainer.collector.shutdown()
+
+
+def test_a2c_collects_with_the_lean_sampler_and_learns_exactly_as_with_the_actor(tmp_path, monkeypatch):
+    """The collector's CategoricalSampler and the device-less env change nothing: same batches,
+    same updates, for the same seed, as the ProbabilisticActor in a collector on a CPU env."""
+    import pg_modules.trainers.on_policy as on_policy
+    from pg_modules.modules.actors import CategoricalSampler
+
+    overrides = ["algo=a2c", "env=cartpole", "seed=3", "logger.progress_bar=false"]
+
+    def run(name):
+        trainer = OnPolicyTrainer(compose_cfg(*overrides), tmp_path / name)
+        batches = []
+        try:
+            for i, batch in enumerate(trainer.collector):
+                batches.append(batch.clone())
+                trainer._update(batch, 0)
+                if i == 30:
+                    break
+        finally:
+            trainer.collector.shutdown()
+        return trainer, batches
+
+    lean, lean_batches = run("lean")
+    assert isinstance(lean.collector.policy, CategoricalSampler) and lean.collector.policy.actor is lean.actor
+    assert lean.env.device is None
+    monkeypatch.setattr(on_policy, "collection_policy", lambda actor: actor)
+    monkeypatch.setattr(on_policy, "_device_less_env", lambda cfg, device: False)
+    plain, plain_batches = run("plain")
+    assert plain.collector.policy is plain.actor and plain.env.device == torch.device("cpu")
+    for got, expected in zip(lean_batches, plain_batches, strict=True):
+        assert set(got.keys(True, True)) == set(expected.keys(True, True))
+        for key in expected.keys(True, True):
+            assert torch.equal(got[key], expected[key]), key
+    for (name, got), expected in zip(lean.loss.state_dict().items(), plain.loss.state_dict().values()):
+        assert torch.equal(got, expected), name
+    # evaluation runs the actor (greedy, deterministic): the same returns, twice over
+    returns = []
+    for trainer in (lean, plain, lean):
+        env = on_policy.make_eval_env(trainer.cfg.env, trainer.env, seed=7, num_envs=2)
+        returns.append(on_policy.evaluate(env, trainer.actor, 100))
+        env.close()
+    assert torch.equal(returns[0], returns[1]) and torch.equal(returns[0], returns[2])
+
+
+@pytest.mark.parametrize("flush_rows", [1, 3, 1000])
+def test_run_logger_writes_what_torchrls_csv_logger_writes(tmp_path, flush_rows):
+    """RunLogger buffers rows; the files are TorchRL's CSVLogger's, row for row, once flushed."""
+    from torchrl.record.loggers import CSVLogger
+
+    from pg_modules.trainers.common import RunLogger
+
+    rows = [({"train/a": 0.1 * i, "train/b": torch.tensor(i), "eval/c": np.float32(i) / 3}, 40 * i) for i in range(7)]
+    ours = RunLogger(tmp_path / "ours", 1000, progress_bar=False, flush_rows=flush_rows)
+    reference = CSVLogger(exp_name="logs", log_dir=str(tmp_path / "ref"))
+    for metrics, frames in rows:
+        ours.log(metrics, frames)
+        for name, value in metrics.items():
+            reference.log_scalar(name, float(value), step=frames)
+    ours.close()
+    for name in ("train/a", "train/b", "eval/c"):
+        got = (tmp_path / "ours" / "logs" / "scalars" / f"{name}.csv").read_bytes()
+        assert got == (tmp_path / "ref" / "logs" / "scalars" / f"{name}.csv").read_bytes()
+        assert ours.csv.experiment.scalars[name] == reference.experiment.scalars[name]
