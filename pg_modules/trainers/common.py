@@ -97,62 +97,19 @@ class RunLogger:
 
     Scalars land in ``<run_dir>/logs/scalars/<name>.csv`` (``step,value`` rows, step =
     env frames); :meth:`plot` draws ``<run_dir>/learning_curve.png`` from them.
-
-    Rows are buffered and written ``flush_rows`` at a time (and by :meth:`flush`,
-    :meth:`write`, :meth:`plot` and :meth:`close`): TorchRL's ``CSVLogger.log_scalar``
-    checks, writes and flushes its file for every row, ~10 rows per update (~80 us of a ~4 ms
-    A2C update on CartPole); a flush writes each file's rows in one go, in TorchRL's format,
-    through the CSV logger's own files, and records them in its ``experiment.scalars`` too.
     """
 
-    def __init__(
-        self,
-        run_dir: str | Path,
-        total_frames: int,
-        initial_frames: int = 0,
-        progress_bar: bool = True,
-        flush_rows: int = 2000,
-    ):
+    def __init__(self, run_dir: str | Path, total_frames: int, initial_frames: int = 0, progress_bar: bool = True):
         self.run_dir = Path(run_dir)
         self.csv = CSVLogger(exp_name=LOG_NAME, log_dir=str(self.run_dir))
         self.bar = tqdm(
             total=total_frames, initial=initial_frames, unit="frames", unit_scale=True, dynamic_ncols=True, disable=not progress_bar
         )
         self.postfix: dict[str, str] = {}
-        self.flush_rows = flush_rows
-        self._pending: list[tuple[str, float, int]] = []
 
     def log(self, metrics: dict[str, float], frames: int) -> None:
-        pending = self._pending
         for name, value in metrics.items():
-            pending.append((name, float(value), frames))
-        if len(pending) >= self.flush_rows:
-            self.flush()
-
-    def flush(self) -> None:
-        """Write the buffered rows (as ``CSVLogger.log_scalar`` would have, one by one)."""
-        if not self._pending:
-            return
-        rows: dict[str, list[tuple[int, float]]] = {}
-        for name, value, step in self._pending:
-            rows.setdefault(name, []).append((step, value))
-        self._pending = []
-        experiment = self.csv.experiment
-        files = getattr(experiment, "files", None)
-        if not isinstance(files, dict) or not isinstance(getattr(experiment, "scalars", None), dict):
-            for name, values in rows.items():  # an unknown CSVLogger: its own per-row path
-                for step, value in values:
-                    self.csv.log_scalar(name, value, step=step)
-            return
-        for name, values in rows.items():
-            path = os.path.join(experiment.log_dir, "scalars", "".join([name, ".csv"]))
-            if path not in files:
-                os.makedirs(Path(path).parent, exist_ok=True)
-                files[path] = open(path, "a+")
-            experiment.scalars[name].extend(values)
-            handle = files[path]
-            handle.write("".join(",".join([str(step), str(value)]) + "\n" for step, value in values))
-            handle.flush()
+            self.csv.log_scalar(name, float(value), step=frames)
 
     def progress(self, frames: int, **postfix: float) -> None:
         self.bar.update(frames - self.bar.n)
@@ -160,15 +117,12 @@ class RunLogger:
         self.bar.set_postfix(self.postfix, refresh=False)
 
     def write(self, message: str) -> None:
-        self.flush()
         self.bar.write(message)
 
     def plot(self, title: str = "") -> Path | None:
-        self.flush()
         return plot_run(self.run_dir, title=title)
 
     def close(self) -> None:
-        self.flush()
         self.bar.close()
 
 

@@ -173,7 +173,6 @@ class OnPolicyTrainer:
                 if self.frames >= self.next_eval:
                     self._evaluate(logger)
                 if self.frames >= self.next_checkpoint:
-                    logger.flush()  # the logs on disk reach the checkpoint a resume continues from
                     self.save()
                     self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
                 # a resumed run that was solved before goes on: only a new solve stops it

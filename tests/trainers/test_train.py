@@ -281,24 +281,3 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_exactly_as_with_the_actor
         returns.append(on_policy.evaluate(env, trainer.actor, 100))
         env.close()
     assert torch.equal(returns[0], returns[1]) and torch.equal(returns[0], returns[2])
-
-
-@pytest.mark.parametrize("flush_rows", [1, 3, 1000])
-def test_run_logger_writes_what_torchrls_csv_logger_writes(tmp_path, flush_rows):
-    """RunLogger buffers rows; the files are TorchRL's CSVLogger's, row for row, once flushed."""
-    from torchrl.record.loggers import CSVLogger
-
-    from pg_modules.trainers.common import RunLogger
-
-    rows = [({"train/a": 0.1 * i, "train/b": torch.tensor(i), "eval/c": np.float32(i) / 3}, 40 * i) for i in range(7)]
-    ours = RunLogger(tmp_path / "ours", 1000, progress_bar=False, flush_rows=flush_rows)
-    reference = CSVLogger(exp_name="logs", log_dir=str(tmp_path / "ref"))
-    for metrics, frames in rows:
-        ours.log(metrics, frames)
-        for name, value in metrics.items():
-            reference.log_scalar(name, float(value), step=frames)
-    ours.close()
-    for name in ("train/a", "train/b", "eval/c"):
-        got = (tmp_path / "ours" / "logs" / "scalars" / f"{name}.csv").read_bytes()
-        assert got == (tmp_path / "ref" / "logs" / "scalars" / f"{name}.csv").read_bytes()
-        assert ours.csv.experiment.scalars[name] == reference.experiment.scalars[name]
