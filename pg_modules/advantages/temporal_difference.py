@@ -80,38 +80,6 @@ def _same_parameters(params, target_params) -> bool:
     return all(a.data_ptr() == b.data_ptr() and a.shape == b.shape for a, b in zip(mine, theirs, strict=True))
 
 
-def params_installed(module: torch.nn.Module, params) -> bool:
-    """Whether every leaf of ``params`` already *is* (the same object) the tensor ``module`` holds
-    under that name, so that ``params.to_module(module)`` would swap each one for itself.
-
-    A loss's own functional parameters (``TensorDict.from_module(..., as_module=True)``) are
-    the module's parameters: checking that walks plain dicts (~5 us for a 3-layer MLP), where
-    the swap in and out costs ~70-100 us, three times per A2C update (about -0.2 ms of its
-    ~2.3 ms on CartPole). Anything but a plain ``TensorDict`` (or a ``TensorDictParams`` over
-    one) answers ``False``: the caller swaps as before.
-    """
-    td = getattr(params, "_param_td", params)
-    if type(td) is not TensorDict:
-        return False
-    for name, value in td._tensordict.items():
-        if isinstance(value, TensorDictBase):
-            submodule = module._modules.get(name)
-            if submodule is None or not params_installed(submodule, value):
-                return False
-        else:
-            current = module._parameters.get(name)
-            if current is None:
-                current = module._buffers.get(name)
-            if current is not value:
-                return False
-    return True
-
-
-def _with_params(module: torch.nn.Module, params):
-    """:func:`pg_modules.utils.with_params`, without the swap when ``params`` are already installed."""
-    return nullcontext() if params is None or params_installed(module, params) else with_params(module, params)
-
-
 def _plain_module(net, value_key):
     """``net.module`` when ``net`` is a plain TensorDictModule (or ValueOperator) from one
     tensor entry to ``value_key``, with no hooks: calling it on the tensor is ``net``'s forward."""
@@ -183,7 +151,7 @@ class _Estimator:
             states = torch.stack([tensordict.select(*net.in_keys), tensordict.get("next").select(*net.in_keys)], 0)
         # the critic's own parameters are held out of the graph, as TorchRL does (functional
         # losses pass detached ones)
-        with _with_params(net, params) if params is not None else hold_out_net(net):
+        with with_params(net, params) if params is not None else hold_out_net(net):
             both = plain(states) if plain is not None else net(states).get(keys.value)
         value, next_value = both[0], both[1].detach()
         tensordict.set(keys.value, value)

@@ -37,7 +37,6 @@ Example:
 from __future__ import annotations
 
 import inspect
-from contextlib import nullcontext
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -59,7 +58,7 @@ from torchrl.objectives.value import ValueEstimatorBase
 
 import pg_modules.advantages as advantages
 from pg_modules.advantages import MonteCarloReturn
-from pg_modules.advantages.temporal_difference import _Estimator, _plain_module, params_installed
+from pg_modules.advantages.temporal_difference import _Estimator, _plain_module
 from pg_modules.modules.actors import is_lean_categorical
 from pg_modules.utils import with_params
 
@@ -327,10 +326,7 @@ class PolicyGradientLoss(LossModule):
         """Context running ``self.<network_name>`` with ``params`` (default: the loss's own)."""
         if params is None and self.functional:
             params = getattr(self, f"{network_name}_params")
-        network = getattr(self, network_name)
-        if params is not None and params_installed(network, params):
-            return nullcontext()  # the loss's own parameters are the network's: no swap (see params_installed)
-        return with_params(network, params)
+        return with_params(getattr(self, network_name), params)
 
     # ------------------------------------------------------------------ keys
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -456,7 +452,7 @@ class PolicyGradientLoss(LossModule):
         estimator = self.value_estimator
         # ours run under no_grad unless differentiable (TorchRL's default: not), where detaching
         # changes nothing: the parameters go as they are, and the estimator can skip swapping
-        # them in (params_installed); any other estimator gets detached ones, as in TorchRL
+        # them in (pg_modules.utils.params_installed); any other estimator gets detached ones, as in TorchRL
         runs_without_grad = isinstance(estimator, MonteCarloReturn) or (
             isinstance(estimator, _Estimator) and not estimator.differentiable
         )

@@ -125,7 +125,7 @@ def test_categorical_fast_policy_path_is_the_actors_get_dist(isolate):
 
 def test_policy_and_estimator_still_run_with_params_that_are_not_the_networks():
     """Skipping the functional swap (params_installed) only when the parameters are the network's."""
-    from pg_modules.advantages.temporal_difference import params_installed
+    from pg_modules.utils import params_installed
 
     loss = A2CLoss(discrete_actor(), state_value())
     own = loss.actor_network_params
