@@ -17,7 +17,7 @@ from contextlib import nullcontext
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
-__all__ = ["with_params", "params_installed"]
+__all__ = ["with_params", "params_installed", "tensor_module"]
 
 
 def with_params(module: nn.Module, params: TensorDictBase | None):
@@ -63,3 +63,27 @@ def params_installed(module: nn.Module, params: TensorDictBase) -> bool:
             if current is not value:
                 return False
     return True
+
+
+def tensor_module(module: nn.Module, out_key) -> nn.Module | None:
+    """``module.module`` when ``module`` is a plain ``TensorDictModule`` (or ``ValueOperator``)
+    from one tensor entry to ``out_key`` with no hooks, so that calling it on that tensor is
+    ``module``'s forward without the tensordict round trip (a select and a dispatch, ~30-100 us
+    on the small batches of A2C); else ``None``.
+
+    Example:
+        >>> from tensordict.nn import TensorDictModule
+        >>> critic = TensorDictModule(nn.Linear(3, 1), in_keys=["observation"], out_keys=["state_value"])
+        >>> tensor_module(critic, "state_value") is critic.module, tensor_module(critic, "action_value")
+        (True, None)
+    """
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import ValueOperator
+
+    if type(module) not in (TensorDictModule, ValueOperator):
+        return None
+    if len(module.in_keys) != 1 or list(module.out_keys) != [out_key] or isinstance(module.in_keys[0], tuple):
+        return None
+    if module._forward_hooks or module._forward_pre_hooks or getattr(module, "_kwargs", None) is not None:
+        return None
+    return module.module

@@ -45,7 +45,7 @@ from torchrl.objectives.value.advantages import (
     _standardize_by_group,
 )
 
-from pg_modules.utils import with_params
+from pg_modules.utils import tensor_module, with_params
 from pg_modules.advantages.functional import (
     generalized_advantage_estimate,
     nstep_return_estimate,
@@ -78,18 +78,6 @@ def _same_parameters(params, target_params) -> bool:
         return False
     mine, theirs = params.values(True, True), target_params.values(True, True)
     return all(a.data_ptr() == b.data_ptr() and a.shape == b.shape for a, b in zip(mine, theirs, strict=True))
-
-
-def _plain_module(net, value_key):
-    """``net.module`` when ``net`` is a plain TensorDictModule (or ValueOperator) from one
-    tensor entry to ``value_key``, with no hooks: calling it on the tensor is ``net``'s forward."""
-    if type(net) not in (TensorDictModule, ValueOperator):
-        return None
-    if len(net.in_keys) != 1 or list(net.out_keys) != [value_key] or isinstance(net.in_keys[0], tuple):
-        return None
-    if net._forward_hooks or net._forward_pre_hooks or getattr(net, "_kwargs", None) is not None:
-        return None
-    return net.module
 
 
 class _Estimator:
@@ -140,7 +128,7 @@ class _Estimator:
         stacked, where TorchRL vmaps over two parameter sets (several times faster on the
         small batches of A2C)."""
         keys, net = self.tensor_keys, self.value_network
-        plain = _plain_module(net, keys.value)
+        plain = tensor_module(net, keys.value)
         if plain is not None:
             # a one-in one-out TensorDictModule (ValueOperator): stack the two observation
             # tensors and run its module, where stacking two tensordicts and dispatching costs

@@ -58,9 +58,9 @@ from torchrl.objectives.value import ValueEstimatorBase
 
 import pg_modules.advantages as advantages
 from pg_modules.advantages import MonteCarloReturn
-from pg_modules.advantages.temporal_difference import _Estimator, _plain_module
+from pg_modules.advantages.temporal_difference import _Estimator
 from pg_modules.modules.actors import is_lean_categorical
-from pg_modules.utils import with_params
+from pg_modules.utils import tensor_module, with_params
 
 __all__ = [
     "PolicyGradientLoss",
@@ -550,10 +550,24 @@ class PolicyGradientLoss(LossModule):
         out.set(self.loss_names["entropy"], -self.entropy_coeff * entropy)
 
     # --------------------------------------------------------------- critic
-    def _value_loss(self, tensordict: TensorDictBase, critic_input: TensorDictBase):
-        """``critic_coeff * d(V(s), value_target)`` (unreduced), clipped with ``clip_value``
-        around the input's ``value`` as TorchRL does; returns it with the clip fraction
-        (``None`` without clipping), ``V(s)`` and the target."""
+    def _critic_value(self, tensordict: TensorDictBase, *, isolated: bool) -> torch.Tensor:
+        """``V(s)`` under the loss's critic parameters. ``isolated``: the critic reads a selection
+        of ``tensordict`` and writes nothing into it (then a plain one-in one-out critic runs on
+        the tensor directly, :func:`pg_modules.utils.tensor_module`); else it runs on ``tensordict``."""
+        critic, key = self._critic, self.tensor_keys.value
+        with self._params(self.critic_name):
+            if isolated:
+                module = tensor_module(critic, key)
+                observation = None if module is None else tensordict.get(critic.in_keys[0], None)
+                if observation is not None:
+                    return module(observation)
+                tensordict = tensordict.select(*critic.in_keys, strict=False)
+            return critic(tensordict).get(key)
+
+    def _value_loss(self, tensordict: TensorDictBase, value: torch.Tensor):
+        """``critic_coeff * d(V(s), value_target)`` (unreduced) for the critic's ``value``, clipped
+        with ``clip_value`` around the input's ``value`` as TorchRL does; returns it with the clip
+        fraction (``None`` without clipping) and the target."""
         keys = self.tensor_keys
         old_value = None
         if self.clip_value:
@@ -571,11 +585,6 @@ class PolicyGradientLoss(LossModule):
                 "right key and the value_target (i.e. the target return) has been retrieved accordingly: value "
                 "estimators such as GAE, TD0/TD1/TDLambda and MonteCarloReturn write a 'value_target' entry."
             )
-        with self._params(self.critic_name):
-            if callable(critic_input) and not isinstance(critic_input, TensorDictBase):
-                value = critic_input()  # loss_critic's fast path
-            else:
-                value = self._critic(critic_input).get(keys.value)
         loss = distance_loss(target, value, loss_function=self.loss_critic_type)
         clip_fraction = None
         if self.clip_value:
@@ -587,21 +596,12 @@ class PolicyGradientLoss(LossModule):
             loss = torch.maximum(loss, clipped_loss)  # the more pessimistic of the two
         if self.critic_coeff is not None:
             loss = self.critic_coeff * loss
-        return loss, clip_fraction, value, target
+        return loss, clip_fraction, target
 
     def loss_critic(self, tensordict: TensorDictBase):
         """``(critic loss, clip fraction)``, unreduced; the critic reads its inputs from
         ``tensordict`` (as TorchRL's Reinforce and A2C losses, whose method this is)."""
-        critic = self._critic
-        plain = _plain_module(critic, self.tensor_keys.value)
-        observation = None if plain is None else tensordict.get(critic.in_keys[0], None)
-        if observation is not None:
-            # a one-in one-out critic (ValueOperator): its module on the input tensor, where
-            # selecting a copy and dispatching costs ~30 us per A2C update; the same operations
-            critic_input = lambda: plain(observation)  # noqa: E731
-        else:
-            critic_input = tensordict.select(*critic.in_keys, strict=False)
-        loss, clip_fraction, _, _ = self._value_loss(tensordict, critic_input)
+        loss, clip_fraction, _ = self._value_loss(tensordict, self._critic_value(tensordict, isolated=True))
         return loss, clip_fraction
 
     def _add_critic_loss(self, out: TensorDictBase, tensordict: TensorDictBase) -> None:

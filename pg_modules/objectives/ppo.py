@@ -264,7 +264,8 @@ class PPOLoss(PolicyGradientLoss):
         the critic reads the whole tensordict, detached with ``separate_losses``."""
         if self.separate_losses:
             tensordict = tensordict.detach()
-        loss, clip_fraction, value, target = self._value_loss(tensordict, tensordict)
+        value = self._critic_value(tensordict, isolated=False)
+        loss, clip_fraction, target = self._value_loss(tensordict, value)
         explained_variance = None
         if self.log_explained_variance:
             with torch.no_grad():
