@@ -523,7 +523,6 @@ class CategoricalSampler(TensorDictModuleBase):
         self.default_interaction_type = probabilistic.default_interaction_type
         self.in_keys = list(actor.in_keys)
         self.out_keys = list(actor.out_keys)
-        self._str_keys = all(type(key) is str for key in (self.logits_key, self.action_key, self.log_prob_key))
 
     def forward(self, tensordict):
         if (interaction_type() or self.default_interaction_type) is not InteractionType.RANDOM:
@@ -534,14 +533,9 @@ class CategoricalSampler(TensorDictModuleBase):
         probs = nn.functional.softmax(normalized, dim=-1)
         action = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, True).T.reshape(probs.shape[:-1])
         log_prob = normalized.gather(-1, action.unsqueeze(-1)).squeeze(-1)
-        if self._str_keys and type(tensordict) is TensorDict and not tensordict.is_locked:
-            # a collector's carrier: TensorDict's own unchecked write (~-8 us per call of the ~80)
-            for key, value in ((self.logits_key, logits), (self.action_key, action), (self.log_prob_key, log_prob)):
-                tensordict._set_str(key, value, validated=True, inplace=False)
-        else:
-            tensordict.set(self.logits_key, logits)
-            tensordict.set(self.action_key, action)
-            tensordict.set(self.log_prob_key, log_prob)
+        tensordict.set(self.logits_key, logits)
+        tensordict.set(self.action_key, action)
+        tensordict.set(self.log_prob_key, log_prob)
         return tensordict
 
 

@@ -22,7 +22,7 @@ from pg_modules.objectives.ppo import ClipPPOLoss
 from pg_modules.objectives.qac import QActorCriticLoss
 from pg_modules.objectives.reinforce import ReinforceLoss
 
-__all__ = ["EPOCH_ALGOS", "ALGOS", "ESTIMATORS", "RETURN_TYPES", "CRITIC_TARGETS", "critic_kind", "build_model", "build_loss", "needs_next_observation"]
+__all__ = ["EPOCH_ALGOS", "ALGOS", "ESTIMATORS", "RETURN_TYPES", "CRITIC_TARGETS", "critic_kind", "build_model", "build_loss"]
 
 ALGOS = ("reinforce", "a2c", "online_ac", "qac", "ppo")
 #: algorithms that take ``epochs`` passes over minibatches of each batch (``algo.epochs``,
@@ -44,11 +44,6 @@ def critic_kind(cfg, action_space: str) -> str | None:
     if cfg.name == "qac":
         return "action_value" if action_space == "discrete" else "state_action_value"
     return "state_value"
-
-
-def needs_next_observation(cfg, critic) -> bool:
-    """Whether a batch must keep ``("next", "observation")`` (anything that bootstraps from s')."""
-    return critic is not None
 
 
 def build_model(cfg, env):

@@ -39,7 +39,7 @@ from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.modules.actors import collection_policy
 from pg_modules.objectives import total_loss
-from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model, needs_next_observation
+from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model
 from pg_modules.trainers.common import (
     LOG_NAME,
     NonFiniteLossError,
@@ -105,7 +105,7 @@ class OnPolicyTrainer:
         self.parameters = list(self.loss.parameters())
         self.optimizer = make_optimizer(cfg.optim, self.parameters)
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
-        self._anneal = None  # (optim.anneal_lr, optim.lr, total_frames), read at the first update
+        self.anneal_lr = cfg.optim.anneal_lr  # read once: an OmegaConf lookup per update costs ~50 us
         self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
         if cfg.algo.name in EPOCH_ALGOS:
             self.epochs, self.minibatch_size = cfg.algo.epochs, cfg.algo.minibatch_size
@@ -129,8 +129,9 @@ class OnPolicyTrainer:
 
         # seeded before the collector takes its first reset (a resume continues on a new stream)
         self.env.set_seed(cfg.seed + self.frames)
-        # reward normalisation scales ("next", "reward"): raw episode totals then come from ("next", ...)
-        keep_next = needs_next_observation(cfg.algo, critic) or cfg.env.get("normalize_rewards", False)
+        # a critic bootstraps from ("next", "observation"); with reward normalisation, which scales
+        # ("next", "reward"), raw episode totals come from ("next", "episode_reward")
+        keep_next = critic is not None or cfg.env.get("normalize_rewards", False)
         # the collector samples with a lean stand-in of a categorical actor (its parameters, the
         # same draws; ~+20% steps/s on CartPole A2C, see CategoricalSampler); else the actor itself
         self.collection_policy = collection_policy(self.actor)
@@ -248,10 +249,7 @@ class OnPolicyTrainer:
                 f"non-finite loss at frame {self.frames} ({parts}); "
                 f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
             )
-        # optimizer.zero_grad(set_to_none=True) for our parameters (the optimizer's), without its
-        # profiler and dynamo wrappers (~-15 us per update)
-        for param in self.parameters:
-            param.grad = None
+        self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm)
         self.optimizer.step()
@@ -260,14 +258,10 @@ class OnPolicyTrainer:
     def _anneal_learning_rate(self, frames_before_batch: int) -> None:
         """``optim.anneal_lr``: the learning rate falls linearly towards 0 at ``total_frames``
         (CleanRL's rule: the first batch is trained with the full rate)."""
-        # read once: an OmegaConf lookup per update costs ~50 us (~1% of an A2C update on CartPole)
-        if self._anneal is None:
-            self._anneal = (bool(self.cfg.optim.anneal_lr), self.cfg.optim.lr, self.cfg.total_frames)
-        anneal, lr, total_frames = self._anneal
-        if anneal:
-            remaining = max(0.0, 1.0 - frames_before_batch / total_frames)
+        if self.anneal_lr:
+            remaining = max(0.0, 1.0 - frames_before_batch / self.cfg.total_frames)
             for group in self.optimizer.param_groups:
-                group["lr"] = lr * remaining
+                group["lr"] = self.cfg.optim.lr * remaining
 
     def _evaluate(self, logger: RunLogger) -> None:
         cfg = self.cfg
