@@ -15,7 +15,7 @@ Example:
 
 from __future__ import annotations
 
-from pg_modules.advantages import GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda
+from pg_modules.advantages import CRITIC_TARGETS, GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda  # CRITIC_TARGETS: algo.critic_target
 from pg_modules.modules import build_actor, build_actor_critic
 from pg_modules.objectives.a2c import A2CLoss
 from pg_modules.objectives.ppo import ClipPPOLoss
@@ -32,8 +32,6 @@ EPOCH_ALGOS = ("ppo",)
 RETURN_TYPES = ("total", "reward_to_go")
 #: ``algo.estimator`` of the advantage actor-critics (a2c, online_ac, ppo)
 ESTIMATORS = {"td0": TD0, "td1": TD1, "td_lambda": TDLambda, "gae": GAE, "nstep": NStep, "mc": MonteCarloReturn}
-#: ``algo.critic_target``: the estimator's own bootstrapped target, or the Monte-Carlo return
-CRITIC_TARGETS = ("td", "mc")
 
 
 def critic_kind(cfg, action_space: str) -> str | None:
@@ -48,10 +46,9 @@ def critic_kind(cfg, action_space: str) -> str | None:
 
 def build_model(cfg, env):
     """``(actor, critic)`` for a run config on a (batched) env; the critic may be ``None``."""
-    observation_spec = env.observation_spec["observation"]
     kind = critic_kind(cfg.algo, cfg.env.action_space)
     if kind is None:
-        return build_actor(cfg.network, cfg.head, observation_spec, env.action_spec), None
+        return build_actor(cfg.network, cfg.head, env.observation_spec, env.action_spec), None
     return build_actor_critic(cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind)
 
 
