@@ -31,11 +31,10 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
-from torchrl.modules import ValueOperator
 from torchrl.objectives.utils import hold_out_net
 from torchrl.objectives.value import GAE as TorchRLGAE
 from torchrl.objectives.value import TD0Estimator, TD1Estimator, TDLambdaEstimator, ValueEstimatorBase
@@ -45,6 +44,7 @@ from torchrl.objectives.value.advantages import (
     _standardize_by_group,
 )
 
+from pg_modules.advantages.monte_carlo import MonteCarloReturn
 from pg_modules.utils import tensor_module, with_params
 from pg_modules.advantages.functional import (
     generalized_advantage_estimate,
@@ -231,11 +231,8 @@ class _TDFamily(_Estimator):
         return target if valid is None else target.masked_fill(~valid, 0)
 
 
-@dataclass
-class _Keys(ValueEstimatorBase._AcceptedKeys):
-    """TorchRL's estimator keys, plus ``mask`` (valid steps, ``("collector", "mask")``)."""
-
-    mask: NestedKey = _MASK_KEY
+#: TorchRL's estimator keys plus ``mask``: the same keys as :class:`MonteCarloReturn`'s
+_Keys = MonteCarloReturn._AcceptedKeys
 
 
 class TD0(_TDFamily, TD0Estimator):

@@ -32,7 +32,6 @@ Example:
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict
 from tensordict.nn import InteractionType, NormalParamExtractor, TensorDictModule, TensorDictModuleBase, interaction_type
 from tensordict.utils import NestedKey
 from torch import distributions as D
