@@ -135,7 +135,8 @@ class A2CLoss(PolicyGradientLoss):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
         advantage = self._advantage(tensordict)
-        log_prob, dist = self._log_probs(tensordict)
+        log_prob, dist = self._policy(tensordict, isolate=True, need_dist=bool(self.entropy_bonus))
+        log_prob = log_prob.unsqueeze(-1)
         out = TensorDict({self.loss_names["actor"]: -(log_prob * advantage)}, batch_size=[])
         if self.entropy_bonus:
             self._add_entropy(out, dist)

@@ -502,34 +502,41 @@ class PolicyGradientLoss(LossModule):
         return advantage / self.advantage_norm.scale()
 
     # --------------------------------------------------------------- policy
-    def _policy(self, tensordict: TensorDictBase, *, isolate: bool = False, params=None):
+    def _policy(self, tensordict: TensorDictBase, *, isolate: bool = False, params=None, need_dist: bool = True):
         """``(log pi(a|s), pi(.|s))`` for the stored action, under the current parameters
         (or ``params``). The actor writes its intermediate outputs into ``tensordict``
-        unless ``isolate`` (TorchRL's A2C runs it on a copy of its inputs)."""
+        unless ``isolate`` (TorchRL's A2C runs it on a copy of its inputs). Without
+        ``need_dist`` a categorical_actor's distribution may come back as ``None``."""
         actor = self.actor_network
         observation = tensordict.get(actor.in_keys[0], None) if is_lean_categorical(actor) else None
+        action = tensordict.get(self.tensor_keys.action)
+        if action.requires_grad:
+            raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
         if observation is not None:
             # a categorical_actor (integer actions): its network on the observation and the
-            # Categorical it would build, without the tensordict round trip (select, two modules'
-            # dispatch): the same operations, ~-0.15 ms of A2C's ~1.2 ms loss forward on CartPole
+            # log-probability its Categorical would give (the same operations as
+            # torch.distributions.Categorical's __init__ and log_prob, without the argument
+            # checks or the tensordict round trip), the distribution itself only when asked for:
+            # ~-0.2 ms of A2C's ~0.8 ms loss forward on CartPole
             params_module = actor.module[0]
             with self._params("actor_network", params):
                 logits = params_module.module(observation)
             if not isolate:
                 tensordict.set(params_module.out_keys[0], logits)
-            dist = actor.module[1].distribution_class(logits=logits)
-        else:
-            source = tensordict.select(*actor.in_keys, strict=False) if isolate else tensordict
-            with self._params("actor_network", params):
-                dist = actor.get_dist(source)
+            if action.is_floating_point() and (action != action.round()).any():
+                raise ValueError(f"{self.tensor_keys.action} holds non-integer actions for a categorical actor")
+            dist = actor.module[1].distribution_class(logits=logits) if need_dist else None
+            normalized = dist.logits if need_dist else logits - logits.logsumexp(dim=-1, keepdim=True)
+            index, log_pmf = torch.broadcast_tensors(action.long().unsqueeze(-1), normalized)
+            return log_pmf.gather(-1, index[..., :1]).squeeze(-1), dist
+        source = tensordict.select(*actor.in_keys, strict=False) if isolate else tensordict
+        with self._params("actor_network", params):
+            dist = actor.get_dist(source)
         if isinstance(dist, CompositeDistribution):
             raise NotImplementedError(
                 "actor_network returns a CompositeDistribution: composite action distributions are not "
                 "supported by pg_modules losses (use torchrl.objectives for them)"
             )
-        action = tensordict.get(self.tensor_keys.action)
-        if action.requires_grad:
-            raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
         return dist.log_prob(action), dist
 
     def _entropy(self, dist) -> torch.Tensor:

@@ -213,11 +213,11 @@ class PPOLoss(PolicyGradientLoss):
             raise KeyError(f"Couldn't find the log-prob {key} in the input data.")
         if behaviour.requires_grad:
             raise RuntimeError(f"tensordict stored {key} requires grad.")
-        log_prob, dist = self._policy(tensordict)
+        log_prob, dist = self._policy(tensordict, need_dist=bool(self.entropy_bonus))
         proximal = behaviour
         if self.delay_actor:
             with torch.no_grad():
-                proximal, _ = self._policy(tensordict, params=self.target_actor_network_params)
+                proximal, _ = self._policy(tensordict, params=self.target_actor_network_params, need_dist=False)
         log_weight = (log_prob - proximal).unsqueeze(-1)
         kl_approx = (proximal - log_prob).unsqueeze(-1)
         log_is_weight = (proximal - behaviour).unsqueeze(-1) if self.delay_actor else None

@@ -366,7 +366,7 @@ class QActorCriticLoss(PolicyGradientLoss):
             self._estimate(tensordict)
             target = tensordict.get(self.tensor_keys.value_target)
         q_value = self._q_value(tensordict)
-        log_prob, dist = self._policy(tensordict)
+        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_coeff != 0)
         critic_loss = distance_loss(target.detach(), q_value, loss_function=self.loss_critic_type)
         out = TensorDict(
             {

@@ -126,7 +126,7 @@ class ReinforceLoss(PolicyGradientLoss):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         advantage = self._advantage(tensordict)  # estimates stay in the input, as in TorchRL
         tensordict = tensordict.copy()
-        log_prob, dist = self._policy(tensordict)
+        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_coeff != 0)
         if log_prob.shape == advantage.shape[:-1]:
             log_prob = log_prob.unsqueeze(-1)
         out = TensorDict({self.loss_names["actor"]: -log_prob * advantage.detach()}, batch_size=[])

@@ -226,10 +226,12 @@ def test_scan_equals_sequential_recurrence(T):
     torch.testing.assert_close(ours._compose_windows(decay, value, T, 1)[1], expected, rtol=1e-12, atol=1e-12)
 
 
-def test_scan_gradients_are_exact():
+@pytest.mark.parametrize("T", [13, 40])  # the short loop and the scan's custom backward
+def test_scan_gradients_are_exact(T):
+    assert (T <= ours.SHORT_SCAN) == (T == 13)
     generator = torch.Generator().manual_seed(0)
-    decay = (torch.rand(2, 13, 1, generator=generator, dtype=torch.float64) * 0.9).requires_grad_()
-    value = torch.randn(2, 13, 1, generator=generator, dtype=torch.float64, requires_grad=True)
+    decay = (torch.rand(2, T, 1, generator=generator, dtype=torch.float64) * 0.9).requires_grad_()
+    value = torch.randn(2, T, 1, generator=generator, dtype=torch.float64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda d, v: ours.reverse_linear_scan(d, v), (decay, value))
     scalar = torch.tensor(0.7, dtype=torch.float64, requires_grad=True)  # broadcast decay: summed gradient
     assert torch.autograd.gradcheck(lambda d, v: ours.reverse_linear_scan(d, v), (scalar, value))

@@ -123,6 +123,29 @@ def test_categorical_fast_policy_path_is_the_actors_get_dist(isolate):
     assert ("logits" in fast_td.keys()) == (not isolate) == ("logits" in slow_td.keys())
 
 
+def test_categorical_fast_policy_path_without_the_distribution():
+    """``need_dist=False`` (no entropy bonus): the same log-probs and gradients, no distribution
+    built; actions that are no category indices are refused as the distribution's checks would."""
+    loss = A2CLoss(discrete_actor(), state_value())
+    actor = loss.actor_network
+    data = _categorical_batch()
+    log_prob, dist = loss._policy(data.clone(), isolate=True, need_dist=False)
+    assert dist is None
+    log_prob.sum().backward()
+    fast_grads = [p.grad.clone() for p in actor.parameters()]
+    for p in actor.parameters():
+        p.grad = None
+    slow_log_prob = actor.get_dist(data.select("observation")).log_prob(data["action"])
+    slow_log_prob.sum().backward()
+    assert torch.equal(log_prob, slow_log_prob)
+    for got, expected in zip(fast_grads, (p.grad for p in actor.parameters()), strict=True):
+        assert torch.equal(got, expected)
+    with pytest.raises(ValueError, match="non-integer actions"):
+        loss._policy(data.clone().set("action", data["action"].float() + 0.5), need_dist=False)
+    with pytest.raises(RuntimeError, match="out of bounds"):
+        loss._policy(data.clone().set("action", torch.full_like(data["action"], 100)), need_dist=False)
+
+
 def test_policy_and_estimator_still_run_with_params_that_are_not_the_networks():
     """Skipping the functional swap (params_installed) only when the parameters are the network's."""
     from pg_modules.utils import params_installed
