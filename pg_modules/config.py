@@ -26,7 +26,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from pg_modules.advantages import BASELINES
 from pg_modules.envs.factory import BACKENDS, GYM_BACKENDS
 from pg_modules.envs.gym_vector import VECTORIZATIONS
-from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, SIGMA_MODES
+from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, PRECISIONS, SIGMA_MODES
 from pg_modules.modules.networks import ACTIVATIONS
 from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
 from pg_modules.trainers.common import OPTIMIZERS, find_checkpoint
@@ -34,8 +34,12 @@ from pg_modules.trainers.common import OPTIMIZERS, find_checkpoint
 __all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice"]
 
 ACTION_SPACES = ("discrete", "continuous")
-#: networks that read 80x80 frames, hence only the pixel env
-IMAGE_NETWORKS = ("karpathy", "atari_cnn")
+#: networks that read frames, and the pixel env backends each one is for
+IMAGE_NETWORKS = {
+    "karpathy": ("pong",),
+    "atari_cnn": ("pong",),
+    "nature_cnn": ("atari", "pong"),  # 4x84x84 stacks (or Pong's 80x80 frames)
+}
 LOSS_TYPES = ("l2", "l1", "smooth_l1")
 #: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
 COLLECTOR_MODES = ("episodes", "steps")
@@ -100,6 +104,7 @@ def validate(cfg: DictConfig) -> None:
     if device == "mps" and not torch.backends.mps.is_available():
         _fail("device", device, "MPS is not available on this machine: use auto or cpu")
     check_int(cfg, "threads", 0)
+    check_choice(cfg, "precision", PRECISIONS)
     check_int(cfg, "total_frames", 1)
     check_choice(cfg, "collector.mode", COLLECTOR_MODES)
     check_int(cfg, "collector.episodes_per_batch", 1)
@@ -182,6 +187,23 @@ def _validate_env(cfg):
             isinstance(a, int) and not isinstance(a, bool) and 0 <= a < PONG_ACTIONS for a in subset
         ):
             _fail("env.action_subset", subset, f"must list at least two of Pong's ALE actions 0..{PONG_ACTIONS - 1}")
+    elif cfg.env.backend == "atari":
+        from pg_modules.envs.factory import atari_game
+
+        try:
+            atari_game(cfg.env)  # env.game: a known ALE game
+        except ValueError as error:
+            raise ConfigError(str(error)) from None
+        # the other atari keys are optional (defaults: pg_modules.envs.factory.ATARI_KEYS)
+        for field, low in (("frameskip", 1), ("noop_max", 0), ("stack", 1), ("height", 1), ("width", 1),
+                           ("max_episode_frames", 1), ("num_threads", 0)):
+            if field in cfg.env:
+                check_int(cfg, f"env.{field}", low)
+        if "repeat_action_probability" in cfg.env:
+            check_range(cfg, "env.repeat_action_probability", 0.0, 1.0)
+        for flag in ("grayscale", "maxpool", "fire_reset", "episodic_life", "full_action_space", "reward_clipping"):
+            if flag in cfg.env:
+                check_bool(cfg, f"env.{flag}")
     else:
         if cfg.env.get("max_episode_steps") is not None:
             check_int(cfg, "env.max_episode_steps", 1)
@@ -198,8 +220,11 @@ def _validate_model(cfg):
         check_choice(cfg, "network.activation", tuple(ACTIVATIONS))
     else:
         check_int(cfg, "network.hidden", 1)
-        if cfg.env.backend != "pong":
-            _fail("network.name", cfg.network.name, f"reads 80x80 frames: use it with env=pong, or network=mlp for env={cfg.env.name}")
+        backends = IMAGE_NETWORKS[cfg.network.name]
+        if cfg.env.backend not in backends:
+            frames = "stacks of 84x84 Atari frames" if cfg.network.name == "nature_cnn" else "80x80 frames"
+            envs = " or ".join(f"env={backend}" for backend in backends)
+            _fail("network.name", cfg.network.name, f"reads {frames}: use it with {envs}, or network=mlp for env={cfg.env.name}")
 
     check_choice(cfg, "head.name", HEADS)
     head, space = cfg.head.name, cfg.env.action_space

@@ -88,7 +88,7 @@ def test_cli_exits_with_one_line_before_building_anything(tmp_path):
 
 
 def test_cli_unknown_group_option_lists_choices(tmp_path):
-    result = run_cli("env=atari", f"hydra.run.dir={tmp_path}")
+    result = run_cli("env=doom", f"hydra.run.dir={tmp_path}")
     assert result.returncode != 0
     assert "Available options in 'env'" in result.stderr and "cartpole" in result.stderr
 
@@ -113,3 +113,16 @@ def test_recipes_pick_their_optimizer_and_the_command_line_wins():
     assert compose_cfg("algo=a2c", "optim=adam").optim.name == "adam"
     ppo_cartpole = compose_cfg("algo=ppo", "env=cartpole")
     assert (ppo_cartpole.algo.epochs, ppo_cartpole.algo.lmbda, ppo_cartpole.optim.anneal_lr) == (20, 0.8, True)
+
+
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_actor_critic_pong_takes_the_standard_atari_setup(algo):
+    """algo=a2c|ppo env=pong: env=atari's setup and its tuned recipe (REINFORCE keeps Karpathy's)."""
+    pong, atari = compose_cfg(f"algo={algo}", "env=pong"), compose_cfg(f"algo={algo}", "env=atari")
+    assert pong.env.name == "pong" and pong.env.backend == "atari" and pong.env.game == "Pong"
+    for key, value in atari.env.items():
+        if key != "name":
+            assert pong.env[key] == value, key
+    for group in ("network", "head", "algo", "collector"):
+        assert pong[group] == atari[group], group
+    assert compose_cfg("env=pong").env.backend == "pong"

@@ -31,7 +31,7 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor
@@ -129,6 +129,18 @@ class _Estimator:
         small batches of A2C)."""
         keys, net = self.tensor_keys, self.value_network
         plain = tensor_module(net, keys.value)
+        if tensordict.ndim >= 1 and len(net.in_keys) == 1:
+            key = net.in_keys[0]
+            state, next_state = tensordict.get(key), tensordict.get("next").get(key)
+            if state[(0,) * tensordict.ndim].numel() >= REUSE_NEXT_STATE_FEATURES:
+                if plain is None:  # e.g. a shared trunk and its value head: run it on tensordicts
+                    def plain(states, _net=net, _key=key):
+                        return _net(TensorDict({_key: states}, states.shape[: states.ndim - state.ndim + tensordict.ndim])).get(keys.value)
+                with with_params(net, params) if params is not None else hold_out_net(net):
+                    value, next_value = _values_reusing_next_states(plain, state, next_state, self._get_time_dim(None, tensordict))
+                tensordict.set(keys.value, value)
+                tensordict.set(("next", keys.value), next_value)
+                return value, next_value, None
         if plain is not None:
             # a one-in one-out TensorDictModule (ValueOperator): stack the two observation
             # tensors and run its module, where stacking two tensordicts and dispatching costs
@@ -155,6 +167,28 @@ class _Estimator:
 
     def _mc_return(self, gamma, next_value, reward, done, terminated, time_dim) -> Tensor:
         return td1_return_estimate(gamma, next_value, reward, done, terminated, time_dim=time_dim)
+
+
+#: observations of at least this many features (images) let :func:`_values_reusing_next_states`
+#: skip the critic on next states that are the following step's states: comparing them costs far
+#: less than the network there; below it (CartPole, MuJoCo) one stacked pass is cheaper
+REUSE_NEXT_STATE_FEATURES = 1024
+
+
+def _values_reusing_next_states(critic, state: Tensor, next_state: Tensor, time_dim: int) -> tuple[Tensor, Tensor]:
+    """``V(s_t)`` and ``V(s'_t)`` (detached) where, along ``time_dim``, ``s'_t`` is mostly
+    ``s_{t+1}`` (a rollout: every step but the episode ends and the batch's last step): the
+    critic runs on every ``s_t`` and on the ``s'_t`` that differ from ``s_{t+1}`` only, found by
+    comparing them, so the values are those of the inputs, whatever the data (PPO on Atari: ~1030
+    instead of 2048 critic passes per 8 x 128 batch)."""
+    T = state.shape[time_dim]
+    later = state.narrow(time_dim, 1, T - 1)
+    same = (next_state.narrow(time_dim, 0, T - 1) == later).flatten(time_dim + 1).all(-1)
+    need = torch.cat([~same, torch.ones_like(same.narrow(time_dim, 0, 1))], time_dim)
+    value = critic(state)
+    next_value = torch.cat([value.narrow(time_dim, 1, T - 1), torch.empty_like(value.narrow(time_dim, 0, 1))], time_dim).detach()
+    next_value[need] = critic(next_state[need]).detach().to(next_value.dtype)
+    return value, next_value
 
 
 class _TDFamily(_Estimator):

@@ -15,6 +15,18 @@ Backends (``env.backend``):
   together (``GymWrapper`` then resets every sub-env a second time).
 * ``pong``: ALE Pong from pixels with Karpathy's preprocessing and the UP/DOWN action
   subset (:func:`pg_modules.envs.pong.make_pong_env`).
+* ``atari``: any ALE game (``env.game``: ``Pong``, ``Breakout``, ``MontezumaRevenge``, ...) in the
+  standard setup, :class:`~pg_modules.envs.ale.AleVectorEnv` over ale_py's native vector env:
+  its C++ code does the no-op starts, FIRE reset, frameskip with max-pool, 84x84 grayscale and
+  the 4-frame stack; sticky actions (ALE v5, p = 0.25); raw rewards (``env.reward_clipping`` is
+  for the trainer, which clips inside the losses). ``env.episodic_life`` (training env only; the
+  evaluation env plays whole games): ``terminated`` at each lost life, ``game_over`` at the end of
+  the game, ``episode_reward`` / ``step_count`` over the whole game. Keys (all optional but
+  ``game``, defaults in brackets): ``frameskip`` [4], ``repeat_action_probability`` [0.25],
+  ``noop_max`` [30], ``stack`` [4], ``height`` / ``width`` [84], ``grayscale`` [true],
+  ``maxpool`` [true], ``episodic_life`` [false], ``fire_reset`` [true],
+  ``max_episode_frames`` [108000], ``num_threads`` [0: one per core], ``full_action_space``
+  [false]; ``id: ALE/<Game>-v5`` may stand for ``game``.
 
 Every env has batch size ``[num_envs]``, an ``"observation"`` entry, ``("next", "reward")``
 ``[N, 1]``, ``done``/``terminated``/``truncated`` ``[N, 1]`` and ``episode_reward`` /
@@ -46,10 +58,10 @@ from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum,
 from pg_modules.envs.gym_vector import GymVectorEnv
 from pg_modules.envs.normalization import normalization_transforms, share_normalization
 
-__all__ = ["BACKENDS", "GYM_BACKENDS", "make_env", "make_eval_env"]
+__all__ = ["ATARI_KEYS", "BACKENDS", "GYM_BACKENDS", "atari_game", "make_env", "make_eval_env"]
 
 #: ``env.backend`` values; ``gym`` and ``gym_wrapper`` take any gymnasium id
-BACKENDS = ("gym", "gym_wrapper", "pong")
+BACKENDS = ("gym", "gym_wrapper", "pong", "atari")
 GYM_BACKENDS = ("gym", "gym_wrapper")
 
 _NORM_KEYS = ("normalize_observations", "normalize_rewards")
@@ -67,8 +79,15 @@ def make_env(
 
     ``num_envs`` overrides ``cfg.num_envs`` (the evaluation env uses its own count).
     ``evaluation=True`` builds the normalisation transforms of an evaluation env (observation
-    statistics frozen, no reward normalisation); prefer :func:`make_eval_env`, which also hands
-    it the training statistics.
+    statistics frozen, no reward normalisation), and an ``atari`` env without episodic life;
+    prefer :func:`make_eval_env`, which also hands it the training statistics.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"backend": "atari", "game": "Breakout", "num_envs": 2, "episodic_life": True})
+        >>> train, evaluation = make_env(cfg, seed=0), make_env(cfg, seed=1, evaluation=True)
+        >>> train.game, train.episodic_life, evaluation.episodic_life
+        ('breakout', True, False)
     """
     num_envs = cfg.num_envs if num_envs is None else num_envs
     if cfg.backend in GYM_BACKENDS:
@@ -104,6 +123,13 @@ def make_env(
             device=device,
         )
         return env  # seeded by make_pong_env
+    if cfg.backend == "atari":
+        for key in _NORM_KEYS:
+            if cfg.get(key, False):
+                raise ValueError(f"env.{key} is for the gym backends, not {cfg.backend!r}")
+        env = _atari_env(cfg, num_envs, device, evaluation)
+        env.set_seed(seed)
+        return env
     raise ValueError(f"env.backend must be one of {BACKENDS}, got {cfg.backend!r}")
 
 
@@ -141,3 +167,53 @@ def _gym_wrapper_env(env_id: str, num_envs: int, max_episode_steps: int | None, 
         transforms.insert(0, DoubleToFloat())
     # GymWrapper of a vector env is already a TransformedEnv: extend it rather than nest
     return env.append_transform(Compose(*transforms))
+
+
+#: optional ``env`` keys of the ``atari`` backend (:class:`~pg_modules.envs.ale.AleVectorEnv`
+#: keyword arguments of the same names) and their defaults
+ATARI_KEYS = {
+    "frameskip": 4,
+    "repeat_action_probability": 0.25,
+    "noop_max": 30,
+    "stack": 4,
+    "height": 84,
+    "width": 84,
+    "grayscale": True,
+    "maxpool": True,
+    "fire_reset": True,
+    "episodic_life": False,
+    "max_episode_frames": 108_000,
+    "num_threads": 0,
+    "full_action_space": False,
+}
+
+
+def atari_game(cfg) -> str:
+    """The ALE ROM id of an ``atari`` env config (``env.game``, else ``env.id``); a ``ValueError``
+    naming ``env.game`` when it is not an ALE game."""
+    from pg_modules.envs.ale import GAME_HINT, ale_game_name
+
+    key = "id" if cfg.get("game", None) is None and cfg.get("id", None) is not None else "game"
+    game = cfg.get(key, None)
+    try:
+        rom = ale_game_name(game)
+    except ValueError:
+        raise ValueError(f"env.{key} = {game!r}: {GAME_HINT}") from None
+    env_id = cfg.get("id", None)
+    if key == "game" and env_id is not None:  # e.g. env=pong's id merged with env=atari's game
+        try:
+            other = ale_game_name(env_id)
+        except ValueError:
+            other = None
+        if other != rom:
+            raise ValueError(f"env.game = {game!r}: env.id = {env_id!r} names another game; set env.game only")
+    return rom
+
+
+def _atari_env(cfg, num_envs: int, device, evaluation: bool) -> EnvBase:
+    from pg_modules.envs.ale import AleVectorEnv
+
+    kwargs = {key: (default if cfg.get(key, None) is None else cfg.get(key)) for key, default in ATARI_KEYS.items()}
+    if evaluation:
+        kwargs["episodic_life"] = False  # evaluation plays whole games: done == game over
+    return AleVectorEnv(atari_game(cfg), num_envs, device=device, **kwargs)

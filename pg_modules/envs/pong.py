@@ -12,8 +12,8 @@ This module reproduces the environment of Andrej Karpathy's "Pong from Pixels"
 * :func:`make_pong_env` -- a batched Pong env built on the native ALE vector
   environment (:class:`ale_py.vector_env.AtariVectorEnv`), configured to produce
   the frames of ``gymnasium.make("ALE/Pong-v5")`` (except the final frame of an
-  episode, see its ``backend`` argument), wrapped in TorchRL's
-  :class:`~torchrl.envs.GymWrapper` and the transforms above;
+  episode, see its ``backend`` argument), stepped by the lean
+  :class:`~pg_modules.envs.ale.AleVectorEnv` under the transforms above;
 * :func:`make_pong_base_env`, :func:`make_ale_vector_env` -- the untransformed
   TorchRL env and the raw ALE vector env behind it.
 
@@ -28,7 +28,6 @@ Example:
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 
 import torch
@@ -38,19 +37,20 @@ from torchrl.envs import (
     Compose,
     EnvBase,
     ExcludeTransform,
-    GymWrapper,
     RewardSum,
     StepCounter,
     Transform,
     TransformedEnv,
 )
-from torchrl.envs.transforms import VecGymEnvTransform
 from torchrl.envs.transforms.utils import _get_reset
+
+from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, _ale_gym_wrapper_env, make_native_vector_env
 
 __all__ = [
     "ActionSubset",
     "FrameDifference",
     "KarpathyPreprocess",
+    "PONG_BACKENDS",
     "PONG_FRAME_SHAPE",
     "make_ale_vector_env",
     "make_pong_base_env",
@@ -59,6 +59,8 @@ __all__ = [
 
 #: Shape of a raw ALE Pong frame (height, width, RGB).
 PONG_FRAME_SHAPE = (210, 160, 3)
+#: ``backend`` values of :func:`make_pong_base_env` / :func:`make_pong_env`
+PONG_BACKENDS = ("ale_vector", "gymnasium", "ale_vector_gym_wrapper")
 
 
 def _mask_like(mask: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -88,9 +90,9 @@ class KarpathyPreprocess(Transform):
 
     Args:
         in_keys (sequence of NestedKey, optional): keys holding the raw frames.
-            Defaults to the pixel key of the env: ``"observation"`` (the key
-            :class:`~torchrl.envs.GymWrapper` gives the frames of an ALE vector
-            env, as in :func:`make_pong_env`), or ``"pixels"`` if the env has no
+            Defaults to the pixel key of the env: ``"observation"`` (the key of
+            the frames of :class:`~pg_modules.envs.ale.AleVectorEnv` and of a
+            GymWrapper'd ALE vector env, as in :func:`make_pong_env`), or ``"pixels"`` if the env has no
             ``"observation"`` but a ``"pixels"`` entry (e.g.
             ``GymEnv("ALE/Pong-v5")``; the raw ``"pixels"`` then stay in the
             output, exclude them if needed).
@@ -206,7 +208,8 @@ class FrameDifference(Transform):
     zeros at the first observation of every episode. The transform is batched and
     keeps one previous frame per sub-environment, so partial resets (the
     ``"_reset"`` mask of TorchRL, including the auto-resets of a vector env that
-    :class:`~torchrl.envs.GymWrapper` turns into masked resets) only zero the
+    :class:`~pg_modules.envs.ale.AleVectorEnv` or :class:`~torchrl.envs.GymWrapper`
+    turn into masked resets) only zero the
     sub-environments that actually start a new episode.
 
     At a step where an episode ends, ``("next", out_key)`` is the difference
@@ -400,46 +403,6 @@ class ActionSubset(Transform):
         return f"{type(self).__name__}(action_subset={self.action_subset})"
 
 
-class _VecGymEnvTransform(VecGymEnvTransform):
-    """:class:`~torchrl.envs.transforms.VecGymEnvTransform` that forgets the
-    last step on explicit full resets.
-
-    TorchRL's version treats a ``reset()`` without ``"_reset"`` entry that
-    follows a step where only some sub-envs were done as a partial reset: the
-    vector env is really reset, but the observations of the sub-envs that were
-    not done are overwritten with their pre-reset values (torchrl 0.15).
-    """
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        if tensordict is None or tensordict.get("_reset", None) is None:
-            self._memo.clear()
-        return super()._reset(tensordict, tensordict_reset)
-
-
-def _game_name(env_id: str) -> str:
-    """``"ALE/Pong-v5"`` -> ``"pong"`` (ROM name expected by the ALE vector env)."""
-    name = env_id.split("/")[-1].split("-")[0]
-    out = []
-    for i, c in enumerate(name):
-        if c.isupper() and i > 0:
-            out.append("_")
-        out.append(c.lower())
-    return "".join(out)
-
-
-def _resolve_num_threads(num_threads: int, num_envs: int) -> int:
-    """``0`` -> one thread per usable CPU core, at most ``num_envs``."""
-    if num_threads > 0:
-        return num_threads
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, num_envs))
-
-
 def make_ale_vector_env(
     *,
     env_id: str = "ALE/Pong-v5",
@@ -469,28 +432,14 @@ def make_ale_vector_env(
         >>> obs, reward, terminated, truncated, info = venv.step(np.array([2, 3]))
         >>> venv.close()
     """
-    import gymnasium as gym
-    from ale_py.vector_env import AtariVectorEnv
-
-    return AtariVectorEnv(
-        _game_name(env_id),
+    return make_native_vector_env(
+        env_id,
         num_envs,
-        num_threads=_resolve_num_threads(num_threads, num_envs),
-        max_num_frames_per_episode=max_episode_frames,
-        repeat_action_probability=repeat_action_probability,
-        full_action_space=False,
-        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
-        img_height=PONG_FRAME_SHAPE[0],
-        img_width=PONG_FRAME_SHAPE[1],
-        grayscale=False,
-        stack_num=1,
         frameskip=frameskip,
-        maxpool=False,
-        noop_max=0,
-        episodic_life=False,
-        life_loss_info=False,
-        reward_clipping=False,
-        use_fire_reset=False,
+        repeat_action_probability=repeat_action_probability,
+        max_episode_frames=max_episode_frames,
+        num_threads=num_threads,
+        **RAW_FRAMES,
     )
 
 
@@ -504,29 +453,32 @@ def make_pong_base_env(
     max_episode_frames: int = 108_000,
     num_threads: int = 0,
     backend: str = "ale_vector",
-    device: torch.device | str = "cpu",
+    device: torch.device | str | None = "cpu",
 ) -> EnvBase:
     """The untransformed batched env used by :func:`make_pong_env`.
 
-    ``backend="ale_vector"``: a native :class:`ale_py.vector_env.AtariVectorEnv`
-    configured to return the raw last frame of each frameskip (no resize,
-    grayscale, max-pool, noop or fire reset, reward clipping; ``stack_num=1``),
-    observation ``"observation"`` uint8 ``[num_envs, 1, 210, 160, 3]``.
+    ``backend="ale_vector"``: :class:`~pg_modules.envs.ale.AleVectorEnv` in raw mode
+    (:meth:`~pg_modules.envs.ale.AleVectorEnv.raw`) over the native
+    :class:`ale_py.vector_env.AtariVectorEnv`: the raw last frame of each frameskip (no resize,
+    grayscale, max-pool, noop or fire reset, reward clipping; ``stack_num=1``), observation
+    ``"observation"`` uint8 ``[num_envs, 1, 210, 160, 3]``, plus ``"episode_reward"`` and
+    ``"step_count"`` computed by the env; no ALE info entries. At a done step its frame is the
+    previous one (the native env does not render the final frame; see ``backend`` in
+    :func:`make_pong_env`).
 
-    See :func:`make_ale_vector_env`; at a done step its frame is the previous
-    one (see ``backend`` in :func:`make_pong_env`).
+    ``backend="gymnasium"`` (the reference): a :class:`gymnasium.vector.SyncVectorEnv` of
+    ``gymnasium.make(env_id, ...)``, observation uint8 ``[num_envs, 210, 160, 3]``, in
+    :class:`~torchrl.envs.GymWrapper`. ``backend="ale_vector_gym_wrapper"`` (the previous path,
+    kept for benchmarks and tests): the same native vector env as ``"ale_vector"``, in
+    :class:`~torchrl.envs.GymWrapper`. These two use ``autoreset_mode=SAME_STEP`` and a
+    ``VecGymEnvTransform`` that turns the vector env's auto-resets into TorchRL masked resets;
+    they have no ``"episode_reward"`` / ``"step_count"`` (:func:`make_pong_env` adds them) and
+    keep the ALE info entries (``lives``, ``frame_number``, ...).
 
-    ``backend="gymnasium"``: a :class:`gymnasium.vector.SyncVectorEnv` of
-    ``gymnasium.make(env_id, ...)``, observation uint8 ``[num_envs, 210, 160, 3]``.
-
-    Both use ``autoreset_mode=SAME_STEP`` and are wrapped in
-    :class:`~torchrl.envs.GymWrapper`, followed by a ``VecGymEnvTransform``
-    that turns the vector env's auto-resets into TorchRL masked resets: at a
-    done step ``("next", "observation")`` is the final frame and the next root
-    ``"observation"`` (after ``step_and_maybe_reset``) is the reset frame. The
-    action is ``Categorical`` over the ALE minimal action set; the ALE info
-    entries (``lives``, ``frame_number``, ...) are in the output. Arguments
-    are those of :func:`make_pong_env`.
+    All three follow TorchRL's semantics: at a done step ``("next", "observation")`` is the
+    final frame and the next root ``"observation"`` (after ``step_and_maybe_reset``) is the reset
+    frame. The action is ``Categorical`` over the ALE minimal action set. Arguments are those of
+    :func:`make_pong_env`.
 
     Example:
         >>> env = make_pong_base_env(num_envs=2, seed=0)
@@ -537,6 +489,20 @@ def make_pong_base_env(
     import gymnasium as gym
 
     if backend == "ale_vector":
+        env = AleVectorEnv.raw(
+            env_id,
+            num_envs,
+            frameskip=frameskip,
+            repeat_action_probability=repeat_action_probability,
+            max_episode_frames=max_episode_frames,
+            num_threads=num_threads,
+            game_over_entry=False,
+            device=device,
+        )
+        if seed is not None:
+            env.set_seed(seed)
+        return env
+    if backend == "ale_vector_gym_wrapper":
         venv = make_ale_vector_env(
             env_id=env_id,
             num_envs=num_envs,
@@ -562,14 +528,8 @@ def make_pong_base_env(
             [_make] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
         )
     else:
-        raise ValueError(f"Unknown backend {backend!r}: use 'ale_vector' or 'gymnasium'.")
-    env = GymWrapper(venv, categorical_action_encoding=True, device=device)
-    # GymWrapper returns TransformedEnv(wrapper, VecGymEnvTransform()); swap in
-    # the fixed transform (see _VecGymEnvTransform)
-    env = TransformedEnv(env.base_env, _VecGymEnvTransform())
-    if seed is not None:
-        env.set_seed(seed)
-    return env
+        raise ValueError(f"Unknown backend {backend!r}: use one of {PONG_BACKENDS}.")
+    return _ale_gym_wrapper_env(venv, seed=seed, device=device, episode_stats=False)
 
 
 def make_pong_env(
@@ -584,22 +544,26 @@ def make_pong_env(
     num_threads: int = 0,
     backend: str = "ale_vector",
     observation_dtype: torch.dtype = torch.int8,
-    device: torch.device | str = "cpu",
+    device: torch.device | str | None = "cpu",
 ) -> EnvBase:
     """Batched Karpathy-style Pong-from-pixels env (TorchRL).
 
     Semantics are those of ``gymnasium.make(env_id)`` (``ALE/Pong-v5``: frameskip
     4, sticky actions p=0.25, 108k-frame limit, raw RGB frames; no noop/fire
     reset, no reward clipping), run by default by the native multi-threaded
-    :class:`ale_py.vector_env.AtariVectorEnv` (see :func:`make_pong_base_env`),
-    followed by the transforms:
+    :class:`ale_py.vector_env.AtariVectorEnv` through the lean
+    :class:`~pg_modules.envs.ale.AleVectorEnv` (see :func:`make_pong_base_env`; it
+    computes ``"episode_reward"`` and ``"step_count"`` itself), followed by the
+    transforms:
 
     1. :class:`KarpathyPreprocess` -- raw frame -> binary float ``[1, 80, 80]``;
     2. :class:`FrameDifference` -- ``x_t - x_{t-1}``, zeros at episode start;
-    3. :class:`ActionSubset` -- action ``Categorical(len(action_subset))``;
-    4. :class:`~torchrl.envs.RewardSum` -- ``"episode_reward"``;
-    5. :class:`~torchrl.envs.StepCounter` -- ``"step_count"`` (no step limit);
-    6. :class:`~torchrl.envs.ExcludeTransform` dropping the ALE info entries.
+    3. :class:`ActionSubset` -- action ``Categorical(len(action_subset))``.
+
+    The GymWrapper backends (``"gymnasium"``, ``"ale_vector_gym_wrapper"``) add
+    :class:`~torchrl.envs.RewardSum`, :class:`~torchrl.envs.StepCounter` and an
+    :class:`~torchrl.envs.ExcludeTransform` dropping the ALE info entries, for the
+    same output keys.
 
     Output keys (``B = num_envs``): ``"observation"`` ``observation_dtype`` ``[B, 1, 80, 80]``
     (values in {-1, 0, 1}), ``"action"`` int64 ``[B]``, ``("next", "reward")``
@@ -627,15 +591,19 @@ def make_pong_env(
         max_episode_frames (int): episode truncation limit, in emulator frames
             (``truncated=True`` after ``max_episode_frames / frameskip`` agent
             steps). Defaults to 108000 (as ``ALE/Pong-v5``). Episode limits must be
-            set here, not with ``StepCounter(max_steps=...)``: the GymWrapper of a
-            vector env cannot reset a sub-env that the vector env did not end.
+            set here, not with ``StepCounter(max_steps=...)``: the native vector env
+            decides when an episode ends.
         num_threads (int): worker threads of the ALE vector env; 0 means auto
             (one per usable CPU core, capped at ``num_envs``). Ignored by the
             ``"gymnasium"`` backend. Defaults to 0.
         backend (str): ``"ale_vector"`` (native
-            :class:`~ale_py.vector_env.AtariVectorEnv`, the faster one) or
+            :class:`~ale_py.vector_env.AtariVectorEnv` in
+            :class:`~pg_modules.envs.ale.AleVectorEnv`, the fastest) or
             ``"gymnasium"`` (:class:`gymnasium.vector.SyncVectorEnv` of
-            ``gymnasium.make(env_id)``, single-threaded). Frames, rewards and
+            ``gymnasium.make(env_id)``, single-threaded, in TorchRL's GymWrapper);
+            ``"ale_vector_gym_wrapper"`` (the same native env in GymWrapper, the
+            previous path; for benchmarks and tests) gives exactly the data of
+            ``"ale_vector"``. Frames, rewards and
             episode ends are the same, with one exception: at the step where an
             episode ends, the native env returns the frame of the previous step
             (it does not render the final frame), so ``("next",
@@ -686,14 +654,15 @@ def make_pong_env(
         device=device,
     )
     transforms = Compose(
-        KarpathyPreprocess(stacked=backend == "ale_vector", dtype=observation_dtype),
+        KarpathyPreprocess(stacked=backend != "gymnasium", dtype=observation_dtype),
         FrameDifference(),
         ActionSubset(action_subset),
-        RewardSum(),
-        StepCounter(),
     )
-    # drop the info entries of the vector env (lives, frame numbers, ...)
-    info_keys = [k for k in base.observation_spec.keys() if k != "observation"]
-    if info_keys:
-        transforms.append(ExcludeTransform(*info_keys))
+    if backend != "ale_vector":  # GymWrapper: episode statistics as transforms
+        transforms.append(RewardSum())
+        transforms.append(StepCounter())
+        # drop the info entries of the vector env (lives, frame numbers, ...)
+        info_keys = [k for k in base.observation_spec.keys() if k != "observation"]
+        if info_keys:
+            transforms.append(ExcludeTransform(*info_keys))
     return TransformedEnv(base, transforms, auto_unwrap=True)

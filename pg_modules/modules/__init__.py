@@ -25,7 +25,8 @@ from pg_modules.modules.actors import (
 )
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
 from pg_modules.modules.factory import NETWORKS, build_actor, build_actor_critic, build_critic, build_network
-from pg_modules.modules.networks import ConcatInputs, FlattenBatch, atari_cnn, karpathy_net, mlp, split_output_layer
+from pg_modules.modules.networks import ConcatInputs, FlattenBatch, atari_cnn, karpathy_net, mlp, nature_cnn, split_output_layer
+from pg_modules.modules.precision import PRECISIONS, Autocast, autocast, is_autocast, resolve_precision
 
 __all__ = [
     "HEADS",
@@ -34,6 +35,7 @@ __all__ = [
     "SIGMA_MODES",
     "CRITIC_KINDS",
     "NETWORKS",
+    "PRECISIONS",
     "BernoulliAction",
     "ClippedNormal",
     "OneHotCategoricalAction",
@@ -51,7 +53,12 @@ __all__ = [
     "mlp",
     "karpathy_net",
     "atari_cnn",
+    "nature_cnn",
     "split_output_layer",
+    "Autocast",
+    "autocast",
+    "is_autocast",
+    "resolve_precision",
     "build_network",
     "build_actor",
     "build_critic",

@@ -3,8 +3,8 @@
 Config keys read (``cfg.get`` defaults for the optional ones):
 
 * ``network``: ``name`` (:data:`NETWORKS`); ``hidden`` and ``activation`` for ``mlp``,
-  ``hidden`` for ``karpathy`` / ``atari_cnn``; ``shared_trunk`` (default ``false``, read
-  by :func:`build_actor_critic` only).
+  ``hidden`` for ``karpathy`` / ``atari_cnn`` / ``nature_cnn``; ``shared_trunk`` (default
+  ``false``, read by :func:`build_actor_critic` only).
 * ``head``: ``name`` (:data:`~pg_modules.modules.actors.HEADS`); for ``gaussian``:
   ``sigma`` (default ``"learned"``), ``init_sigma`` (default ``1.0``), ``clip``
   (default ``true``: actions clipped into a ``Bounded`` spec).
@@ -17,6 +17,13 @@ spec. An observation spec may also be a ``Composite`` (``env.observation_spec``)
 shape is the batch shape; a batched leaf observation spec without an action spec (a
 ``state_value`` critic) needs that form.
 
+``precision`` (every builder; ``None`` or ``torch.float32``: plain float32 networks) is the
+dtype the networks compute in, from
+:func:`~pg_modules.modules.precision.resolve_precision`: for ``torch.bfloat16`` each
+network (an actor's, a critic's, a shared trunk) is wrapped in
+:class:`~pg_modules.modules.precision.Autocast`. Parameters and every tensor outside the
+networks stay float32.
+
 Example:
     >>> from omegaconf import OmegaConf
     >>> from torchrl.data import Categorical, Unbounded
@@ -25,6 +32,10 @@ Example:
     >>> actor = build_actor(net, head, Unbounded((4,)), Categorical(2))
     >>> critic = build_critic(net, Unbounded((4,)))
     >>> batched = build_actor(net, head, Unbounded((8, 4)), Categorical(2, shape=(8,)))  # env.action_spec of 8 envs
+    >>> cnn = OmegaConf.create({"name": "nature_cnn", "hidden": 512, "shared_trunk": True})
+    >>> actor, critic = build_actor_critic(cnn, head, Unbounded((4, 84, 84)), Categorical(6), precision=torch.bfloat16)
+    >>> type(actor.module[0].module).__name__  # the shared trunk, under bfloat16 autocast
+    'Autocast'
 """
 
 from __future__ import annotations
@@ -40,15 +51,33 @@ from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperato
 
 from pg_modules.modules.actors import HEAD_BUILDERS, gaussian_actor, head_output_features, unbatch_action_spec
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
-from pg_modules.modules.networks import ToFloat, atari_cnn, karpathy_net, mlp, split_output_layer
+from pg_modules.modules.networks import (
+    POLICY_GAIN,
+    VALUE_GAIN,
+    ToFloat,
+    atari_cnn,
+    karpathy_net,
+    mlp,
+    nature_cnn,
+    orthogonal_init_,
+    split_output_layer,
+)
+from pg_modules.modules.precision import autocast
 
 __all__ = ["NETWORKS", "CRITIC_KINDS", "build_network", "build_actor", "build_critic", "build_actor_critic"]
 
-NETWORKS = ("mlp", "karpathy", "atari_cnn")
+NETWORKS = ("mlp", "karpathy", "atari_cnn", "nature_cnn")
+#: networks whose output layer is orthogonally initialised with a policy / value gain
+#: (``output_gain`` of :func:`build_network`)
+_GAIN_NETWORKS = ("nature_cnn",)
 
 
-def build_network(cfg, observation_shape, out_features: int) -> nn.Module:
-    """A network from ``cfg.name`` in :data:`NETWORKS` for one observation's shape.
+def build_network(cfg, observation_shape, out_features: int, *, output_gain: float = VALUE_GAIN) -> nn.Module:
+    """A float32 network from ``cfg.name`` in :data:`NETWORKS` for one observation's shape.
+
+    ``output_gain``: the orthogonal-init gain of ``nature_cnn``'s output layer
+    (:func:`build_actor` passes :data:`~pg_modules.modules.networks.POLICY_GAIN`, critics
+    :data:`~pg_modules.modules.networks.VALUE_GAIN`); the other networks keep their own init.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -64,6 +93,8 @@ def build_network(cfg, observation_shape, out_features: int) -> nn.Module:
         return karpathy_net(out_features, hidden=cfg.hidden, in_shape=observation_shape)
     if cfg.name == "atari_cnn":
         return atari_cnn(out_features, in_shape=observation_shape, hidden=cfg.hidden)
+    if cfg.name == "nature_cnn":
+        return nature_cnn(out_features, in_shape=observation_shape, hidden=cfg.hidden, output_gain=output_gain)
     raise ValueError(f"network.name must be one of {NETWORKS}, got {cfg.name!r}")
 
 
@@ -76,12 +107,13 @@ def build_actor(
     in_key: NestedKey = "observation",
     action_key: NestedKey = "action",
     log_prob_key: NestedKey | None = None,
+    precision: torch.dtype | None = None,
 ) -> ProbabilisticActor:
     """Policy head ``head_cfg.name`` on its own ``network_cfg`` network.
 
     Reads ``in_key``, writes ``action_key`` and ``log_prob_key`` (``None``: TorchRL's
     default, ``"action_log_prob"`` for the action key ``"action"``). Specs: one env's or
-    a batched env's (module docstring).
+    a batched env's; ``precision``: the network's compute dtype (module docstring).
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -95,7 +127,7 @@ def build_actor(
     batch_shape, action_spec = _action_spec(action_spec, action_key)
     observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
     out_features = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
-    net = build_network(network_cfg, observation_shape, out_features)
+    net = autocast(build_network(network_cfg, observation_shape, out_features, output_gain=POLICY_GAIN), precision)
     return _head(head_cfg, net, action_spec, in_key=in_key, action_key=action_key, log_prob_key=log_prob_key)
 
 
@@ -108,6 +140,7 @@ def build_critic(
     in_key: NestedKey = "observation",
     action_key: NestedKey = "action",
     out_key: NestedKey | None = None,
+    precision: torch.dtype | None = None,
 ) -> ValueOperator:
     """Critic ``kind`` in :data:`CRITIC_KINDS` with its own ``network_cfg`` network (no weights shared).
 
@@ -120,7 +153,8 @@ def build_critic(
 
     ``out_key`` (``None``: the kind's own name) sets the key written. The Q critics
     need ``action_spec``; a ``state_value`` critic uses it, when given, only to find
-    the batch dims of a batched observation spec.
+    the batch dims of a batched observation spec. ``precision``: the network's compute
+    dtype (module docstring).
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -142,7 +176,7 @@ def build_critic(
                 f"got shape {observation_shape}"
             )
         observation_shape = (observation_shape[0] + extra_in,)
-    net = build_network(network_cfg, observation_shape, out_features)
+    net = autocast(build_network(network_cfg, observation_shape, out_features, output_gain=VALUE_GAIN), precision)
     return _critic(kind, net, in_key=in_key, action_key=action_key, out_key=out_key)
 
 
@@ -158,6 +192,7 @@ def build_actor_critic(
     log_prob_key: NestedKey | None = None,
     critic_out_key: NestedKey | None = None,
     hidden_key: NestedKey = "hidden",
+    precision: torch.dtype | None = None,
 ) -> tuple[ProbabilisticTensorDictSequential, TensorDictModuleBase]:
     """``(actor, critic)`` for ``head_cfg`` and ``critic_kind``, sharing a trunk if ``network_cfg.shared_trunk``.
 
@@ -171,6 +206,9 @@ def build_actor_critic(
     same trunk. A loss built with TorchRL's ``separate_losses=True`` then keeps the
     critic's gradient out of the trunk (the actor's loss alone trains it).
 
+    ``precision`` (module docstring) applies to the two networks, or to the shared trunk:
+    the two output layers on its float32 features stay float32 (one small matmul each).
+
     Example:
         >>> from omegaconf import OmegaConf
         >>> from torchrl.data import Categorical, Unbounded
@@ -181,7 +219,14 @@ def build_actor_critic(
     """
     if not network_cfg.get("shared_trunk", False):
         actor = build_actor(
-            network_cfg, head_cfg, observation_spec, action_spec, in_key=in_key, action_key=action_key, log_prob_key=log_prob_key
+            network_cfg,
+            head_cfg,
+            observation_spec,
+            action_spec,
+            in_key=in_key,
+            action_key=action_key,
+            log_prob_key=log_prob_key,
+            precision=precision,
         )
         critic = build_critic(
             network_cfg,
@@ -191,16 +236,20 @@ def build_actor_critic(
             in_key=in_key,
             action_key=action_key,
             out_key=critic_out_key,
+            precision=precision,
         )
         return actor, critic
     batch_shape, action_spec = _action_spec(action_spec, action_key)
     observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
     out_features, extra_in = _critic_features(critic_kind, action_spec)
     actor_outputs = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
-    trunk, actor_layer = split_output_layer(build_network(network_cfg, observation_shape, actor_outputs))
+    net = build_network(network_cfg, observation_shape, actor_outputs, output_gain=POLICY_GAIN)
+    trunk, actor_layer = split_output_layer(net)
     critic_layer = nn.Linear(actor_layer.in_features + extra_in, out_features)
+    if network_cfg.name in _GAIN_NETWORKS:
+        orthogonal_init_(critic_layer, VALUE_GAIN)
     operator = ActorValueOperator(
-        TensorDictModule(trunk, in_keys=[in_key], out_keys=[hidden_key]),
+        TensorDictModule(autocast(trunk, precision), in_keys=[in_key], out_keys=[hidden_key]),
         _head(head_cfg, actor_layer, action_spec, in_key=hidden_key, action_key=action_key, log_prob_key=log_prob_key),
         _critic(critic_kind, critic_layer, in_key=hidden_key, action_key=action_key, out_key=critic_out_key),
     )

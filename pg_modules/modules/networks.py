@@ -9,15 +9,34 @@ Example:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
 from torch import nn
 from torchrl.modules import MLP
 
-__all__ = ["ACTIVATIONS", "mlp", "karpathy_net", "atari_cnn", "FlattenBatch", "ToFloat", "ConcatInputs", "split_output_layer"]
+__all__ = [
+    "ACTIVATIONS",
+    "POLICY_GAIN",
+    "VALUE_GAIN",
+    "mlp",
+    "karpathy_net",
+    "atari_cnn",
+    "nature_cnn",
+    "orthogonal_init_",
+    "FlattenBatch",
+    "ToFloat",
+    "Scale",
+    "ConcatInputs",
+    "split_output_layer",
+]
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
+#: orthogonal-init gains of the output layer (CleanRL / SB3 / OpenAI baselines): a policy
+#: head starts near-uniform (gain 0.01), a value head at unit scale
+POLICY_GAIN = 0.01
+VALUE_GAIN = 1.0
 
 
 def mlp(in_features: int, out_features: int, hidden: Sequence[int] = (64, 64), activation: str = "tanh") -> nn.Module:
@@ -81,6 +100,81 @@ def atari_cnn(out_features: int, in_shape: Sequence[int] = (1, 80, 80), hidden: 
     return FlattenBatch(net, event_dims=len(in_shape))
 
 
+def nature_cnn(
+    out_features: int, in_shape: Sequence[int] = (4, 84, 84), hidden: int = 512, output_gain: float = VALUE_GAIN
+) -> nn.Module:
+    """The Nature-DQN network (Mnih et al. 2015), as CleanRL's and SB3's Atari A2C/PPO use it.
+
+    ``x / 255`` (frames of 0..255 pixel values, uint8 or float; cast to float first), then
+    Conv(C, 32, 8, stride 4) - ReLU - Conv(32, 64, 4, stride 2) - ReLU - Conv(64, 64, 3,
+    stride 1) - ReLU - Flatten - Linear(3136, ``hidden``) - ReLU - Linear(``hidden``,
+    ``out_features``) on ``[*B, 4, 84, 84]`` stacks (3136 = 64 x 7 x 7; other frame sizes
+    get their own flat size). Orthogonal init, zero biases: gain ``sqrt(2)`` on the hidden
+    layers, ``output_gain`` on the output layer (:data:`POLICY_GAIN` for a policy,
+    :data:`VALUE_GAIN` for a value; the factory picks it). Any number of batch dims
+    (:class:`FlattenBatch`); :func:`split_output_layer` splits off the output layer for a
+    shared trunk. About 1.68M parameters with ``hidden=512`` (95% in the first Linear).
+
+    Example:
+        >>> net = nature_cnn(6, output_gain=POLICY_GAIN)
+        >>> net(torch.zeros(2, 5, 4, 84, 84, dtype=torch.uint8)).shape
+        torch.Size([2, 5, 6])
+        >>> sum(p.numel() for p in nature_cnn(1).parameters())
+        1684641
+    """
+    channels = in_shape[0]
+    convs = nn.Sequential(
+        Scale(1 / 255),
+        nn.Conv2d(channels, 32, kernel_size=8, stride=4),
+        nn.ReLU(),
+        nn.Conv2d(32, 64, kernel_size=4, stride=2),
+        nn.ReLU(),
+        nn.Conv2d(64, 64, kernel_size=3, stride=1),
+        nn.ReLU(),
+        nn.Flatten(-3),
+    )
+    with torch.no_grad():
+        flat = convs(torch.zeros(1, *in_shape)).shape[-1]
+    net = nn.Sequential(convs, nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
+    for layer in (convs[1], convs[3], convs[5], net[1]):
+        orthogonal_init_(layer, math.sqrt(2))
+    orthogonal_init_(net[3], output_gain)
+    return FlattenBatch(net, event_dims=len(in_shape))
+
+
+def orthogonal_init_(layer: nn.Module, gain: float) -> nn.Module:
+    """Orthogonal weights with ``gain``, zero bias (in place); returns ``layer``.
+
+    Example:
+        >>> layer = orthogonal_init_(nn.Linear(8, 8), 1.0)
+        >>> torch.allclose(layer.weight @ layer.weight.T, torch.eye(8), atol=1e-5), layer.bias.abs().max().item()
+        (True, 0.0)
+    """
+    nn.init.orthogonal_(layer.weight, gain)
+    if layer.bias is not None:
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+class Scale(nn.Module):
+    """Multiplies its input by a constant (``x / 255`` for pixel frames), casting integers to float first.
+
+    Example:
+        >>> Scale(1 / 255)(torch.tensor([0, 255], dtype=torch.uint8))
+        tensor([0., 1.])
+    """
+
+    def __init__(self, factor: float):
+        super().__init__()
+        self.factor = factor
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return ToFloat()(x) * self.factor
+
+    def extra_repr(self) -> str:
+        return f"factor={self.factor:.6g}"
+
+
 class FlattenBatch(nn.Module):
     """Runs ``module`` on ``[N, *event]`` inputs for any number of leading batch dims.
 
@@ -106,13 +200,26 @@ class FlattenBatch(nn.Module):
 class ToFloat(nn.Module):
     """Casts integer observations (Pong's int8 difference frames) to the default float dtype.
 
+    Under autocast (:class:`~pg_modules.modules.precision.Autocast`) they go straight to the
+    autocast dtype, which the next layer would cast them to anyway: one pass over the
+    frames instead of three (a uint8 [256, 4, 84, 84] batch: ~15 -> ~4 ms on one core).
+    Integers up to 256 are exact in bfloat16.
+
     Example:
         >>> ToFloat()(torch.tensor([-1, 0, 1], dtype=torch.int8))
         tensor([-1.,  0.,  1.])
+        >>> with torch.autocast("cpu", dtype=torch.bfloat16):
+        ...     ToFloat()(torch.tensor([0, 255], dtype=torch.uint8)).dtype
+        torch.bfloat16
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x if x.is_floating_point() else x.to(torch.get_default_dtype())
+        if x.is_floating_point():
+            return x
+        device_type = x.device.type
+        if torch.is_autocast_enabled(device_type):
+            return x.to(torch.get_autocast_dtype(device_type))
+        return x.to(torch.get_default_dtype())
 
 
 class ConcatInputs(nn.Module):
@@ -139,8 +246,8 @@ def split_output_layer(net: nn.Module) -> tuple[nn.Module, nn.Linear]:
     """Splits a network built here into its trunk (all but the last layer) and its output ``Linear``.
 
     Works on :func:`mlp` (also behind the frame-flattening ``nn.Sequential`` of the
-    factory), :func:`karpathy_net` and :func:`atari_cnn`: ``trunk(x)`` returns the last
-    hidden features and ``head(trunk(x)) == net(x)``, with the same parameters.
+    factory), :func:`karpathy_net`, :func:`atari_cnn` and :func:`nature_cnn`: ``trunk(x)``
+    returns the last hidden features and ``head(trunk(x)) == net(x)``, with the same parameters.
 
     Example:
         >>> trunk, head = split_output_layer(mlp(4, 2, hidden=[32, 16]))

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase, TensorDictParams, unravel_key
-from tensordict.nn import CompositeDistribution, TensorDictModule, composite_lp_aggregate
+from tensordict.nn import CompositeDistribution, TensorDictModule, TensorDictSequential, composite_lp_aggregate
 from tensordict.utils import NestedKey
 from torchrl.modules.distributions.utils import has_analytic_entropy, sample_and_log_prob
 from torchrl.objectives import LossModule
@@ -322,6 +322,27 @@ class PolicyGradientLoss(LossModule):
         """The critic network (``None`` for a REINFORCE without baseline network)."""
         return getattr(self, self.critic_name)
 
+    def _shared_trunk(self):
+        """``(trunk output key, critic head)`` when actor and critic are the policy and value
+        halves of one :class:`~torchrl.modules.ActorValueOperator` (the same trunk module
+        first) and the critic's head is a plain one-in one-out module; else ``None``."""
+        if "_shared_trunk_parts" not in self.__dict__:
+            actor, critic, parts = self.actor_network, self._critic, None
+            value_key = getattr(self.tensor_keys, "value", None)  # QAC's critic is an action-value one
+            if (
+                value_key is not None
+                and isinstance(critic, TensorDictSequential)
+                and isinstance(actor, TensorDictSequential)
+                and len(critic.module) == 2
+                and actor.module[0] is critic.module[0]
+                and len(actor.module[0].out_keys) == 1
+                and list(critic.module[1].in_keys) == list(actor.module[0].out_keys)
+                and tensor_module(critic.module[1], value_key) is not None
+            ):
+                parts = (actor.module[0].out_keys[0], critic.module[1])
+            self.__dict__["_shared_trunk_parts"] = parts
+        return self.__dict__["_shared_trunk_parts"]
+
     def _params(self, network_name: str, params: TensorDictBase | None = None):
         """Context running ``self.<network_name>`` with ``params`` (default: the loss's own)."""
         if params is None and self.functional:
@@ -532,6 +553,9 @@ class PolicyGradientLoss(LossModule):
         source = tensordict.select(*actor.in_keys, strict=False) if isolate else tensordict
         with self._params("actor_network", params):
             dist = actor.get_dist(source)
+        trunk = self._shared_trunk()
+        if trunk is not None and params is None:  # the critic's head may start from it (_critic_value)
+            self.__dict__["_trunk_output"] = source.get(trunk[0], None)
         if isinstance(dist, CompositeDistribution):
             raise NotImplementedError(
                 "actor_network returns a CompositeDistribution: composite action distributions are not "
@@ -562,6 +586,17 @@ class PolicyGradientLoss(LossModule):
         of ``tensordict`` and writes nothing into it (then a plain one-in one-out critic runs on
         the tensor directly, :func:`pg_modules.utils.tensor_module`); else it runs on ``tensordict``."""
         critic, key = self._critic, self.tensor_keys.value
+        hidden = self.__dict__.pop("_trunk_output", None)
+        if hidden is not None:
+            # actor and critic share a trunk (an ActorValueOperator's halves) and the actor just
+            # ran it on these inputs with the current parameters: only the critic's head runs
+            # (one trunk pass per step instead of two, CleanRL's shared-trunk Atari nets), on
+            # the trunk's output detached for functional separate_losses, as the critic's
+            # detached copy of the trunk would give (without functional parameters TorchRL's
+            # critic runs the trunk itself, and separate_losses changes nothing)
+            head = tensor_module(self._shared_trunk()[1], key)
+            with self._params(self.critic_name):
+                return head(hidden.detach() if self.separate_losses and self.functional else hidden)
         with self._params(self.critic_name):
             if isolated:
                 module = tensor_module(critic, key)
@@ -623,6 +658,7 @@ class PolicyGradientLoss(LossModule):
     def _reduce_losses(self, out: TensorDictBase, tensordict: TensorDictBase) -> TensorDictBase:
         """Reduce each ``loss_*`` entry with ``self.reduction`` (honouring TorchRL's loss masks);
         the trailing singleton goes, so ``"none"`` gives the batch shape."""
+        self.__dict__.pop("_trunk_output", None)  # the end of a forward: a trunk output never outlives it
         if not out.is_locked and all(isinstance(name, str) and not isinstance(value, TensorDictBase) for name, value in out.items()):
             # flat output (every loss here): reduce in place, as named_apply would into a new
             # tensordict (~-50 us per A2C update on CartPole)

@@ -15,8 +15,11 @@ Example:
 
 from __future__ import annotations
 
+import torch
+
 from pg_modules.advantages import CRITIC_TARGETS, GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda  # CRITIC_TARGETS: algo.critic_target
 from pg_modules.modules import build_actor, build_actor_critic
+from pg_modules.modules.precision import resolve_precision
 from pg_modules.objectives.a2c import A2CLoss
 from pg_modules.objectives.ppo import ClipPPOLoss
 from pg_modules.objectives.qac import QActorCriticLoss
@@ -44,12 +47,22 @@ def critic_kind(cfg, action_space: str) -> str | None:
     return "state_value"
 
 
-def build_model(cfg, env):
-    """``(actor, critic)`` for a run config on a (batched) env; the critic may be ``None``."""
+def build_model(cfg, env, device: torch.device | str = "cpu", precision: torch.dtype | None = None):
+    """``(actor, critic)`` for a run config on a (batched) env; the critic may be ``None``.
+    The networks compute in ``precision``, by default :func:`model_precision`'s."""
     kind = critic_kind(cfg.algo, cfg.env.action_space)
+    precision = model_precision(cfg, device) if precision is None else precision
     if kind is None:
-        return build_actor(cfg.network, cfg.head, env.observation_spec, env.action_spec), None
-    return build_actor_critic(cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind)
+        return build_actor(cfg.network, cfg.head, env.observation_spec, env.action_spec, precision=precision), None
+    return build_actor_critic(
+        cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind, precision=precision
+    )
+
+
+def model_precision(cfg, device: torch.device | str = "cpu") -> torch.dtype:
+    """The dtype a run's networks compute in: ``cfg.precision`` on ``device`` for
+    ``cfg.network.name`` (see :func:`~pg_modules.modules.precision.resolve_precision`)."""
+    return resolve_precision(cfg.get("precision", "float32"), device, network=cfg.network.name)
 
 
 def build_loss(cfg, actor, critic=None):

@@ -127,7 +127,9 @@ class RunLogger:
 
 
 def plot_run(run_dir: str | Path, title: str = "") -> Path | None:
-    """Learning curve (training episode reward and deterministic evaluation) of one run folder."""
+    """Learning curve of one run folder: training episode reward, running reward and the
+    deterministic evaluation against env frames, and beside it against training wall time
+    (``train/wall_time``, resumes included) when the run logged it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -139,27 +141,40 @@ def plot_run(run_dir: str | Path, title: str = "") -> Path | None:
         "train/running_reward": "running reward (EMA 0.99)",
         "eval/reward_mean": "eval (deterministic)",
     }
-    fig, ax = plt.subplots(figsize=(7, 4))
-    drawn = False
-    for name, label in curves.items():
-        path = run_dir / LOG_NAME / "scalars" / f"{name}.csv"
-        if path.exists() and path.stat().st_size > 0:
-            data = np.loadtxt(path, delimiter=",", ndmin=2)
-            ax.plot(data[:, 0], data[:, 1], label=label, marker="o" if name.startswith("eval") else None)
-            drawn = True
-    if not drawn:
-        plt.close(fig)
+    data = {name: _read_scalar(run_dir, name) for name in (*curves, "train/wall_time")}
+    if all(data[name] is None for name in curves):
         return None
-    ax.set_xlabel("env frames")
-    ax.set_ylabel("episode reward")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
+    clock = data["train/wall_time"]
+    fig, axes = plt.subplots(1, 2 if clock is not None else 1, figsize=(12 if clock is not None else 7, 4), squeeze=False)
+    for name, label in curves.items():
+        if data[name] is None:
+            continue
+        frames, values = data[name][:, 0], data[name][:, 1]
+        style = dict(label=label, marker="o" if name.startswith("eval") else None)
+        axes[0, 0].plot(frames, values, **style)
+        if clock is not None:  # each value at the wall time its frame count was reached
+            axes[0, 1].plot(np.interp(frames, clock[:, 0], clock[:, 1]) / 60, values, **style)
+    axes[0, 0].set_xlabel("env frames")
+    if clock is not None:
+        axes[0, 1].set_xlabel("training wall time (minutes)")
+    for ax in axes[0]:
+        ax.set_ylabel("episode reward")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(title)
     out = run_dir / "learning_curve.png"
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return out
+
+
+def _read_scalar(run_dir: Path, name: str) -> np.ndarray | None:
+    """``[rows, (frames, value)]`` of a logged scalar, or None when it was never logged."""
+    path = run_dir / LOG_NAME / "scalars" / f"{name}.csv"
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    return np.loadtxt(path, delimiter=",", ndmin=2)
 
 
 def rng_state() -> dict:

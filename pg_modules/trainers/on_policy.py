@@ -39,7 +39,7 @@ from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.modules.actors import collection_policy
 from pg_modules.objectives import total_loss
-from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model
+from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model, model_precision
 from pg_modules.trainers.common import (
     LOG_NAME,
     NonFiniteLossError,
@@ -99,13 +99,19 @@ class OnPolicyTrainer:
         # so that the collector skips its per-step casts to the storing device (+~10% collector
         # steps/s, benchmarks/env_step_rate.py; about -0.2 ms per 40-frame A2C batch on CartPole)
         self.env = make_env(cfg.env, seed=cfg.seed, device=None if _device_less_env(cfg, self.device) else "cpu")
-        actor, critic = build_model(cfg, self.env)
+        # a resume keeps the checkpoint's precision under precision=auto (the wrapped networks'
+        # parameter names depend on it; auto may resolve otherwise on another machine)
+        saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
+        self.precision = _run_precision(cfg, self.device, saved)
+        actor, critic = build_model(cfg, self.env, self.device, self.precision)
         self.actor = actor.to(self.device)
         self.loss = build_loss(cfg.algo, self.actor, critic.to(self.device) if critic is not None else None).to(self.device)
         self.parameters = list(self.loss.parameters())
         self.optimizer = make_optimizer(cfg.optim, self.parameters)
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.anneal_lr = cfg.optim.anneal_lr  # read once: an OmegaConf lookup per update costs ~50 us
+        # env.reward_clipping (Atari): the losses see sign(reward); logs and evaluation the raw score
+        self.reward_clipping = bool(cfg.env.get("reward_clipping", False))
         self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
         if cfg.algo.name in EPOCH_ALGOS:
             self.epochs, self.minibatch_size = cfg.algo.epochs, cfg.algo.minibatch_size
@@ -122,8 +128,9 @@ class OnPolicyTrainer:
         self.last_eval: float | None = None
         self.last_eval_frames: int | None = None
         self.solved_at: int | None = None
-        if cfg.resume:
-            self._restore(load_checkpoint(cfg.resume, map_location=self.device))
+        self.wall_time = 0.0  # seconds of training over the whole run, resumes included (logged)
+        if saved is not None:
+            self._restore(saved)
         self.next_eval = _next_multiple(self.frames, cfg.eval.interval_frames)
         self.next_checkpoint = _next_multiple(self.frames, cfg.checkpoint.interval_frames)
 
@@ -151,6 +158,7 @@ class OnPolicyTrainer:
         frames_before = self.frames
         collector_frames = 0
         start = time.perf_counter()
+        wall_time_before = self.wall_time
         fps = 0.0  # frames/s up to the last update (the final evaluation and save excluded)
         try:
             # a resumed run that already reached its budget only re-evaluates and saves
@@ -161,8 +169,11 @@ class OnPolicyTrainer:
                 self.frames += collector_frames_now - collector_frames
                 collector_frames = collector_frames_now
                 metrics = self._update(batch, frames_before_batch)
-                fps = (self.frames - frames_before) / (time.perf_counter() - start)
+                elapsed = time.perf_counter() - start
+                fps = (self.frames - frames_before) / elapsed
+                self.wall_time = wall_time_before + elapsed
                 metrics["train/fps"] = fps
+                metrics["train/wall_time"] = self.wall_time
                 logger.log(metrics, self.frames)
                 logger.progress(
                     self.frames,
@@ -200,6 +211,9 @@ class OnPolicyTrainer:
 
     def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict:
         self._anneal_learning_rate(frames_before_batch)
+        raw_reward = batch.get(("next", "reward"))
+        if self.reward_clipping:
+            batch.set(("next", "reward"), raw_reward.sign())
         if self.minibatches is None:
             losses, grad_norm = self._gradient_step(batch)
         else:
@@ -221,11 +235,13 @@ class OnPolicyTrainer:
         metrics = {f"train/{key}": float(value.detach()) for key, value in losses.items()}
         metrics["train/grad_norm"] = float(grad_norm)
         metrics["train/lr"] = self.optimizer.param_groups[0]["lr"]
-        # episode totals (raw rewards) at the done steps; compact_obs keeps only the root entries
-        done = batch.get(("next", "done")).squeeze(-1)
+        # episode totals (raw rewards) at the episodes' ends: done, or game_over where an Atari env
+        # ends training episodes at each lost life; compact_obs keeps only the root entries
+        done = batch.get(("next", "game_over"), None)
+        done = (batch.get(("next", "done")) if done is None else done).squeeze(-1)
         totals = batch.get(("next", "episode_reward"), None)
         if totals is None:
-            totals = batch.get("episode_reward") + batch.get(("next", "reward"))
+            totals = batch.get("episode_reward") + raw_reward
         episode_rewards = totals[done].squeeze(-1).tolist()
         if episode_rewards:
             for reward in episode_rewards:
@@ -272,7 +288,9 @@ class OnPolicyTrainer:
         self.actor.train()
         self.last_eval, spread = float(rewards.mean()), float(rewards.std(correction=0))
         self.last_eval_frames = self.frames
-        logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": spread}, self.frames)
+        logger.log(
+            {"eval/reward_mean": self.last_eval, "eval/reward_std": spread, "eval/wall_time": self.wall_time}, self.frames
+        )
         logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
         solved = cfg.env.get("solved_reward")
         if solved is not None and self.last_eval >= solved and self.solved_at is None:
@@ -293,6 +311,8 @@ class OnPolicyTrainer:
             "last_eval": self.last_eval,
             "last_eval_frames": self.last_eval_frames,
             "solved_at": self.solved_at,
+            "wall_time": self.wall_time,
+            "precision": str(self.precision).removeprefix("torch."),
             "rng": rng_state(),
             "config": OmegaConf.to_container(self.cfg, resolve=True),
         }
@@ -341,16 +361,32 @@ class OnPolicyTrainer:
         self.last_eval = state["last_eval"]
         self.last_eval_frames = state["last_eval_frames"]
         self.solved_at = state["solved_at"]
+        self.wall_time = state.get("wall_time", 0.0)
         set_rng_state(state["rng"])
 
 
+def _run_precision(cfg, device: torch.device, saved: dict | None) -> torch.dtype:
+    """The networks' dtype: the checkpoint's when resuming under ``precision=auto``; an explicit
+    ``precision`` must match the checkpoint's (else :class:`ResumeError`)."""
+    precision = model_precision(cfg, device)
+    trained = None if saved is None else saved.get("precision")
+    if trained is None or str(precision).removeprefix("torch.") == trained:
+        return precision
+    if cfg.precision == "auto":
+        return getattr(torch, trained)
+    raise ResumeError(
+        f"resume = {cfg.resume}: the checkpoint's networks computed in {trained}, this run asks for "
+        f"precision={cfg.precision}: resume with precision={trained} or precision=auto"
+    )
+
+
 def _device_less_env(cfg, device: torch.device) -> bool:
-    """Whether the training env can be device-less: ``collector.mode=steps`` on the CPU with
-    ``env.backend=gym`` and no normalisation transforms."""
+    """Whether the training env can be device-less: ``collector.mode=steps`` on the CPU with a
+    lean env (``env.backend=gym`` or ``atari``) and no normalisation transforms."""
     return (
         cfg.collector.mode == "steps"
         and device.type == "cpu"
-        and cfg.env.backend == "gym"
+        and cfg.env.backend in ("gym", "atari")
         and not any(cfg.env.get(key, False) for key in ("normalize_observations", "normalize_rewards"))
     )
 

@@ -307,3 +307,60 @@ def test_no_grad_unless_differentiable(name):
         advantage = cls(value_network=None, differentiable=True, **kwargs)(td.clone())["advantage"]
         grads.append(torch.autograd.grad((advantage * weights).sum(), value))
     torch.testing.assert_close(grads[0], grads[1], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", list(PAIRS))
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("trunk", [False, True])
+def test_image_states_reuse_next_values_and_equal_torchrl(name, shape, trunk, monkeypatch):
+    """Image observations: the critic runs on s_t and only on the s'_t that are not s_{t+1}
+    (episode ends, the batch's last step); values and estimates equal TorchRL's two passes."""
+    import pg_modules.advantages.temporal_difference as td_module
+
+    generator = torch.Generator().manual_seed(len(shape))
+    *batch, T = shape
+    frames = torch.randint(0, 4, (*batch, T + 1, 1, 32, 32), generator=generator, dtype=torch.uint8)
+    done = torch.rand(*batch, T, 1, generator=generator) < 0.15
+    state = frames[..., :-1, :, :, :].clone()
+    next_state = frames[..., 1:, :, :, :].clone()
+    finals = torch.randint(0, 4, next_state.shape, generator=generator, dtype=torch.uint8)
+    next_state = torch.where(done.view(*batch, T, 1, 1, 1), finals, next_state)  # final frames differ from the reset ones
+    data = TensorDict(
+        {
+            "observation": state,
+            "next": {
+                "observation": next_state,
+                "reward": torch.randn(*batch, T, 1, generator=generator),
+                "done": done,
+                "terminated": done & (torch.rand(*batch, T, 1, generator=generator) < 0.5),
+            },
+        },
+        shape,
+    )
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Flatten(-3), nn.Linear(1024, 8), nn.Tanh(), nn.Linear(8, 1))
+    calls = []
+
+    class Counting(nn.Module):
+        def forward(self, x):
+            calls.append(x.float().flatten(0, -4).shape[0])
+            return net(x.float().flatten(0, -4)).unflatten(0, x.shape[:-3])
+
+    value_net = TensorDictModule(Counting(), in_keys=["observation"], out_keys=["state_value"])
+    if trunk:  # a shared trunk's value half: the tensordict path
+        from tensordict.nn import TensorDictSequential
+
+        value_net = TensorDictSequential(
+            TensorDictModule(Counting(), in_keys=["observation"], out_keys=["hidden"]),
+            TensorDictModule(nn.Identity(), in_keys=["hidden"], out_keys=["state_value"]),
+        )
+    ours, theirs = run_both(name, data, value_net)
+    assert_same(ours, theirs)
+    ends = int(done[..., :-1, :].sum()) + int(torch.Size(batch).numel())
+    assert calls[:2] == [torch.Size(shape).numel(), ends], "ours: every state, then the next states that are no later state"
+    # below the feature threshold: one stacked pass over both, the same values
+    monkeypatch.setattr(td_module, "REUSE_NEXT_STATE_FEATURES", 10**9)
+    calls.clear()
+    again, _ = run_both(name, data, value_net)
+    assert calls[0] == 2 * torch.Size(shape).numel()
+    assert_same(again, theirs)

@@ -15,7 +15,7 @@ CONF = Path(__file__).resolve().parents[2] / "conf" / "env"
 
 
 def test_backend_names():
-    assert BACKENDS == ("gym", "gym_wrapper", "pong")
+    assert BACKENDS == ("gym", "gym_wrapper", "pong", "atari")
     assert GYM_BACKENDS == ("gym", "gym_wrapper")
     config = Path(__file__).resolve().parents[2] / "pg_modules" / "config.py"
     # the config validation checks env.backend against this very tuple

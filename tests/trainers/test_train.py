@@ -49,7 +49,32 @@ def test_resume_continues_the_run(tmp_path):
     for key, value in before["loss"].items():
         torch.testing.assert_close(resumed.loss.state_dict()[key], value, equal_nan=True)
     assert resumed.frames == before["frames"] and resumed.optimizer.state_dict()["state"]
+    # training wall time adds up over the resume (logged for the curves against time)
+    assert 0 < before["wall_time"] < after["wall_time"] and resumed.wall_time == before["wall_time"]
+    assert scalars(second, "train/wall_time")[0, 1] > before["wall_time"]
     resumed.collector.shutdown()
+
+
+def test_reward_clipping_reaches_the_loss_only(tmp_path):
+    """env.reward_clipping: the update trains on sign(reward); the logged episode totals stay raw."""
+    from omegaconf import open_dict
+
+    cfg = compose_cfg("algo=a2c", "env=pendulum", "head=gaussian", "env.num_envs=2", "collector.steps_per_env=200",
+                      "logger.progress_bar=false")
+    with open_dict(cfg):
+        cfg.env.reward_clipping = True
+    trainer = OnPolicyTrainer(cfg, tmp_path)
+    try:
+        batch = next(iter(trainer.collector))
+        raw = batch.get(("next", "reward")).clone()
+        metrics = trainer._update(batch, 0)
+    finally:
+        trainer.collector.shutdown()
+    assert (raw < -0.5).any(), "Pendulum's rewards are negative and below -1 at times"
+    torch.testing.assert_close(batch.get(("next", "reward")), raw.sign())
+    done = batch.get(("next", "done")).squeeze(-1)
+    assert done.any(), "200 steps end Pendulum's episodes"
+    torch.testing.assert_close(metrics["train/episode_reward"], float(raw.sum(1).mean()), rtol=1e-4, atol=1e-3)
 
 
 def test_resume_refuses_another_env(tmp_path):
@@ -281,3 +306,19 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_exactly_as_with_the_actor
         returns.append(on_policy.evaluate(env, trainer.actor, 100))
         env.close()
     assert torch.equal(returns[0], returns[1]) and torch.equal(returns[0], returns[2])
+
+
+def test_resume_keeps_the_checkpoints_precision(tmp_path):
+    """precision=auto resumes in the checkpoint's precision (the wrapped networks' parameter names
+    depend on it); an explicit other precision is refused in one line."""
+    from pg_modules.trainers.common import ResumeError
+
+    first = tmp_path / "first"
+    trainer = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "total_frames=300", "precision=bfloat16"), first)
+    trainer.train()
+    assert load_checkpoint(first)["precision"] == "bfloat16"
+    resumed = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "total_frames=600", "precision=auto", f"resume={first}"), tmp_path / "b")
+    assert resumed.precision == torch.bfloat16, "auto alone would pick float32 for an mlp"
+    resumed.collector.shutdown()
+    with pytest.raises(ResumeError, match="computed in bfloat16, this run asks for precision=float32"):
+        OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "precision=float32", f"resume={first}"), tmp_path / "c")

@@ -1,0 +1,88 @@
+"""A2C and PPO on Pong (standard Atari setup, Nature CNN) against Stable-Baselines3's A2C, in one run.
+
+Agent steps/s of training, each run in its own child process for ``--frames`` agent steps:
+
+* SB3 ``A2C("CnnPolicy")`` with rl-zoo's Atari settings (16 envs, n_steps 5, frame stack 4,
+  ``AtariWrapper``: noop 30, frame skip 4, fire reset, episodic life, 84x84 grayscale, reward
+  clipping; RMSprop lr 7e-4, ent 0.01, vf 0.25) on ``ALE/Pong-v5`` (frameskip 1 underneath, the
+  wrapper skips; sticky actions 0.25 as v5);
+* ours: ``train.py algo=a2c env=pong`` and ``algo=ppo env=pong`` (``conf/tuned/{a2c,ppo}_pong.yaml``:
+  the same standard setup from the native ALE vector env, Nature CNN, ``precision=auto``).
+
+Prints each rate and its ratio to SB3's (goal: at least 5x). SB3 is a benchmark-only extra
+(``pip install -e .[bench]``). Runs one after the other, never side by side; ``--threads``
+torch threads for every run (SB3 included).
+
+    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1] [--skip-sb3] [override ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SB3_CHILD = r"""
+import sys, time, torch
+import ale_py, gymnasium as gym
+from stable_baselines3 import A2C
+from stable_baselines3.common.env_util import make_atari_env
+from stable_baselines3.common.vec_env import VecFrameStack
+gym.register_envs(ale_py)
+frames, threads = int(sys.argv[1]), int(sys.argv[2])
+torch.set_num_threads(threads)
+env = make_atari_env("ALE/Pong-v5", n_envs=16, seed=0, env_kwargs={"frameskip": 1, "repeat_action_probability": 0.25})
+env = VecFrameStack(env, n_stack=4)
+model = A2C("CnnPolicy", env, ent_coef=0.01, vf_coef=0.25,
+            policy_kwargs=dict(optimizer_class=torch.optim.RMSprop, optimizer_kwargs=dict(eps=1e-5, alpha=0.99)),
+            seed=0, device="cpu", verbose=0)
+start = time.perf_counter()
+model.learn(total_timesteps=frames)
+print(frames / (time.perf_counter() - start))
+"""
+
+
+def sb3_rate(frames: int, threads: int) -> float:
+    out = subprocess.run([sys.executable, "-c", SB3_CHILD, str(frames), str(threads)], check=True, capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            sys.executable, str(ROOT / "train.py"), f"algo={algo}", "env=pong", f"total_frames={frames}", f"threads={threads}",
+            "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=1", "checkpoint.interval_frames=0",
+            "logger.progress_bar=false", f"hydra.run.dir={tmp}/run", *overrides,
+        ]
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        fps = np.loadtxt(Path(tmp) / "run" / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
+    return float(fps[-1, 1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=20_000, help="agent steps per run")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--skip-sb3", action="store_true")
+    parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our runs")
+    args = parser.parse_args()
+    start = time.perf_counter()
+    sb3 = None if args.skip_sb3 else sb3_rate(args.frames, args.threads)
+    if sb3 is not None:
+        print(f"SB3 A2C Pong (16 envs, Nature CNN): {sb3:,.0f} agent steps/s", flush=True)
+    for algo in ("a2c", "ppo"):
+        ours = our_rate(algo, args.frames, args.threads, args.overrides)
+        ratio = f", {ours / sb3:.1f}x SB3 (goal >= 5)" if sb3 else ""
+        print(f"ours {algo} Pong: {ours:,.0f} agent steps/s{ratio}", flush=True)
+    print(f"({args.frames} agent steps per run, {args.threads} torch thread(s), {time.perf_counter() - start:.0f} s in all)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,9 @@
+# @package _global_
+# algo=a2c env=pong: Pong in the standard Atari setup (env=atari's, not Karpathy's 80x80
+# difference frames, which stay REINFORCE's) with rl-zoo's Atari A2C (tuned/a2c_atari.yaml)
+defaults:
+  - /env/atari/standard@env
+  - a2c_atari
+  - _self_
+env:
+  name: pong

@@ -1,0 +1,9 @@
+# @package _global_
+# algo=ppo env=pong: Pong in the standard Atari setup (env=atari's, not Karpathy's 80x80
+# difference frames, which stay REINFORCE's) with CleanRL's ppo_atari (tuned/ppo_atari.yaml)
+defaults:
+  - /env/atari/standard@env
+  - ppo_atari
+  - _self_
+env:
+  name: pong

@@ -1,0 +1,210 @@
+"""Mixed precision for the actor and critic networks: bfloat16 autocast where the hardware has it.
+
+The ``precision`` config key (:data:`PRECISIONS`) is resolved once per run by
+:func:`resolve_precision`: ``auto`` means bfloat16 on CPUs with AMX (Intel Sapphire Rapids
+and later: bfloat16 matrix tiles, several times faster convolutions and matmuls) and on
+CUDA GPUs with bfloat16 support, float32 everywhere else; given the network's name, ``auto``
+keeps float32 for the small MLPs, which autocast slows down (:data:`AUTO_NETWORKS`). The builders of
+:mod:`pg_modules.modules.factory` then wrap each *network* (the tensor ``nn.Module`` inside
+an actor's or critic's ``TensorDictModule``, or a shared trunk) in :class:`Autocast`, which
+runs its forward under ``torch.autocast`` and returns float32 outputs. So:
+
+* parameters, optimizer state and gradients stay float32 (autocast casts the weights for
+  each op; the cast's backward returns float32 gradients);
+* the network's ops run in bfloat16 in the forward *and* the backward pass (autograd
+  replays them in the dtype they ran in);
+* everything around the networks (distributions, losses, value estimators, the
+  collector's tensordicts) sees float32 tensors, as with a float32 network.
+
+float32 adds nothing: no wrapper is built (:func:`autocast` returns the network itself).
+
+bfloat16 autocast works on any CPU; AMX (or a GPU) only makes it fast. Without AMX it is
+usually *slower* than float32 on CPU, hence ``auto``'s choice.
+
+Measured on one core of an AMX Xeon (torch 2.13, ``benchmarks/precision_speed.py`` and
+ad-hoc timings of the networks alone): Nature CNN A2C update on 256 frames 3.3x faster,
+its batch-16 inference 1.2x; karpathy / atari_cnn updates on 1000 frames 2.4x / 1.4x
+(inference at batch 16-32 on a par); but a 64-64 tanh MLP 2-4x *slower* (CartPole batches:
+per-call weight casts and autocast's dispatch cost more than its tiny matmuls save).
+
+Example:
+    >>> import torch
+    >>> from torch import nn
+    >>> resolve_precision("float32", torch.device("cpu"))
+    torch.float32
+    >>> net = autocast(nn.Linear(4, 2), torch.bfloat16)
+    >>> net
+    Autocast(
+      dtype=torch.bfloat16
+      (module): Linear(in_features=4, out_features=2, bias=True)
+    )
+    >>> out = net(torch.zeros(3, 4))
+    >>> out.dtype, net.module.weight.dtype
+    (torch.float32, torch.float32)
+    >>> layer = nn.Linear(4, 2)
+    >>> autocast(layer, torch.float32) is layer  # float32: no wrapper
+    True
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+__all__ = ["PRECISIONS", "AUTO_NETWORKS", "cpu_has_amx", "cuda_has_bf16", "resolve_precision", "autocast", "is_autocast", "Autocast"]
+
+#: values of the ``precision`` config key
+PRECISIONS = ("auto", "float32", "bfloat16")
+_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
+#: ``network.name`` s for which ``precision=auto`` picks bfloat16 on capable hardware: the
+#: image networks, whose convolutions and large matmuls bfloat16 speeds up
+AUTO_NETWORKS = ("karpathy", "atari_cnn", "nature_cnn")
+
+
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX bfloat16 tiles (``amx_bf16`` and ``amx_tile``) that torch can use.
+
+    Read from :func:`torch.cpu.get_capabilities` (torch >= 2.6; ``False`` where it is
+    missing), then ``torch._C._cpu._init_amx()`` asks the kernel for the tile state
+    (Linux needs that once per process; ``False`` if refused). Tests monkeypatch this
+    function to take either branch of ``precision=auto``.
+
+    Example:
+        >>> isinstance(cpu_has_amx(), bool)
+        True
+    """
+    get_capabilities = getattr(torch.cpu, "get_capabilities", None)
+    if get_capabilities is None:
+        return False
+    try:
+        capabilities = get_capabilities()
+    except RuntimeError:
+        return False
+    if not (capabilities.get("amx_bf16", False) and capabilities.get("amx_tile", False)):
+        return False
+    init_amx = getattr(torch._C._cpu, "_init_amx", None)
+    return bool(init_amx()) if init_amx is not None else True
+
+
+def cuda_has_bf16(device: torch.device) -> bool:
+    """Whether CUDA ``device`` runs bfloat16 natively (Ampere and later).
+
+    Example:
+        >>> cuda_has_bf16(torch.device("cpu"))
+        False
+    """
+    if device.type != "cuda" or not torch.cuda.is_available():
+        return False
+    with torch.cuda.device(device):
+        return torch.cuda.is_bf16_supported(including_emulation=False)
+
+
+def resolve_precision(name: str, device: torch.device | str, network: str | None = None) -> torch.dtype:
+    """The dtype the networks compute in for ``precision=name`` on ``device``.
+
+    * ``"float32"``: ``torch.float32`` (no autocast);
+    * ``"bfloat16"``: ``torch.bfloat16`` on any device and network (on a CPU without AMX
+      it works, slowly);
+    * ``"auto"``: ``torch.bfloat16`` on a CPU with AMX (:func:`cpu_has_amx`) or a CUDA GPU
+      with bfloat16 (:func:`cuda_has_bf16`), else ``torch.float32``. With ``network`` (the
+      ``network.name``), only for those in :data:`AUTO_NETWORKS`: an ``mlp`` stays float32.
+
+    Raises ``ValueError`` naming ``precision`` and the allowed values for anything else.
+
+    Example:
+        >>> resolve_precision("bfloat16", "cpu")
+        torch.bfloat16
+        >>> resolve_precision("auto", "cpu") in (torch.float32, torch.bfloat16)
+        True
+        >>> resolve_precision("auto", "cpu", network="mlp")
+        torch.float32
+    """
+    device = torch.device(device)
+    if name == "auto":
+        if network is not None and network not in AUTO_NETWORKS:
+            return torch.float32
+        if device.type == "cpu" and cpu_has_amx():
+            return torch.bfloat16
+        if device.type == "cuda" and cuda_has_bf16(device):
+            return torch.bfloat16
+        return torch.float32
+    if isinstance(name, str) and name in _DTYPES:
+        return _DTYPES[name]
+    raise ValueError(f"precision = {name!r}: must be one of {', '.join(PRECISIONS)}")
+
+
+def is_autocast(dtype: torch.dtype | None) -> bool:
+    """Whether networks built with ``precision=dtype`` get an :class:`Autocast` wrapper
+    (``None`` and ``torch.float32``: no).
+
+    Example:
+        >>> is_autocast(None), is_autocast(torch.float32), is_autocast(torch.bfloat16)
+        (False, False, True)
+    """
+    return dtype is not None and dtype != torch.float32
+
+
+def autocast(module: nn.Module, dtype: torch.dtype | None, device_type: str | None = None) -> nn.Module:
+    """``module`` wrapped in :class:`Autocast` for a low-precision ``dtype``, else ``module`` itself.
+
+    Example:
+        >>> autocast(nn.Linear(2, 2), torch.bfloat16).dtype
+        torch.bfloat16
+    """
+    return Autocast(module, dtype, device_type) if is_autocast(dtype) else module
+
+
+class Autocast(nn.Module):
+    """Runs ``module`` under ``torch.autocast(device_type, dtype)``; its low-precision outputs come back as float32.
+
+    The parameters are ``module``'s (float32, untouched); autocast casts them per op, and
+    autograd runs the backward of those ops in ``dtype`` too. ``device_type`` ``None``
+    (the default) takes the device of the first tensor input at each call, so the wrapper
+    follows ``.to(device)``. Outputs (a tensor, or a tuple / list of them) of ``dtype``
+    are cast to float32; others (float32 results of autocast's float32 ops, integers) are
+    returned as they are.
+
+    Checkpoints: the wrapper is one more module level, so a state dict's keys read
+    ``....module.<the network's keys>``; a checkpoint loads into a model built with the
+    same precision (float32 vs. bfloat16 changes the keys).
+
+    Example:
+        >>> net = Autocast(nn.Sequential(nn.Linear(4, 8), nn.ReLU(), nn.Linear(8, 1)), torch.bfloat16)
+        >>> out = net(torch.randn(5, 4))
+        >>> out.dtype
+        torch.float32
+        >>> out.sum().backward()
+        >>> net.module[0].weight.grad.dtype
+        torch.float32
+    """
+
+    def __init__(self, module: nn.Module, dtype: torch.dtype = torch.bfloat16, device_type: str | None = None):
+        super().__init__()
+        if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point or dtype == torch.float32:
+            raise ValueError(f"Autocast needs a low-precision floating dtype (torch.bfloat16, torch.float16), got {dtype}")
+        self.module = module
+        self.dtype = dtype
+        self.device_type = device_type
+
+    def forward(self, *args, **kwargs):
+        device_type = self.device_type or _device_type(args, kwargs)
+        with torch.autocast(device_type, dtype=self.dtype):
+            out = self.module(*args, **kwargs)
+        return self._to_float32(out)
+
+    def _to_float32(self, out):
+        if isinstance(out, torch.Tensor):
+            return out.float() if out.dtype == self.dtype else out
+        if isinstance(out, (tuple, list)):
+            return type(out)(self._to_float32(o) for o in out)
+        return out
+
+    def extra_repr(self) -> str:
+        return f"dtype={self.dtype}" + (f", device_type={self.device_type!r}" if self.device_type else "")
+
+
+def _device_type(args, kwargs) -> str:
+    for value in (*args, *kwargs.values()):
+        if isinstance(value, torch.Tensor):
+            return value.device.type
+    return "cpu"

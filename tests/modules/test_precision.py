@@ -1,0 +1,303 @@
+"""Mixed precision: resolving ``precision``, the Autocast wrapper, the builders' wrapping, and a
+bfloat16 A2C update against the float32 one. bfloat16 autocast runs on any CPU (AMX only
+makes it fast), so nothing here needs AMX; ``cpu_has_amx`` is monkeypatched for ``auto``."""
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torch import nn
+from torchrl.data import Bounded, Categorical, Unbounded
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from pg_modules.config import ConfigError, validate
+from pg_modules.modules import Autocast, autocast, build_actor, build_actor_critic, build_critic, is_autocast, resolve_precision
+from pg_modules.modules import precision as precision_module
+from pg_modules.modules.actors import CategoricalSampler, collection_policy, is_lean_categorical
+from pg_modules.objectives import A2CLoss
+from tests.helpers import compose_cfg
+
+CPU = torch.device("cpu")
+BF16 = torch.bfloat16
+
+
+def mlp_cfg(hidden=(16,), shared_trunk=False):
+    return OmegaConf.create({"name": "mlp", "hidden": list(hidden), "activation": "tanh", "shared_trunk": shared_trunk})
+
+
+def nature_cfg(shared_trunk=True):
+    return OmegaConf.create({"name": "nature_cnn", "hidden": 512, "shared_trunk": shared_trunk})
+
+
+CATEGORICAL = OmegaConf.create({"name": "categorical"})
+FRAMES = Bounded(0, 255, (4, 84, 84), dtype=torch.uint8)
+
+
+@pytest.fixture
+def amx(monkeypatch):
+    def set_amx(present: bool):
+        monkeypatch.setattr(precision_module, "cpu_has_amx", lambda: present)
+
+    return set_amx
+
+
+# ----------------------------------------------------------------------------- resolve_precision
+@pytest.mark.parametrize("present, expected", [(True, BF16), (False, torch.float32)])
+def test_auto_follows_amx_on_cpu(amx, present, expected):
+    amx(present)
+    assert resolve_precision("auto", CPU) == expected
+    assert resolve_precision("auto", "cpu", network="nature_cnn") == expected
+
+
+def test_auto_keeps_mlps_float32(amx):
+    amx(True)
+    assert resolve_precision("auto", CPU, network="mlp") == torch.float32
+    assert resolve_precision("auto", CPU, network="karpathy") == BF16
+
+
+@pytest.mark.parametrize("bf16, expected", [(True, BF16), (False, torch.float32)])
+def test_auto_follows_bf16_support_on_cuda(monkeypatch, amx, bf16, expected):
+    amx(True)  # the CPU's AMX says nothing about a GPU
+    monkeypatch.setattr(precision_module, "cuda_has_bf16", lambda device: bf16)
+    assert resolve_precision("auto", torch.device("cuda:0")) == expected
+
+
+def test_auto_is_float32_elsewhere(amx):
+    amx(True)
+    assert resolve_precision("auto", "meta") == torch.float32
+
+
+@pytest.mark.parametrize("present", [True, False])
+def test_explicit_precisions_ignore_the_hardware(amx, present):
+    amx(present)
+    assert resolve_precision("float32", CPU) == torch.float32
+    assert resolve_precision("bfloat16", CPU) == BF16
+    assert resolve_precision("bfloat16", CPU, network="mlp") == BF16
+
+
+@pytest.mark.parametrize("bad", ["fp16", "float16", "BF16", "", 16, None])
+def test_bad_precision_names_the_field_and_the_choices(bad):
+    with pytest.raises(ValueError, match=r"precision = .*must be one of auto, float32, bfloat16"):
+        resolve_precision(bad, CPU)
+
+
+def test_cpu_has_amx_reads_the_capabilities(monkeypatch):
+    assert isinstance(precision_module.cpu_has_amx(), bool)
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"amx_bf16": False, "amx_tile": False})
+    assert precision_module.cpu_has_amx() is False
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: {"amx_bf16": True, "amx_tile": True})
+    monkeypatch.setattr(torch._C._cpu, "_init_amx", lambda: False)  # the kernel refused the tile state
+    assert precision_module.cpu_has_amx() is False
+    monkeypatch.delattr(torch.cpu, "get_capabilities")  # an older torch
+    assert precision_module.cpu_has_amx() is False
+
+
+def test_cuda_has_bf16_is_false_off_cuda():
+    assert precision_module.cuda_has_bf16(CPU) is False
+
+
+# ----------------------------------------------------------------------------- config
+def test_config_precision_default_and_choices():
+    cfg = compose_cfg()
+    assert cfg.precision == "auto"
+    validate(cfg)
+    for value in ("float32", "bfloat16"):
+        validate(compose_cfg(f"precision={value}"))
+    with pytest.raises(ConfigError, match=r"^precision = 'fp16': must be one of auto, float32, bfloat16$"):
+        validate(compose_cfg("precision=fp16"))
+
+
+# ----------------------------------------------------------------------------- Autocast
+class Probe(nn.Module):
+    """Records the dtype its linear layer computed in."""
+
+    def __init__(self):
+        super().__init__()
+        self.linear = nn.Linear(4, 3)
+        self.seen = None
+
+    def forward(self, x):
+        y = self.linear(x)
+        self.seen = y.dtype
+        return y, y.argmax(-1)
+
+
+def test_autocast_computes_in_bf16_and_returns_float32():
+    probe = Probe()
+    net = Autocast(probe, BF16)
+    y, index = net(torch.randn(5, 4))
+    assert probe.seen == BF16
+    assert y.dtype == torch.float32 and index.dtype == torch.int64
+    assert probe.linear.weight.dtype == torch.float32  # autocast, not .to(bfloat16)
+    assert not torch.is_autocast_enabled("cpu")  # nothing leaks out of the call
+
+
+def test_autocast_gradients_reach_float32_parameters():
+    torch.manual_seed(0)
+    reference = nn.Sequential(nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, 2))
+    net = Autocast(reference, BF16)
+    x = torch.randn(8, 4)
+    net(x).pow(2).sum().backward()
+    grads = [p.grad.clone() for p in reference.parameters()]
+    assert all(g is not None and g.dtype == torch.float32 and g.abs().sum() > 0 for g in grads)
+    reference.zero_grad()
+    reference(x).pow(2).sum().backward()  # the float32 gradients, for scale
+    for g16, p in zip(grads, reference.parameters()):
+        assert torch.allclose(g16, p.grad, rtol=0.05, atol=0.02 * p.grad.abs().max().item())
+
+
+def test_autocast_follows_the_input_device_type():
+    net = Autocast(nn.Linear(2, 2), BF16)  # device_type None: from the input at each call
+    assert net.device_type is None and net(torch.zeros(1, 2)).dtype == torch.float32
+    with pytest.raises(ValueError, match="low-precision"):
+        Autocast(nn.Linear(2, 2), torch.float32)
+
+
+def test_float32_builds_no_wrapper():
+    layer = nn.Linear(2, 2)
+    assert autocast(layer, None) is layer and autocast(layer, torch.float32) is layer
+    assert not is_autocast(torch.float32) and is_autocast(BF16)
+    actor = build_actor(mlp_cfg(), CATEGORICAL, Unbounded((4,)), Categorical(2), precision=torch.float32)
+    assert not any(isinstance(m, Autocast) for m in actor.modules())
+
+
+# ----------------------------------------------------------------------------- builders
+def test_builders_wrap_the_networks():
+    actor = build_actor(mlp_cfg(), CATEGORICAL, Unbounded((4,)), Categorical(2), precision=BF16)
+    assert isinstance(actor.module[0].module, Autocast)
+    critic = build_critic(mlp_cfg(), Unbounded((4,)), precision=BF16)
+    assert isinstance(critic.module, Autocast)
+    qsa = build_critic(mlp_cfg(), Unbounded((3,)), kind="state_action_value", action_spec=Bounded(-1, 1, (2,)), precision=BF16)
+    td = TensorDict({"observation": torch.randn(5, 3), "action": torch.rand(5, 2)}, [5])
+    assert qsa(td)["state_action_value"].dtype == torch.float32
+    gaussian = build_actor(mlp_cfg(), OmegaConf.create({"name": "gaussian"}), Unbounded((3,)), Bounded(-1, 1, (2,)), precision=BF16)
+    with set_exploration_type(ExplorationType.RANDOM):
+        out = gaussian(TensorDict({"observation": torch.randn(5, 3)}, [5]))
+    assert out["loc"].dtype == out["scale"].dtype == out["action_log_prob"].dtype == torch.float32
+
+
+def test_shared_trunk_is_wrapped_heads_stay_float32():
+    actor, critic = build_actor_critic(mlp_cfg(shared_trunk=True), CATEGORICAL, Unbounded((4,)), Categorical(3), precision=BF16)
+    trunk = actor.module[0]
+    assert trunk is critic.module[0] and isinstance(trunk.module, Autocast)
+    assert not any(isinstance(m, Autocast) for head in (actor.module[1], critic.module[1]) for m in head.modules())
+    td = critic(actor(TensorDict({"observation": torch.randn(6, 4)}, [6])))
+    assert td["hidden"].dtype == td["logits"].dtype == td["state_value"].dtype == torch.float32
+
+
+def test_collection_policy_runs_a_wrapped_net():
+    """CategoricalSampler calls ``actor.module[0].module``, the Autocast wrapper: same draws as the actor."""
+    actor = build_actor(nature_cfg(shared_trunk=False), CATEGORICAL, FRAMES, Categorical(6), precision=BF16)
+    assert is_lean_categorical(actor) and isinstance(collection_policy(actor), CategoricalSampler)
+    frames = torch.randint(0, 256, (3, 4, 84, 84), dtype=torch.uint8)
+    outs = []
+    for policy in (actor, CategoricalSampler(actor)):
+        torch.manual_seed(1)
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            outs.append(policy(TensorDict({"observation": frames}, [3])))
+    assert outs[1]["logits"].dtype == torch.float32
+    for key in ("logits", "action", "action_log_prob"):
+        assert torch.equal(outs[0][key], outs[1][key])
+
+
+# ----------------------------------------------------------------------------- a bf16 update against the fp32 one
+def _one_update(network_cfg, observation_spec, data, precision):
+    torch.manual_seed(0)  # the same initial weights in both precisions
+    actor, critic = build_actor_critic(network_cfg, CATEGORICAL, observation_spec, Categorical(6), precision=precision)
+    loss = A2CLoss(actor, critic, entropy_coeff=0.01, critic_coeff=0.5)
+    params = list(loss.parameters())
+    before = [p.detach().clone() for p in params]
+    optimizer = torch.optim.SGD(params, lr=0.1)
+    out = loss(data)
+    total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+    optimizer.zero_grad()
+    total.backward()
+    optimizer.step()
+    losses = {key: out[key].item() for key in ("loss_objective", "loss_critic", "entropy")}
+    return losses, before, [p.detach().clone() for p in params]
+
+
+@pytest.mark.parametrize(
+    "network_cfg, observation",
+    [
+        (nature_cfg(shared_trunk=True), lambda g: torch.randint(0, 256, (32, 4, 84, 84), dtype=torch.uint8, generator=g)),
+        (mlp_cfg(hidden=(64, 64)), lambda g: torch.randn(64, 8, generator=g)),
+    ],
+    ids=["nature_cnn_shared", "mlp_separate"],
+)
+def test_bf16_update_stays_close_to_float32(network_cfg, observation):
+    """One A2C loss + backward + SGD step from the same weights on the same batch, float32 vs bfloat16.
+
+    Tolerances: bfloat16 keeps 8 significant bits, each cast rounds by at most 2^-9 (0.2%),
+    and matmuls / convolutions accumulate in float32. The forward values agree to ~0.1%:
+    over 5 seeds the losses differed by at most 4e-4 (bounds: 1% + 2e-3). The gradients of
+    the first convolutions are sums over many positions and samples that mostly cancel (random
+    frames and targets), which amplifies the relative error: at worst 16% for one tensor and
+    22% of a tensor's largest step for one element, 7% for the whole update vector (cosine
+    0.997) over those seeds. Bounds: about twice those; a missing or wrong-signed gradient
+    would give 100% or 200%.
+    """
+    g = torch.Generator().manual_seed(1)
+    obs = observation(g)
+    n = obs.shape[0]
+    spec = FRAMES if obs.dtype == torch.uint8 else Unbounded((obs.shape[-1],))
+    data = TensorDict(
+        {
+            "observation": obs,
+            "action": torch.randint(0, 6, (n,), generator=g),
+            "advantage": torch.randn(n, 1, generator=g),
+            "value_target": torch.randn(n, 1, generator=g),
+        },
+        [n],
+    )
+    l32, before32, after32 = _one_update(network_cfg, spec, data, torch.float32)
+    l16, before16, after16 = _one_update(network_cfg, spec, data, BF16)
+    assert all(torch.equal(a, b) for a, b in zip(before32, before16))
+    assert all(p.dtype == torch.float32 for p in after16)
+    for key in l32:
+        assert abs(l16[key] - l32[key]) <= 0.01 * abs(l32[key]) + 2e-3, (key, l16[key], l32[key])
+    step32 = [a - b for a, b in zip(after32, before32)]
+    step16 = [a - b for a, b in zip(after16, before16)]
+    flat32, flat16 = torch.cat([s.flatten() for s in step32]), torch.cat([s.flatten() for s in step16])
+    assert (flat16 - flat32).norm() <= 0.15 * flat32.norm()
+    assert nn.functional.cosine_similarity(flat16, flat32, dim=0) >= 0.99
+    for s32, s16, p32, p16 in zip(step32, step16, after32, after16):
+        assert (s16 - s32).norm() <= 0.35 * s32.norm() + 1e-7
+        assert (p16 - p32).abs().max() <= 0.5 * s32.abs().max() + 1e-7  # the updated parameters
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "a2c", "online_ac", "qac", "ppo"])
+@pytest.mark.parametrize("shared_trunk", [False, True])
+def test_every_loss_and_estimator_stays_float32_around_bf16_networks(algo, shared_trunk):
+    from pg_modules.objectives.factory import build_loss, critic_kind
+
+    algo_cfg = compose_cfg(f"algo={algo}", *(["algo.baseline=value"] if algo == "reinforce" else [])).algo
+    kind = critic_kind(algo_cfg, "discrete")
+    actor, critic = build_actor_critic(
+        mlp_cfg(shared_trunk=shared_trunk), CATEGORICAL, Unbounded((4,)), Categorical(2), critic_kind=kind, precision=BF16
+    )
+    loss = build_loss(algo_cfg, actor, critic)
+    n = 10
+    data = TensorDict(
+        {
+            "observation": torch.randn(n, 4),
+            "action": torch.randint(0, 2, (n,)),
+            "action_log_prob": torch.full((n,), -0.69),
+            "next": {
+                "observation": torch.randn(n, 4),
+                "reward": torch.randn(n, 1),
+                "done": torch.zeros(n, 1, dtype=torch.bool),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+            },
+        },
+        [n],
+    )
+    if algo != "reinforce":
+        with torch.no_grad():
+            loss.value_estimator(data)
+        assert data["value_target"].dtype == torch.float32
+    out = loss(data)
+    total = sum(value for key, value in out.items() if key.startswith("loss_"))
+    assert total.dtype == torch.float32
+    total.backward()
+    assert all(p.dtype == torch.float32 and (p.grad is None or p.grad.dtype == torch.float32) for p in loss.parameters())
