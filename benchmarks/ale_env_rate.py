@@ -26,8 +26,15 @@ clock and on this process's CPU time, with its ratio against (a). The native env
 (``taskset -c 0``) for single-core figures.
 
 TorchRL's own :class:`~torchrl.envs.MultiThreadedEnv` (over EnvPool) is measured beside them
-when ``envpool`` can be imported; it is not installed in this project's environment (and there
-is no network to install it), in which case the script says so and skips it.
+when ``envpool`` can be imported (it is no dependency of ours; the script says so and skips it
+otherwise). TorchRL 0.15's EnvPool wrapper needs envpool 0.8 (gym spaces), ``gym`` and
+``treevalue``: measure it from a side environment,
+
+    python -m venv --system-site-packages /tmp/ep && /tmp/ep/bin/pip install envpool==0.8.4 gym==0.26.2 treevalue
+    OMP_NUM_THREADS=1 taskset -c 0 /tmp/ep/bin/python benchmarks/ale_env_rate.py --raw-envs --standard-envs 8 16
+
+(2026-12-15, one core, the other busy, 8 envs: AleVectorEnv 0.91 of the native env's rate,
+EnvPool's MultiThreadedEnv 0.83, GymWrapper 0.75: AleVectorEnv stays.)
 
     OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/ale_env_rate.py
     python benchmarks/ale_env_rate.py --seconds 1 --repeats 3 --game Breakout

@@ -5,7 +5,7 @@ actions as the training env) stepping random actions, no learning; (2) ``train.p
 env=pong`` (Karpathy's recipe: 80x80 difference frames, 6400-200-1 net, batches of 10
 whole episodes, RMSprop) for ``--frames`` agent steps in a child process; (3) the raw
 rate again. Prints the training rate as a ratio of the mean raw rate, and the child's
-peak resident memory. Goal: ratio >= 0.5, peak < 3 GB.
+peak resident memory. Goal: ratio >= 0.6, peak < 3 GB.
 
     python benchmarks/reinforce_pong_throughput.py [--num-envs 16] [--frames 100000]
 """
@@ -58,7 +58,7 @@ def main() -> None:
     raw = (raw_before + raw_after) / 2
     print(f"raw ALE vector env, {args.num_envs} envs, random actions: {raw_before:.0f} / {raw_after:.0f} agent steps/s (before / after)")
     print(f"REINFORCE training, {args.num_envs} envs: {train:.0f} agent steps/s ({args.frames} steps, {wall:.0f} s with start-up)")
-    print(f"ratio training / raw: {train / raw:.2f} (goal >= 0.50)")
+    print(f"ratio training / raw: {train / raw:.2f} (goal >= 0.60)")
     print(f"peak memory of the training process: {peak_gb:.2f} GB (goal < 3 GB)")
     print(f"training overrides: {' '.join(args.overrides) or 'none'}")
 

@@ -7,3 +7,4 @@ defaults:
   - _self_
 env:
   name: pong
+  solved_reward: 18       # the issue's bar: a 10-episode evaluation of +18 stops the run (eval.stop_when_solved)

@@ -188,9 +188,40 @@ class Autocast(nn.Module):
 
     def forward(self, *args, **kwargs):
         device_type = self.device_type or _device_type(args, kwargs)
+        module = self.module
+        if not torch.is_grad_enabled() and not any(isinstance(a, torch.Tensor) and a.requires_grad for a in args):
+            module = self._low_precision_copy()
         with torch.autocast(device_type, dtype=self.dtype):
-            out = self.module(*args, **kwargs)
+            out = module(*args, **kwargs)
         return self._to_float32(out)
+
+    def _low_precision_copy(self) -> nn.Module:
+        """Without autograd (a collector's or an estimator's calls), a copy of the network with
+        its weights already in ``dtype``: autocast then finds nothing to cast, where it would cast
+        every weight again at each call (~0.1-0.3 ms for the Nature CNN and Karpathy's net). The
+        copy is refreshed from the float32 weights when any of them changed (an optimizer step,
+        parameters swapped in), so it computes what autocast on the network computes. Networks
+        with buffers (batch norm statistics) run as they are."""
+        module = self.module
+        params = list(module.parameters())
+        if not params or next(module.buffers(), None) is not None:
+            return module
+        key = tuple((id(p), p._version) for p in params)
+        copy = self.__dict__.get("_copy")
+        if copy is None or self.__dict__["_copy_device"] != params[0].device:
+            try:
+                copy = copy_module(module, self.dtype)
+            except RuntimeError:  # parameters that cannot be deep-copied (non-leaf): no copy
+                return module
+            self.__dict__.update(_copy=copy, _copy_device=params[0].device, _copy_key=key)
+        elif self.__dict__["_copy_key"] != key:
+            with torch.no_grad():
+                for low, param in zip(copy.parameters(), params, strict=True):
+                    low.copy_(param)
+            self.__dict__["_copy_key"] = key
+        if copy.training != module.training:
+            copy.train(module.training)
+        return copy
 
     def _to_float32(self, out):
         if isinstance(out, torch.Tensor):
@@ -201,6 +232,17 @@ class Autocast(nn.Module):
 
     def extra_repr(self) -> str:
         return f"dtype={self.dtype}" + (f", device_type={self.device_type!r}" if self.device_type else "")
+
+
+def copy_module(module: nn.Module, dtype: torch.dtype) -> nn.Module:
+    """A frozen copy of ``module`` with its parameters in ``dtype`` (no hooks kept out of it)."""
+    import copy
+
+    low = copy.deepcopy(module)
+    for param in low.parameters():
+        param.requires_grad_(False)
+        param.data = param.data.to(dtype)
+    return low
 
 
 def _device_type(args, kwargs) -> str:

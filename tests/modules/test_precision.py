@@ -301,3 +301,30 @@ def test_every_loss_and_estimator_stays_float32_around_bf16_networks(algo, share
     assert total.dtype == torch.float32
     total.backward()
     assert all(p.dtype == torch.float32 and (p.grad is None or p.grad.dtype == torch.float32) for p in loss.parameters())
+
+
+def test_inference_runs_a_low_precision_copy_that_follows_the_weights():
+    """Without autograd the wrapper runs a bf16 copy of the network (no per-call weight casts):
+    the same outputs as autocast on the float32 network, refreshed after every optimizer step;
+    parameters and state dict untouched."""
+    from pg_modules.modules.networks import nature_cnn
+    from pg_modules.modules.precision import Autocast
+
+    torch.manual_seed(0)
+    net = Autocast(nature_cnn(6), torch.bfloat16)
+    frames = torch.randint(0, 255, (5, 4, 84, 84), dtype=torch.uint8)
+    keys = set(net.state_dict())
+    optimizer = torch.optim.SGD(net.parameters(), lr=0.1)
+    for _ in range(2):
+        with torch.no_grad():
+            fast = net(frames)
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                expected = net.module(frames).float()
+        assert torch.equal(fast, expected)
+        assert "_copy" in net.__dict__ and all(p.dtype == torch.bfloat16 for p in net.__dict__["_copy"].parameters())
+        net(frames).square().mean().backward()  # with autograd: the network itself
+        assert all(p.grad is not None and p.dtype == torch.float32 for p in net.parameters())
+        optimizer.step()
+        optimizer.zero_grad()
+    assert set(net.state_dict()) == keys and all(p.dtype == torch.float32 for p in net.parameters())
+    assert len(list(net.parameters())) == len(list(net.module.parameters())), "the copy is no submodule"
