@@ -121,8 +121,9 @@ def test_actor_critic_pong_takes_the_standard_atari_setup(algo):
     pong, atari = compose_cfg(f"algo={algo}", "env=pong"), compose_cfg(f"algo={algo}", "env=atari")
     assert pong.env.name == "pong" and pong.env.backend == "atari" and pong.env.game == "Pong"
     for key, value in atari.env.items():
-        if key != "name":
+        if key not in ("name", "solved_reward"):
             assert pong.env[key] == value, key
+    assert pong.env.solved_reward == 18 and atari.env.solved_reward is None
     for group in ("network", "head", "algo", "collector"):
         assert pong[group] == atari[group], group
     assert compose_cfg("env=pong").env.backend == "pong"
