@@ -1,6 +1,8 @@
-"""Train a policy-gradient agent: ``python train.py [algo=reinforce] [env=cartpole|pong|...] [key=value ...]``.
+"""Train a policy-gradient agent: ``python train.py [algo=reinforce|a2c|ppo|ddpg|...] [env=cartpole|pong|...] [key=value ...]``.
 
-Every hyperparameter is in ``conf/`` (see ``python train.py --cfg job``); each run
+The on-policy algorithms train in :class:`~pg_modules.trainers.OnPolicyTrainer`, ``algo=ddpg``
+in :class:`~pg_modules.trainers.OffPolicyTrainer`. Every hyperparameter is in ``conf/`` (see
+``python train.py --cfg job``); each run
 writes its config, CSV logs, learning curve and checkpoint to its run folder
 (``outputs/<date>/<time>_<algo>_<env>``; ``-m`` sweeps go to ``multirun/``).
 """
@@ -28,11 +30,11 @@ def main(cfg: DictConfig) -> float | None:
         sys.exit(2)
     logging.getLogger("torchrl").setLevel(logging.WARNING)
 
-    from pg_modules.trainers import NonFiniteLossError, OnPolicyTrainer, ResumeError
+    from pg_modules.trainers import NonFiniteLossError, ResumeError, trainer_class
 
     run_dir = HydraConfig.get().runtime.output_dir
     try:
-        trainer = OnPolicyTrainer(cfg, run_dir)
+        trainer = trainer_class(cfg.algo.name)(cfg, run_dir)
     except ResumeError as error:
         print(f"config error: {error}", file=sys.stderr)
         sys.exit(2)

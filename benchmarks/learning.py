@@ -5,7 +5,9 @@ Runs ``train.py`` (the real CLI) once per seed and reads each run's
 
 * ``reinforce_cartpole``: REINFORCE CartPole-v1, 475 within a median 100k (every seed within 300k);
 * ``ppo_cartpole``: PPO CartPole-v1 (rl-zoo's tuned recipe), 500 within a median 30k;
-* ``a2c_inverted_pendulum``: A2C InvertedPendulum-v5, 1000 within a median 100k.
+* ``a2c_inverted_pendulum``: A2C InvertedPendulum-v5, 1000 within a median 100k;
+* ``ddpg_pendulum``: DDPG Pendulum-v1 (rl-zoo's recipe), -160 within a median 20k;
+* ``ddpg_inverted_pendulum``: DDPG InvertedPendulum-v5, 1000 within a median 100k.
 
     python benchmarks/learning.py ppo_cartpole --seeds 0 1 2 3 4 [--jobs 2] [override ...]
 """
@@ -31,6 +33,8 @@ PRESETS = {
     "reinforce_cartpole": (["algo=reinforce", "env=cartpole", "eval.interval_frames=5000"], 475.0, 100_000, 300_000),
     "ppo_cartpole": (["algo=ppo", "env=cartpole", "eval.interval_frames=2048"], 500.0, 30_000, 100_000),
     "a2c_inverted_pendulum": (["algo=a2c", "env=inverted_pendulum", "eval.interval_frames=5000"], 1000.0, 100_000, 200_000),
+    "ddpg_pendulum": (["algo=ddpg", "env=pendulum", "eval.interval_frames=2000"], -160.0, 20_000, 20_000),
+    "ddpg_inverted_pendulum": (["algo=ddpg", "env=inverted_pendulum", "eval.interval_frames=5000"], 1000.0, 100_000, 100_000),
 }
 
 

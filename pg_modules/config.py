@@ -26,10 +26,11 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from pg_modules.advantages import BASELINES
 from pg_modules.envs.factory import BACKENDS, GYM_BACKENDS
 from pg_modules.envs.gym_vector import VECTORIZATIONS
-from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, PRECISIONS, SIGMA_MODES
+from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, NOISES, PRECISIONS, SIGMA_MODES
 from pg_modules.modules.networks import ACTIVATIONS
-from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
+from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, OFF_POLICY_ALGOS, RETURN_TYPES
 from pg_modules.trainers.common import OPTIMIZERS, find_checkpoint
+from pg_modules.trainers.off_policy import BUFFER_STORAGES
 
 __all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice"]
 
@@ -133,6 +134,9 @@ def _validate_algo(cfg):
     check_choice(cfg, "algo.name", ALGOS)
     name = cfg.algo.name
     check_range(cfg, "algo.gamma", 0.0, 1.0)
+    if name in OFF_POLICY_ALGOS:
+        _validate_off_policy(cfg)
+        return
     check_range(cfg, "algo.entropy_coeff", 0.0)
     check_range(cfg, "algo.critic_coeff", 0.0)
     check_choice(cfg, "algo.loss_critic_type", LOSS_TYPES)
@@ -164,6 +168,44 @@ def _validate_algo(cfg):
                 "algo.minibatch_size", cfg.algo.minibatch_size,
                 f"must be at most the batch, env.num_envs x collector.steps_per_env = {batch}",
             )
+
+
+def _validate_off_policy(cfg):
+    """algo=ddpg: continuous actions, two vector-input networks, the buffer and exploration fields."""
+    if cfg.env.action_space != "continuous":
+        _fail("algo.name", cfg.algo.name, f"DPG needs a continuous action space; env={cfg.env.name} has discrete actions")
+    if cfg.network.name != "mlp":
+        _fail("network.name", cfg.network.name, "algo=ddpg's Q(s, a) concatenates observation and action: use network=mlp")
+    if cfg.network.shared_trunk is not False:
+        _fail("network.shared_trunk", cfg.network.shared_trunk, "algo=ddpg trains separate actor and critic networks: use false")
+    if cfg.collector.mode != "steps":
+        _fail("collector.mode", cfg.collector.mode, "algo=ddpg collects env.num_envs x steps_per_env frames per batch: use steps")
+    check_range(cfg, "algo.tau", 0.0, 1.0, low_open=True)
+    check_choice(cfg, "algo.loss_function", LOSS_TYPES)
+    check_bool(cfg, "algo.delay_actor")
+    check_bool(cfg, "algo.delay_value")
+    check_range(cfg, "algo.actor_lr", 0.0, low_open=True, optional=True)
+    check_int(cfg, "algo.batch_size", 1)
+    check_int(cfg, "algo.buffer_size", 1)
+    check_choice(cfg, "algo.buffer_storage", BUFFER_STORAGES)
+    buffer_dir = _get(cfg, "algo.buffer_dir")
+    if buffer_dir is not None and not isinstance(buffer_dir, str):
+        _fail("algo.buffer_dir", buffer_dir, "must be a folder path or null")
+    check_bool(cfg, "algo.save_buffer")
+    check_int(cfg, "algo.init_random_frames", 0)
+    check_int(cfg, "algo.learning_starts", 0)
+    if cfg.algo.learning_starts >= cfg.algo.buffer_size:
+        _fail("algo.learning_starts", cfg.algo.learning_starts, f"must be below algo.buffer_size = {cfg.algo.buffer_size}")
+    check_range(cfg, "algo.updates_per_frame", 0.0, low_open=True)
+    check_choice(cfg, "algo.noise", NOISES)
+    check_range(cfg, "algo.noise_sigma", 0.0)
+    check_range(cfg, "algo.noise_sigma_end", 0.0, optional=True)
+    check_int(cfg, "algo.noise_annealing_frames", 0)
+    if cfg.algo.noise == "ou" and cfg.algo.noise_sigma_end is not None and cfg.algo.noise_sigma_end > cfg.algo.noise_sigma:
+        _fail("algo.noise_sigma_end", cfg.algo.noise_sigma_end, f"noise=ou anneals down: must be at most algo.noise_sigma = {cfg.algo.noise_sigma}")
+    check_range(cfg, "algo.ou_theta", 0.0, low_open=True)
+    check_range(cfg, "algo.ou_dt", 0.0, low_open=True)
+    check_int(cfg, "algo.log_interval_frames", 0)
 
 
 def _validate_env(cfg):

@@ -24,7 +24,25 @@ from pg_modules.modules.actors import (
     unbatch_action_spec,
 )
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
-from pg_modules.modules.factory import NETWORKS, build_actor, build_actor_critic, build_critic, build_network
+from pg_modules.modules.deterministic import (
+    NOISES,
+    EpisodeStart,
+    GaussianExplorationSampler,
+    TanhBounds,
+    action_half_range,
+    deterministic_actor,
+    exploration_noise,
+    exploration_policy,
+    noisy_collection_policy,
+)
+from pg_modules.modules.factory import (
+    NETWORKS,
+    build_actor,
+    build_actor_critic,
+    build_critic,
+    build_deterministic_actor,
+    build_network,
+)
 from pg_modules.modules.networks import ConcatInputs, FlattenBatch, atari_cnn, karpathy_net, mlp, nature_cnn, split_output_layer
 from pg_modules.modules.precision import PRECISIONS, Autocast, autocast, is_autocast, resolve_precision
 
@@ -46,6 +64,15 @@ __all__ = [
     "bernoulli_actor",
     "gaussian_actor",
     "tanh_normal_actor",
+    "NOISES",
+    "TanhBounds",
+    "EpisodeStart",
+    "deterministic_actor",
+    "action_half_range",
+    "exploration_noise",
+    "exploration_policy",
+    "GaussianExplorationSampler",
+    "noisy_collection_policy",
     "unbatch_action_spec",
     "value_critic",
     "action_value_critic",
@@ -61,6 +88,7 @@ __all__ = [
     "resolve_precision",
     "build_network",
     "build_actor",
+    "build_deterministic_actor",
     "build_critic",
     "build_actor_critic",
 ]

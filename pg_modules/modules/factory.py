@@ -51,6 +51,7 @@ from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperato
 
 from pg_modules.modules.actors import HEAD_BUILDERS, gaussian_actor, head_output_features, unbatch_action_spec
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
+from pg_modules.modules.deterministic import deterministic_actor
 from pg_modules.modules.networks import (
     POLICY_GAIN,
     VALUE_GAIN,
@@ -64,7 +65,15 @@ from pg_modules.modules.networks import (
 )
 from pg_modules.modules.precision import autocast
 
-__all__ = ["NETWORKS", "CRITIC_KINDS", "build_network", "build_actor", "build_critic", "build_actor_critic"]
+__all__ = [
+    "NETWORKS",
+    "CRITIC_KINDS",
+    "build_network",
+    "build_actor",
+    "build_deterministic_actor",
+    "build_critic",
+    "build_actor_critic",
+]
 
 NETWORKS = ("mlp", "karpathy", "atari_cnn", "nature_cnn")
 #: networks whose output layer is orthogonally initialised with a policy / value gain
@@ -129,6 +138,34 @@ def build_actor(
     out_features = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
     net = autocast(build_network(network_cfg, observation_shape, out_features, output_gain=POLICY_GAIN), precision)
     return _head(head_cfg, net, action_spec, in_key=in_key, action_key=action_key, log_prob_key=log_prob_key)
+
+
+def build_deterministic_actor(
+    network_cfg,
+    observation_spec: TensorSpec,
+    action_spec: TensorSpec,
+    *,
+    in_key: NestedKey = "observation",
+    action_key: NestedKey = "action",
+    precision: torch.dtype | None = None,
+):
+    """DPG's ``mu(s)`` (:func:`~pg_modules.modules.deterministic.deterministic_actor`) on its own
+    ``network_cfg`` network: ``action_dim`` outputs squashed into a ``Bounded`` spec. Specs: one
+    env's or a batched env's; ``precision``: the network's compute dtype (module docstring).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl.data import Bounded, Unbounded
+        >>> net = OmegaConf.create({"name": "mlp", "hidden": [16], "activation": "relu"})
+        >>> actor = build_deterministic_actor(net, Unbounded((3,)), Bounded(-2, 2, (1,)))
+        >>> type(actor).__name__, actor.out_keys
+        ('Actor', ['action'])
+    """
+    batch_shape, action_spec = _action_spec(action_spec, action_key)
+    observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
+    _, one_spec = unbatch_action_spec(action_spec)
+    net = autocast(build_network(network_cfg, observation_shape, one_spec.shape[-1], output_gain=POLICY_GAIN), precision)
+    return deterministic_actor(net, one_spec, in_key, action_key=action_key)
 
 
 def build_critic(

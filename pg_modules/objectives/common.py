@@ -15,6 +15,8 @@ loss                  policy term         critic term         entropy term      
 ``QActorCriticLoss``  ``loss_objective``  ``loss_critic``     ``loss_entropy``  none (ours alone): the
                                                                                 names of TorchRL's other
                                                                                 actor-critics (A2C, PPO)
+``DPGLoss``           ``loss_actor``      ``loss_value``      none              ``DDPGLoss``: same names
+(``DDPGLoss``)
 ====================  ==================  ==================  ================  =========================
 
 The policy term is ``-log pi(a|s) * A`` (``-ratio * A``, clipped, for PPO; ``A = Q(s, a)``
@@ -87,7 +89,10 @@ LOSS_NAMES = {
     "PPOLoss": _TORCHRL_PG_NAMES,
     "ClipPPOLoss": _TORCHRL_PG_NAMES,
     "QActorCriticLoss": _TORCHRL_PG_NAMES,
+    # the DPG actor loss is -Q(s, mu(s)): no entropy term
+    "DPGLoss": {"actor": "loss_actor", "critic": "loss_value"},
 }
+LOSS_NAMES["DDPGLoss"] = LOSS_NAMES["DPGLoss"]  # TorchRL's name of the same class
 
 #: ValueEstimators member -> our class of that name. MAGAE and VTrace have none in
 #: :mod:`pg_modules.advantages`: TorchRL's classes serve (as in TorchRL's losses).

@@ -18,16 +18,30 @@ from __future__ import annotations
 import torch
 
 from pg_modules.advantages import CRITIC_TARGETS, GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda  # CRITIC_TARGETS: algo.critic_target
-from pg_modules.modules import build_actor, build_actor_critic
+from pg_modules.modules import build_actor, build_actor_critic, build_critic, build_deterministic_actor
 from pg_modules.modules.precision import resolve_precision
 from pg_modules.objectives.a2c import A2CLoss
+from pg_modules.objectives.dpg import DPGLoss
 from pg_modules.objectives.ppo import ClipPPOLoss
 from pg_modules.objectives.qac import QActorCriticLoss
 from pg_modules.objectives.reinforce import ReinforceLoss
 
-__all__ = ["EPOCH_ALGOS", "ALGOS", "ESTIMATORS", "RETURN_TYPES", "CRITIC_TARGETS", "critic_kind", "build_model", "build_loss"]
+__all__ = [
+    "EPOCH_ALGOS",
+    "OFF_POLICY_ALGOS",
+    "ALGOS",
+    "ESTIMATORS",
+    "RETURN_TYPES",
+    "CRITIC_TARGETS",
+    "critic_kind",
+    "build_model",
+    "build_loss",
+]
 
-ALGOS = ("reinforce", "a2c", "online_ac", "qac", "ppo")
+ALGOS = ("reinforce", "a2c", "online_ac", "qac", "ppo", "ddpg")
+#: algorithms trained from a replay buffer (:class:`~pg_modules.trainers.OffPolicyTrainer`),
+#: with a deterministic actor and a Q(s, a) critic; the others are on-policy
+OFF_POLICY_ALGOS = ("ddpg",)
 #: algorithms that take ``epochs`` passes over minibatches of each batch (``algo.epochs``,
 #: ``algo.minibatch_size``); the others take one gradient step on the whole batch
 EPOCH_ALGOS = ("ppo",)
@@ -44,6 +58,8 @@ def critic_kind(cfg, action_space: str) -> str | None:
         return "state_value" if cfg.baseline == "value" else None
     if cfg.name == "qac":
         return "action_value" if action_space == "discrete" else "state_action_value"
+    if cfg.name in OFF_POLICY_ALGOS:
+        return "state_action_value"
     return "state_value"
 
 
@@ -52,6 +68,11 @@ def build_model(cfg, env, device: torch.device | str = "cpu", precision: torch.d
     The networks compute in ``precision``, by default :func:`model_precision`'s."""
     kind = critic_kind(cfg.algo, cfg.env.action_space)
     precision = model_precision(cfg, device) if precision is None else precision
+    if cfg.algo.name in OFF_POLICY_ALGOS:  # DPG: mu(s) bounded to the action spec, and Q(s, a)
+        observation_spec, action_spec = env.observation_spec, env.action_spec
+        actor = build_deterministic_actor(cfg.network, observation_spec, action_spec, precision=precision)
+        critic = build_critic(cfg.network, observation_spec, kind=kind, action_spec=action_spec, precision=precision)
+        return actor, critic
     if kind is None:
         return build_actor(cfg.network, cfg.head, env.observation_spec, env.action_spec, precision=precision), None
     return build_actor_critic(
@@ -69,6 +90,11 @@ def build_loss(cfg, actor, critic=None):
     """The loss for ``cfg.name`` (an ``algo`` config), with its value estimator configured."""
     if cfg.name not in ALGOS:
         raise ValueError(f"algo.name must be one of {ALGOS}, got {cfg.name!r}")
+    if cfg.name == "ddpg":
+        loss = DPGLoss(
+            actor, critic, loss_function=cfg.loss_function, delay_actor=cfg.delay_actor, delay_value=cfg.delay_value
+        )
+        return loss.make_value_estimator(gamma=cfg.gamma)  # TD(0): r + gamma (1 - terminated) Q'(s', mu'(s'))
     if cfg.name == "reinforce":
         loss = ReinforceLoss(
             actor,

@@ -1,10 +1,21 @@
-"""Trainers: the on-policy loop, and what every trainer shares (:mod:`.common`).
+"""Trainers: the shared skeleton (:mod:`.base`), the on-policy loop, the off-policy (replay-buffer)
+loop, and the helpers every trainer uses (:mod:`.common`).
 
 Example:
-    >>> from pg_modules.trainers import OnPolicyTrainer
+    >>> from pg_modules.trainers import OffPolicyTrainer, OnPolicyTrainer, trainer_class
+    >>> trainer_class("ddpg") is OffPolicyTrainer, trainer_class("ppo") is OnPolicyTrainer
+    (True, True)
 """
 
+from pg_modules.objectives.factory import OFF_POLICY_ALGOS
+from pg_modules.trainers.base import Trainer
 from pg_modules.trainers.common import NonFiniteLossError, ResumeError, evaluate, plot_run
+from pg_modules.trainers.off_policy import OffPolicyTrainer
 from pg_modules.trainers.on_policy import OnPolicyTrainer
 
-__all__ = ["OnPolicyTrainer", "NonFiniteLossError", "ResumeError", "evaluate", "plot_run"]
+__all__ = ["Trainer", "OnPolicyTrainer", "OffPolicyTrainer", "trainer_class", "NonFiniteLossError", "ResumeError", "evaluate", "plot_run"]
+
+
+def trainer_class(algo: str) -> type[Trainer]:
+    """The trainer of ``algo=`` (an ``algo.name``): off-policy for :data:`~pg_modules.objectives.factory.OFF_POLICY_ALGOS`."""
+    return OffPolicyTrainer if algo in OFF_POLICY_ALGOS else OnPolicyTrainer

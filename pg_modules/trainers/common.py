@@ -1,4 +1,5 @@
-"""What on-policy and off-policy trainers share: device, optimizer, logging, evaluation, checkpoints.
+"""Helpers every trainer uses: device, optimizer, logging, evaluation, checkpoint files (the
+trainer skeleton itself is :class:`pg_modules.trainers.base.Trainer`).
 
 Example:
     >>> resolve_device("cpu")
@@ -56,8 +57,12 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def make_optimizer(cfg, params) -> torch.optim.Optimizer:
+def make_optimizer(cfg, params, *, fused: bool = False) -> torch.optim.Optimizer:
     """Optimizer from an ``optim`` config: ``adam`` (lr, eps), ``rmsprop`` (lr, alpha = decay, eps), ``sgd`` (lr).
+
+    ``params``: parameters, or parameter groups (dicts, each may set its own ``lr``).
+    ``fused``: PyTorch's fused kernel where the optimizer has one (Adam, SGD; on the CPU too),
+    else the multi-tensor ``foreach`` one.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -66,13 +71,15 @@ def make_optimizer(cfg, params) -> torch.optim.Optimizer:
         0.99
     """
     params = list(params)
-    # foreach: one kernel per step for all parameters (PyTorch picks it only on CUDA by itself)
+    # foreach: one kernel per step for all parameters (PyTorch picks it only on CUDA by itself);
+    # fused: one kernel for the whole update (the off-policy trainer's many small steps)
+    kernel = {"fused": True} if fused else {"foreach": True}
     if cfg.name == "adam":
-        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, foreach=True)
+        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, **kernel)
     if cfg.name == "rmsprop":
         return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps, foreach=True)
     if cfg.name == "sgd":
-        return torch.optim.SGD(params, lr=cfg.lr, foreach=True)
+        return torch.optim.SGD(params, lr=cfg.lr, **kernel)
     raise ValueError(f"optim.name must be one of {OPTIMIZERS}, got {cfg.name!r}")
 
 
@@ -81,15 +88,25 @@ def evaluate(env: EnvBase, policy: TensorDictModule, max_steps: int) -> torch.Te
     """Deterministic-policy return of the first episode of every sub-env of ``env``.
 
     Sub-envs run in parallel until each has finished one episode (or ``max_steps``);
-    an unfinished episode counts with the reward collected so far.
+    an unfinished episode counts with the reward collected so far. Only the episode totals
+    are kept, step by step (a stored rollout of long Atari games at 27k steps x 10 envs of
+    84x84x4 frames would take tens of GB).
     """
+    returns = finished = None
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(max_steps, policy, break_when_any_done=False, break_when_all_done=True)
-    done = rollout.get(("next", "done")).squeeze(-1)
-    episode_reward = rollout.get(("next", "episode_reward")).squeeze(-1)
-    # first done of each sub-env (the last step when it never finished)
-    first = torch.where(done.any(-1), done.float().argmax(-1), torch.full_like(done[:, 0], done.shape[-1] - 1, dtype=torch.long))
-    return episode_reward.gather(-1, first.unsqueeze(-1)).squeeze(-1).float()
+        tensordict = env.reset()
+        for _ in range(max_steps):
+            tensordict, next_tensordict = env.step_and_maybe_reset(policy(tensordict))
+            done = tensordict.get(("next", "done")).reshape(-1)
+            total = tensordict.get(("next", "episode_reward")).reshape(-1).float()
+            if returns is None:
+                returns, finished = total.clone(), torch.zeros_like(done)
+            returns = torch.where(finished, returns, total)  # frozen at each sub-env's first episode end
+            finished = finished | done
+            if bool(finished.all()):
+                break
+            tensordict = next_tensordict
+    return returns
 
 
 class RunLogger:

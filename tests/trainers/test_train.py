@@ -322,3 +322,29 @@ def test_resume_keeps_the_checkpoints_precision(tmp_path):
     resumed.collector.shutdown()
     with pytest.raises(ResumeError, match="computed in bfloat16, this run asks for precision=float32"):
         OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "precision=float32", f"resume={first}"), tmp_path / "c")
+
+
+def test_evaluate_returns_the_first_episode_of_every_sub_env_without_storing_the_rollout():
+    """evaluate keeps totals only; the same returns as a stored rollout read at each sub-env's
+    first done (the last step where it never finished)."""
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    from pg_modules.envs import make_env
+    from pg_modules.trainers.common import evaluate
+
+    cfg = compose_cfg("env=cartpole", "env.num_envs=4")
+    from pg_modules.objectives.factory import build_model
+
+    env = make_env(cfg.env, seed=3, num_envs=4)
+    actor, _ = build_model(cfg, env)
+    for max_steps in (40, 500):
+        env.set_seed(11)
+        got = evaluate(env, actor, max_steps)
+        env.set_seed(11)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            rollout = env.rollout(max_steps, actor, break_when_any_done=False)
+        done = rollout.get(("next", "done")).squeeze(-1)
+        totals = rollout.get(("next", "episode_reward")).squeeze(-1)
+        first = torch.where(done.any(-1), done.float().argmax(-1), torch.full_like(done[:, 0], done.shape[-1] - 1, dtype=torch.long))
+        torch.testing.assert_close(got, totals.gather(-1, first.unsqueeze(-1)).squeeze(-1).float())
+    env.close()

@@ -1,0 +1,394 @@
+"""The trainer skeleton every algorithm shares: run folder, seeding, checkpoints, logging, evaluation.
+
+:class:`Trainer` owns what does not depend on how batches are turned into updates:
+
+* construction (:meth:`Trainer.__init__`): the run-folder check (a fresh run refuses a folder
+  with logs), device and threads, seeding, the env, the checkpoint of ``resume=`` (read once:
+  its precision decides the networks'), the counters, and the collector, seeded with
+  ``seed + frames`` before its first reset;
+* the loop (:meth:`Trainer.train`): collect a batch, count its frames, hand it to
+  :meth:`Trainer._update` (the subclass's algorithm), then the shared bookkeeping: frames/s and
+  training wall time, CSV rows and the progress bar (every batch, or every
+  :attr:`Trainer.log_interval_frames`), deterministic evaluation every ``eval.interval_frames``,
+  an atomic checkpoint every ``checkpoint.interval_frames``, the stop at ``total_frames`` or at
+  a new solve; the final evaluation and save; the collector and eval env closed, the curve drawn;
+* the pieces updates share: :meth:`Trainer._gradient_step` (non-finite check, clipping,
+  optimizer step), the learning-rate schedule, the episode statistics of a batch;
+* checkpoints (:meth:`Trainer.state_dict`, :meth:`Trainer._restore`): weights, optimizer,
+  normalisation statistics, counters, RNG and the config, plus the subclass's
+  :meth:`Trainer._extra_state`; a resume refuses another algo, env, network, head or optimizer
+  and takes hyperparameters from its own config.
+
+Subclasses: :class:`~pg_modules.trainers.on_policy.OnPolicyTrainer` and
+:class:`~pg_modules.trainers.off_policy.OffPolicyTrainer`. They implement :meth:`Trainer._build`
+(networks, loss, optimizer), :meth:`Trainer._make_collector` and :meth:`Trainer._update`, and
+may override :meth:`Trainer._make_env`.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+
+from pg_modules.envs import make_env, make_eval_env
+from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
+from pg_modules.objectives import total_loss
+from pg_modules.objectives.factory import model_precision
+from pg_modules.trainers.common import (
+    LOG_NAME,
+    NonFiniteLossError,
+    ResumeError,
+    RunLogger,
+    evaluate,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+
+__all__ = ["Trainer", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY", "next_multiple"]
+
+#: loss buffers that hold config values (not learned state): a resume takes them from its config
+CONFIG_BUFFERS = ("entropy_coeff", "critic_coeff", "clip_epsilon", "gamma", "lmbda")
+#: Karpathy's running reward: ``0.99 * running + 0.01 * episode_reward``
+RUNNING_REWARD_DECAY = 0.99
+
+
+class Trainer:
+    """Base of the trainers: everything around the algorithm's update (module docstring).
+
+    Attributes a subclass's :meth:`_build` sets: ``actor`` (evaluated deterministically),
+    ``loss``, ``optimizer``, ``parameters`` (clipped together). The ones the base sets:
+    ``cfg``, ``run_dir``, ``device``, ``env``, ``precision``, ``collector``, the counters
+    ``frames`` (env frames over the whole run, resumes included), ``updates``,
+    ``running_reward``, ``last_eval``, ``last_eval_frames``, ``solved_at``, ``wall_time``.
+    """
+
+    #: config groups whose choice a resume must keep
+    RESUME_GROUPS = ("algo", "env", "network", "head", "optim")
+    #: frames between CSV rows and progress-bar refreshes (0: every batch); see :meth:`log_due`
+    log_interval_frames = 0
+    next_log = 0
+
+    def __init__(self, cfg: DictConfig, run_dir: str | Path):
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        if not cfg.resume and (self.run_dir / LOG_NAME).exists():
+            # TorchRL's CSV logger appends: a fresh run would mix its curve with the old one's
+            raise ResumeError(
+                f"run folder {self.run_dir} already holds a run's logs: continue it with "
+                f"resume={self.run_dir}, or choose another hydra.run.dir"
+            )
+        self.device = resolve_device_and_threads(cfg)
+        torch.manual_seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        random.seed(cfg.seed)
+
+        self.env = self._make_env()
+        # a resume keeps the checkpoint's precision under precision=auto (the wrapped networks'
+        # parameter names depend on it; auto may resolve otherwise on another machine)
+        saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
+        self.precision = run_precision(cfg, self.device, saved)
+        self._build()
+        self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
+        self.total_frames = cfg.total_frames  # read once: an OmegaConf lookup costs tens of us
+        self.anneal_lr = cfg.optim.anneal_lr  # read once: an OmegaConf lookup per update costs ~50 us
+        self._eval_env = None
+
+        self.frames = 0  # env frames collected over the whole run, resumes included
+        self.updates = 0
+        self.running_reward: float | None = None
+        self.last_eval: float | None = None
+        self.last_eval_frames: int | None = None
+        self.solved_at: int | None = None
+        self.wall_time = 0.0  # seconds of training over the whole run, resumes included (logged)
+        if saved is not None:
+            self._restore(saved)
+        self.next_eval = next_multiple(self.frames, cfg.eval.interval_frames)
+        self.next_checkpoint = next_multiple(self.frames, cfg.checkpoint.interval_frames)
+
+        # seeded before the collector takes its first reset (a resume continues on a new stream)
+        self.env.set_seed(cfg.seed + self.frames)
+        self.collector = self._make_collector()
+
+    # ------------------------------------------------------------- subclass hooks
+    def _make_env(self):
+        """The training env (default: :func:`~pg_modules.envs.make_env` on the CPU)."""
+        return make_env(self.cfg.env, seed=self.cfg.seed)
+
+    def _build(self) -> None:  # pragma: no cover - every subclass defines it
+        """Sets ``actor``, ``loss``, ``optimizer`` and ``parameters`` (and whatever the update needs)."""
+        raise NotImplementedError
+
+    def _make_collector(self):  # pragma: no cover - every subclass defines it
+        raise NotImplementedError
+
+    def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict | None:  # pragma: no cover
+        """Trains on one collected batch; returns the metrics to log (``"train/..."``), or
+        ``None`` for nothing this batch (see :meth:`log_due`)."""
+        raise NotImplementedError
+
+    def log_due(self) -> bool:
+        """Whether the current batch gets a CSV row: every batch when
+        :attr:`log_interval_frames` is 0, else once that many frames have passed since the
+        last row (and at the budget's end)."""
+        return not self.log_interval_frames or self.frames >= self.next_log or self.frames >= self.total_frames
+
+    def _extra_state(self) -> dict:
+        """Subclass entries of the checkpoint."""
+        return {}
+
+    def _restore_extra(self, state: dict) -> None:
+        """Subclass part of a resume (after the shared one)."""
+
+    def _configured_lrs(self) -> list[float]:
+        """The configured learning rate of each optimizer parameter group (a resume resets them)."""
+        return [self.cfg.optim.lr] * len(self.optimizer.param_groups)
+
+    def _log_extra(self) -> dict:
+        """Metrics the subclass adds to each logged row."""
+        return {}
+
+    # ------------------------------------------------------------------ loop
+    def train(self) -> dict:
+        """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
+        cfg = self.cfg
+        total_frames, stop_when_solved = cfg.total_frames, cfg.eval.stop_when_solved
+        logger = RunLogger(self.run_dir, cfg.total_frames, self.frames, progress_bar=cfg.logger.progress_bar)
+        frames_before = self.frames
+        collector_frames = 0
+        start = time.perf_counter()
+        wall_time_before = self.wall_time
+        fps = 0.0  # frames/s up to the last update (the final evaluation and save excluded)
+        log_interval = self.log_interval_frames
+        self.next_log = self.frames  # the first batch is logged
+        try:
+            # a resumed run that already reached its budget only re-evaluates and saves
+            for batch in self.collector if self.frames < total_frames else ():
+                frames_before_batch = self.frames
+                # the collector's own count includes steps of episodes still in flight
+                collector_frames_now = self.collector._frames
+                self.frames += collector_frames_now - collector_frames
+                collector_frames = collector_frames_now
+                metrics = self._update(batch, frames_before_batch)
+                elapsed = time.perf_counter() - start
+                fps = (self.frames - frames_before) / elapsed
+                self.wall_time = wall_time_before + elapsed
+                if metrics is not None:  # every batch, or (log_interval_frames) when log_due()
+                    metrics["train/fps"] = fps
+                    metrics["train/wall_time"] = self.wall_time
+                    metrics.update(self._log_extra())
+                    logger.log(metrics, self.frames)
+                    logger.progress(
+                        self.frames,
+                        reward=metrics.get("train/episode_reward"),
+                        running=self.running_reward,
+                        eval=self.last_eval,
+                        fps=fps,
+                    )
+                    self.next_log = self.frames + log_interval
+                if self.frames >= self.next_eval:
+                    self._evaluate(logger)
+                if self.frames >= self.next_checkpoint:
+                    self.save()
+                    self.next_checkpoint = next_multiple(self.frames, cfg.checkpoint.interval_frames)
+                # a resumed run that was solved before goes on: only a new solve stops it
+                solved_now = self.solved_at is not None and self.solved_at > frames_before
+                if self.frames >= total_frames or (stop_when_solved and solved_now):
+                    break
+            if self.last_eval_frames != self.frames:  # always report the final policy
+                self._evaluate(logger)
+            self.save()
+        finally:
+            self.collector.shutdown()
+            if self._eval_env is not None:
+                self._eval_env.close()
+            logger.plot(title=f"{cfg.algo.name} on {cfg.env.name} (seed {cfg.seed})")
+            logger.close()
+        return {
+            "frames": self.frames,
+            "updates": self.updates,
+            "eval_reward": self.last_eval,
+            "running_reward": self.running_reward,
+            "solved_at": self.solved_at,
+            "fps": fps,
+        }
+
+    # --------------------------------------------------------------- updates
+    def _gradient_step(self, batch: TensorDictBase, grad_norm: bool = True) -> tuple[TensorDictBase, torch.Tensor | None]:
+        """One optimizer step on the loss of ``batch``: ``(detached losses, grad norm)``;
+        :class:`NonFiniteLossError` (nothing stepped) on a NaN or infinite loss. Without
+        ``grad_norm`` and without ``optim.max_grad_norm`` the norm is not computed (``None``)."""
+        losses = self.loss(batch)
+        loss = total_loss(losses)
+        if not torch.isfinite(loss):
+            parts = ", ".join(f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items())
+            raise NonFiniteLossError(
+                f"non-finite loss at frame {self.frames} ({parts}); "
+                f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
+            )
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        norm = None
+        if grad_norm or self.max_grad_norm != math.inf:
+            norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm).detach()
+        self.optimizer.step()
+        return losses.detach(), norm
+
+    def _anneal_learning_rate(self, frames_before_batch: int) -> None:
+        """``optim.anneal_lr``: each group's learning rate falls linearly towards 0 at
+        ``total_frames`` (CleanRL's rule: the first batch is trained with the full rate)."""
+        if self.anneal_lr:
+            remaining = max(0.0, 1.0 - frames_before_batch / self.cfg.total_frames)
+            for group, lr in zip(self.optimizer.param_groups, self._configured_lrs()):
+                group["lr"] = lr * remaining
+
+    def _episode_metrics(self, batch: TensorDictBase, raw_reward: torch.Tensor, metrics: dict) -> dict:
+        """Adds the episodes that ended in ``batch`` to ``metrics`` and the running reward:
+        raw totals at the episodes' ends (done, or ``game_over`` where an Atari env ends
+        training episodes at each lost life; ``compact_obs`` keeps only the root entries)."""
+        done = batch.get(("next", "game_over"), None)
+        done = (batch.get(("next", "done")) if done is None else done).squeeze(-1)
+        totals = batch.get(("next", "episode_reward"), None)
+        if totals is None:
+            totals = batch.get("episode_reward") + raw_reward
+        episode_rewards = totals[done].squeeze(-1).tolist()
+        if episode_rewards:
+            for reward in episode_rewards:
+                self.running_reward = (
+                    reward
+                    if self.running_reward is None
+                    else RUNNING_REWARD_DECAY * self.running_reward + (1 - RUNNING_REWARD_DECAY) * reward
+                )
+            metrics["train/episode_reward"] = float(np.mean(episode_rewards))
+            metrics["train/episode_length"] = float(batch.get("step_count")[done].float().mean() + 1)
+            metrics["train/running_reward"] = self.running_reward
+            metrics["train/episodes"] = len(episode_rewards)
+        return metrics
+
+    # ------------------------------------------------------------ evaluation
+    def _evaluate(self, logger: RunLogger) -> None:
+        """Deterministic evaluation of :attr:`actor` on ``eval.episodes`` parallel envs."""
+        cfg = self.cfg
+        if self._eval_env is None:
+            self._eval_env = make_eval_env(cfg.env, self.env, seed=cfg.seed + 1_000_003, num_envs=cfg.eval.episodes)
+        self.actor.eval()
+        rewards = evaluate(self._eval_env, self.actor, cfg.eval.max_steps)
+        self.actor.train()
+        self.last_eval, spread = float(rewards.mean()), float(rewards.std(correction=0))
+        self.last_eval_frames = self.frames
+        logger.log(
+            {"eval/reward_mean": self.last_eval, "eval/reward_std": spread, "eval/wall_time": self.wall_time}, self.frames
+        )
+        logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
+        solved = cfg.env.get("solved_reward")
+        if solved is not None and self.last_eval >= solved and self.solved_at is None:
+            self.solved_at = self.frames
+            logger.write(f"[eval] solved (>= {solved}) at {self.frames} frames")
+        self.next_eval = next_multiple(self.frames, cfg.eval.interval_frames)
+        logger.plot(title=f"{cfg.algo.name} on {cfg.env.name} (seed {cfg.seed})")
+
+    # ----------------------------------------------------------- checkpoints
+    def state_dict(self) -> dict:
+        return {
+            "loss": self.loss.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "normalization": normalization_state_dict(self.env),
+            "frames": self.frames,
+            "updates": self.updates,
+            "running_reward": self.running_reward,
+            "last_eval": self.last_eval,
+            "last_eval_frames": self.last_eval_frames,
+            "solved_at": self.solved_at,
+            "wall_time": self.wall_time,
+            "precision": str(self.precision).removeprefix("torch."),
+            "rng": rng_state(),
+            "config": OmegaConf.to_container(self.cfg, resolve=True),
+            **self._extra_state(),
+        }
+
+    def save(self) -> Path:
+        """Atomically write ``<run_dir>/checkpoint.pt``."""
+        return save_checkpoint(self.state_dict(), self.run_dir)
+
+    def _restore(self, state: dict) -> None:
+        saved = state["config"]
+        for group in self.RESUME_GROUPS:
+            if saved[group]["name"] != self.cfg[group]["name"]:
+                raise ResumeError(
+                    f"resume = {self.cfg.resume}: the checkpoint was trained with {group}={saved[group]['name']}, "
+                    f"this run asks for {group}={self.cfg[group]['name']}"
+                )
+        # the run's config is authoritative for hyperparameters the loss and optimizer also
+        # keep in their state (resume=... algo.entropy_coeff=0.01 optim.lr=1e-4 means what it says)
+        configured = {
+            key: value.clone()
+            for key, value in self.loss.state_dict().items()
+            if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS
+        }
+        try:
+            self.loss.load_state_dict(state["loss"])
+            self.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as error:
+            first_line = str(error).strip().splitlines()[0]
+            raise ResumeError(
+                f"resume = {self.cfg.resume}: the checkpoint does not fit this run's model or optimizer "
+                f"(changed network, head, baseline or optimizer?): {first_line}"
+            ) from error
+        self.loss.load_state_dict(configured, strict=False)
+        for group, lr in zip(self.optimizer.param_groups, self._configured_lrs()):
+            group["lr"] = lr
+        try:
+            load_normalization_state_dict(self.env, state.get("normalization", {}))
+        except KeyError as error:
+            raise ResumeError(
+                f"resume = {self.cfg.resume}: the checkpoint's observation/reward normalisation does not fit "
+                f"this run's env.normalize_* settings: {error}"
+            ) from error
+        self.frames = state["frames"]
+        self.updates = state["updates"]
+        self.running_reward = state["running_reward"]
+        self.last_eval = state["last_eval"]
+        self.last_eval_frames = state["last_eval_frames"]
+        self.solved_at = state["solved_at"]
+        self.wall_time = state.get("wall_time", 0.0)
+        self._restore_extra(state)
+        set_rng_state(state["rng"])
+
+
+def resolve_device_and_threads(cfg) -> torch.device:
+    """``cfg.device`` resolved, and ``cfg.threads`` torch threads set (0: torch's default)."""
+    from pg_modules.trainers.common import resolve_device
+
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    return resolve_device(cfg.device)
+
+
+def run_precision(cfg, device: torch.device, saved: dict | None) -> torch.dtype:
+    """The networks' dtype: the checkpoint's when resuming under ``precision=auto``; an explicit
+    ``precision`` must match the checkpoint's (else :class:`ResumeError`)."""
+    precision = model_precision(cfg, device)
+    trained = None if saved is None else saved.get("precision")
+    if trained is None or str(precision).removeprefix("torch.") == trained:
+        return precision
+    if cfg.precision == "auto":
+        return getattr(torch, trained)
+    raise ResumeError(
+        f"resume = {cfg.resume}: the checkpoint's networks computed in {trained}, this run asks for "
+        f"precision={cfg.precision}: resume with precision={trained} or precision=auto"
+    )
+
+
+def next_multiple(frames: int, interval: int) -> float:
+    """The first multiple of ``interval`` above ``frames`` (never, for interval 0)."""
+    if not interval:
+        return math.inf
+    return (frames // interval + 1) * interval

@@ -1,0 +1,280 @@
+"""Off-policy trainer: DDPG (``algo=ddpg``) from a replay buffer, on the shared trainer skeleton.
+
+Each batch of ``env.num_envs x collector.steps_per_env`` frames from TorchRL's
+:class:`~torchrl.collectors.Collector` (the deterministic actor plus exploration noise,
+:func:`~pg_modules.modules.exploration_policy`; uniform random actions for the first
+``algo.init_random_frames`` frames, the collector's ``init_random_frames``) goes into a
+:class:`~torchrl.data.TensorDictReplayBuffer` (``algo.buffer_size`` transitions in a
+``LazyTensorStorage`` in memory, or a ``LazyMemmapStorage`` on disk with
+``algo.buffer_storage=disk``; only the entries the loss reads are stored). Once the buffer holds
+more than ``algo.learning_starts`` transitions, every collected frame earns ``algo.updates_per_frame``
+gradient steps (the update-to-data ratio), each on ``algo.batch_size`` transitions sampled
+uniformly, followed by a Polyak update of the target networks
+(:class:`pg_modules.objectives.SoftUpdate`: TorchRL's, fused; ``algo.tau``). The Gaussian noise (or the
+Ornstein-Uhlenbeck process's scale) anneals over ``algo.noise_annealing_frames``.
+
+Run folder, seeding, logging, the progress bar, deterministic evaluation, checkpoints, resume
+and their validation are :class:`~pg_modules.trainers.base.Trainer`'s, as for the on-policy
+trainer; training rows are written every ``algo.log_interval_frames`` frames (the means over the
+updates in between).
+
+Checkpoints: ``checkpoint.pt`` holds the weights (target networks included), the optimizer,
+the exploration noise's annealed scale, the counters and the update credit. With
+``algo.save_buffer=true`` (the default) the replay buffer is saved beside it, in
+``<run folder>/replay_buffer/`` (TorchRL's ``ReplayBuffer.dumps``: storage, writer cursor,
+written count; written to a temporary folder, then swapped in), and a resume loads it and goes
+on updating at once, as if never stopped. With ``algo.save_buffer=false`` (or no buffer folder
+in the resumed run) a resume starts from an empty buffer: it collects ``algo.learning_starts``
+transitions with the current policy and noise (the uniform random start is not repeated)
+before updating again.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.modules import AdditiveGaussianModule
+
+from pg_modules.envs import make_env
+from pg_modules.modules import exploration_noise, noisy_collection_policy
+from pg_modules.objectives import SoftUpdate
+from pg_modules.objectives.factory import build_loss, build_model
+from pg_modules.trainers.base import Trainer
+from pg_modules.trainers.common import find_checkpoint, make_optimizer
+from pg_modules.trainers.on_policy import _device_less_env
+
+__all__ = ["OffPolicyTrainer", "BUFFER_DIR", "BUFFER_STORAGES", "make_replay_buffer", "save_replay_buffer", "noise_sigma"]
+
+#: the replay buffer's folder in a run folder (``algo.save_buffer``)
+BUFFER_DIR = "replay_buffer"
+#: ``algo.buffer_storage``: TorchRL's storage in memory or memory-mapped on disk
+BUFFER_STORAGES = ("memory", "disk")
+
+
+class OffPolicyTrainer(Trainer):
+    """Trains ``algo=ddpg`` from a full run config (module docstring).
+
+    Example:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> from hydra import compose, initialize_config_dir
+        >>> conf = str(Path(__file__).resolve().parents[2] / "conf")
+        >>> with initialize_config_dir(config_dir=conf, version_base=None):
+        ...     cfg = compose("config", overrides=["algo=ddpg", "env=pendulum", "total_frames=300",
+        ...                   "algo.init_random_frames=100", "algo.learning_starts=100", "algo.batch_size=32",
+        ...                   "network.hidden=[32]", "eval.episodes=1", "eval.max_steps=50", "logger.progress_bar=false"])
+        >>> result = OffPolicyTrainer(cfg, tempfile.mkdtemp()).train()  # doctest: +ELLIPSIS
+        [eval] ...
+        >>> result["frames"], result["updates"]  # one update per frame after the first 100
+        (300, 200)
+    """
+
+    def _make_env(self):
+        # a device-less CPU env where the on-policy trainer has one (no per-step casts)
+        cfg = self.cfg
+        return make_env(cfg.env, seed=cfg.seed, device=None if _device_less_env(cfg, self.device) else "cpu")
+
+    def _build(self) -> None:
+        cfg, algo = self.cfg, self.cfg.algo
+        actor, critic = build_model(cfg, self.env, self.device, self.precision)
+        self.actor = actor.to(self.device)
+        self.loss = build_loss(algo, self.actor, critic.to(self.device)).to(self.device)
+        self.parameters = list(self.loss.parameters())
+        actor_params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
+        critic_params = [p for p in self.loss.value_network_params.values(True, True) if p.requires_grad]
+        # one optimizer, one group per network (their own learning rates); fused Adam: one
+        # kernel for all parameters (the bare loop's per-parameter Adam costs ~5% of an update)
+        self.optimizer = make_optimizer(
+            cfg.optim,
+            [{"params": actor_params, "lr": self._configured_lrs()[0]}, {"params": critic_params, "lr": cfg.optim.lr}],
+            fused=True,
+        )
+        self.target_updater = SoftUpdate(self.loss, tau=algo.tau)
+        spec = self.env.action_spec
+        self.noise = exploration_noise(
+            algo.noise,
+            spec,
+            sigma=algo.noise_sigma,
+            sigma_end=algo.noise_sigma_end,
+            annealing_frames=algo.noise_annealing_frames,
+            theta=algo.ou_theta,
+            dt=algo.ou_dt,
+        )
+        if self.noise is not None:
+            self.noise.to(self.device)
+        self.anneal_noise = self.noise is not None and algo.noise_annealing_frames > 0
+        # the actor then the noise; for Gaussian noise a lean stand-in with the same draws
+        self.collection_policy = noisy_collection_policy(self.actor, self.noise)
+        self.buffer = make_replay_buffer(algo, self.device)
+        self.batch_size, self.updates_per_frame = algo.batch_size, algo.updates_per_frame
+        self.learning_starts = algo.learning_starts
+        self.learning = False  # whether the buffer has held more than learning_starts transitions
+        self.log_interval_frames = algo.log_interval_frames  # (settings read once: not per frame)
+        self.buffer_keys = None  # the entries the loss reads, found on the first batch
+        self.update_credit = 0.0  # updates earned by collected frames, not yet taken
+        self._since_log: list = []  # (losses, grad norm) of the updates since the last row
+        self._episodes_since_log: list[float] = []
+        self._lengths_since_log: list[float] = []
+
+    def _configured_lrs(self) -> list[float]:
+        """``[actor, critic]``: ``algo.actor_lr`` (``null``: ``optim.lr``) and ``optim.lr``."""
+        actor_lr = self.cfg.algo.actor_lr
+        return [self.cfg.optim.lr if actor_lr is None else actor_lr, self.cfg.optim.lr]
+
+    def _make_collector(self) -> Collector:
+        cfg = self.cfg
+        frames_per_batch = cfg.env.num_envs * cfg.collector.steps_per_env
+        # the uniform random start counts from the run's first frame (a resume does not repeat it),
+        # in whole batches (the collector decides per batch)
+        random_frames = max(0, cfg.algo.init_random_frames - self.frames)
+        random_frames = math.ceil(random_frames / frames_per_batch) * frames_per_batch
+        devices = {} if self.env.device is None else dict(policy_device=self.device, storing_device=self.device, env_device="cpu")
+        return Collector(
+            self.env,
+            self.collection_policy,
+            frames_per_batch=frames_per_batch,
+            total_frames=-1,
+            init_random_frames=random_frames or None,
+            track_traj_ids=False,
+            return_same_td=True,  # the batch is copied into the buffer before the next one
+            auto_register_policy_transforms=False,
+            **devices,
+        )
+
+    # ------------------------------------------------------------------ update
+    def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict | None:
+        self._anneal_learning_rate(frames_before_batch)
+        frames = batch.numel()
+        if self.buffer_keys is None:
+            present = set(batch.keys(True, True))
+            self.buffer_keys = [key for key in self.loss.in_keys if key in present]
+        self.buffer.extend(batch.select(*self.buffer_keys).reshape(-1))
+        if self.anneal_noise:
+            self.noise.step(frames)
+        self._track_episodes(batch)
+        # frames beyond the first learning_starts in the buffer earn updates (SB3's and CleanRL's
+        # rule: the first update follows transition learning_starts + 1)
+        if self.learning:
+            self.update_credit += frames * self.updates_per_frame
+        else:
+            excess = len(self.buffer) - self.learning_starts
+            if excess > 0:
+                self.learning = True
+                self.update_credit += min(frames, excess) * self.updates_per_frame
+        steps = int(self.update_credit)
+        self.update_credit -= steps
+        updater, sample = self.target_updater, self.buffer.sample
+        due = self.log_due()
+        for i in range(steps):
+            # the gradient norm (a pass over every gradient) only for the last update of a logged
+            # batch, unless optim.max_grad_norm clips (then every update computes it)
+            self._since_log.append(self._gradient_step(sample(), grad_norm=due and i == steps - 1))
+            updater.step()
+        self.updates += steps
+        if not due:
+            return None
+        return self._metrics()
+
+    def _track_episodes(self, batch: TensorDictBase) -> None:
+        """Running reward every batch; the episode totals and lengths kept for the next row."""
+        if not batch.get(("next", "done")).any():  # most batches (one frame, no episode end)
+            return
+        metrics = self._episode_metrics(batch, batch.get(("next", "reward")), {})
+        episodes = metrics.get("train/episodes")
+        if episodes:
+            self._episodes_since_log.extend([metrics["train/episode_reward"]] * episodes)
+            self._lengths_since_log.extend([metrics["train/episode_length"]] * episodes)
+
+    def _metrics(self) -> dict:
+        """The means over the updates and episodes since the last row."""
+        metrics = {}
+        if self._since_log:
+            losses = torch.stack([step[0] for step in self._since_log]).mean(dim=0)
+            metrics = {f"train/{key}": float(value) for key, value in losses.items() if value.ndim == 0}
+            norms = [step[1] for step in self._since_log if step[1] is not None]
+            if norms:
+                metrics["train/grad_norm"] = float(norms[-1])  # the last update's
+            metrics["train/lr"] = self.optimizer.param_groups[1]["lr"]
+        if self._episodes_since_log:
+            metrics["train/episode_reward"] = sum(self._episodes_since_log) / len(self._episodes_since_log)
+            metrics["train/episode_length"] = sum(self._lengths_since_log) / len(self._lengths_since_log)
+            metrics["train/episodes"] = len(self._episodes_since_log)
+            metrics["train/running_reward"] = self.running_reward
+        if self.noise is not None:  # sigma, in units of the action half-range
+            metrics["train/noise_sigma"] = noise_sigma(self.noise, self.cfg.algo.noise_sigma)
+        metrics["train/buffer_size"] = len(self.buffer)
+        self._since_log, self._episodes_since_log, self._lengths_since_log = [], [], []
+        return metrics
+
+    # ----------------------------------------------------------- checkpoints
+    def save(self) -> Path:
+        """The replay buffer (``algo.save_buffer``), then ``checkpoint.pt`` (both atomically)."""
+        if self.cfg.algo.save_buffer:
+            save_replay_buffer(self.buffer, self.run_dir / BUFFER_DIR)
+        return super().save()
+
+    def _extra_state(self) -> dict:
+        return {
+            "exploration": None if self.noise is None else self.noise.state_dict(),
+            "update_credit": self.update_credit,
+            "replay_buffer": {
+                "saved": bool(self.cfg.algo.save_buffer),
+                "folder": BUFFER_DIR,
+                "transitions": len(self.buffer),
+                "write_count": self.buffer.write_count,
+            },
+        }
+
+    def _restore_extra(self, state: dict) -> None:
+        if self.noise is not None and state.get("exploration") is not None:
+            self.noise.load_state_dict(state["exploration"])
+        self.update_credit = state.get("update_credit", 0.0)
+        info = state.get("replay_buffer") or {}
+        folder = find_checkpoint(self.cfg.resume).parent / info.get("folder", BUFFER_DIR)
+        if info.get("saved") and (folder.is_dir() or _old(folder).is_dir()):
+            self.buffer.loads(str(folder if folder.is_dir() else _old(folder)))
+
+
+def noise_sigma(noise, sigma_init: float) -> float:
+    """The current scale of an :func:`~pg_modules.modules.exploration_noise` module: the Gaussian's
+    ``sigma``, or ``sigma_init`` times the Ornstein-Uhlenbeck module's annealed ``eps``."""
+    if isinstance(noise, AdditiveGaussianModule):
+        return float(noise.sigma)
+    return sigma_init * float(noise.module[-1].eps)
+
+
+def make_replay_buffer(algo, device) -> TensorDictReplayBuffer:
+    """``algo.buffer_size`` transitions, uniform sampling of ``algo.batch_size``: in memory
+    (``LazyTensorStorage``) or memory-mapped on disk (``LazyMemmapStorage`` in ``algo.buffer_dir``,
+    a temporary folder when ``null``) per ``algo.buffer_storage``."""
+    if algo.buffer_storage == "disk":
+        storage = LazyMemmapStorage(algo.buffer_size, scratch_dir=algo.buffer_dir, device=device)
+    else:
+        storage = LazyTensorStorage(algo.buffer_size, device=device)
+    return TensorDictReplayBuffer(storage=storage, batch_size=algo.batch_size)
+
+
+def _old(folder: Path) -> Path:
+    return folder.with_name(f".{folder.name}-old")
+
+
+def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path) -> Path:
+    """``buffer.dumps`` into ``folder`` atomically: into a temporary folder, then swapped in
+    (a crash leaves the previous copy, as ``.<name>-old`` at worst, which a resume also reads)."""
+    folder = Path(folder)
+    tmp, old = folder.with_name(f".{folder.name}-tmp"), _old(folder)
+    shutil.rmtree(tmp, ignore_errors=True)
+    buffer.dumps(str(tmp))
+    if folder.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(folder, old)
+    os.replace(tmp, folder)
+    shutil.rmtree(old, ignore_errors=True)
+    return folder
