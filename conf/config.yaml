@@ -36,6 +36,7 @@ checkpoint:
 
 logger:
   progress_bar: true
+  interval_frames: 1000  # a training CSV row (means since the last one) every this many frames (0: every batch)
 
 hydra:
   job:

@@ -117,6 +117,7 @@ def validate(cfg: DictConfig) -> None:
     check_bool(cfg, "eval.stop_when_solved")
     check_int(cfg, "checkpoint.interval_frames", 0)
     check_bool(cfg, "logger.progress_bar")
+    check_int(cfg, "logger.interval_frames", 0)
 
     _validate_env(cfg)  # first: the algo's checks use env.num_envs
     _validate_algo(cfg)
@@ -205,7 +206,6 @@ def _validate_off_policy(cfg):
         _fail("algo.noise_sigma_end", cfg.algo.noise_sigma_end, f"noise=ou anneals down: must be at most algo.noise_sigma = {cfg.algo.noise_sigma}")
     check_range(cfg, "algo.ou_theta", 0.0, low_open=True)
     check_range(cfg, "algo.ou_dt", 0.0, low_open=True)
-    check_int(cfg, "algo.log_interval_frames", 0)
 
 
 def _validate_env(cfg):

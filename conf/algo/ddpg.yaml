@@ -27,7 +27,6 @@ algo:
   noise_annealing_frames: 0  # ... over this many frames
   ou_theta: 0.15             # noise=ou: mean reversion
   ou_dt: 0.01                # noise=ou: time step
-  log_interval_frames: 1000  # training CSV rows every this many frames (means over the updates in between)
 collector:
   mode: steps
   steps_per_env: 1           # env.num_envs x 1 frames per batch, then their updates

@@ -396,12 +396,12 @@ through it): cheaper than the scan's doubling steps there (A2C's 5-step batches:
 
 
 def _reverse_loop(decay: Tensor, value: Tensor, dim: int) -> Tensor:
-    decay = decay.expand_as(value)
-    T = value.shape[dim]
-    x = value.select(dim, T - 1)
+    # every step's slice in one unbind call each (T select calls per tensor cost more)
+    values, decays = value.unbind(dim), decay.expand_as(value).unbind(dim)
+    x = values[-1]
     steps = [x]
-    for t in range(T - 2, -1, -1):
-        x = torch.addcmul(value.select(dim, t), decay.select(dim, t), x)
+    for t in range(len(values) - 2, -1, -1):
+        x = torch.addcmul(values[t], decays[t], x)
         steps.append(x)
     steps.reverse()
     return torch.stack(steps, dim)

@@ -63,6 +63,8 @@ VECTORIZATIONS = ("auto", "vector_entry_point", "sync")
 
 _DISABLED = gym.vector.AutoresetMode.DISABLED
 _INT64_MAX = torch.iinfo(torch.int64).max
+#: root entries that step_mdp does not carry over to the next step's root (the env writes its own)
+_NOT_CARRIED = frozenset(("next", "done", "terminated", "truncated", "reward", "_reset"))
 
 
 class CartPoleMaskedReset(gym.vector.VectorWrapper):
@@ -406,19 +408,21 @@ class GymVectorEnv(EnvBase):
             return super()._step_and_maybe_reset(tensordict)
         next_td = self._step(tensordict)
         tensordict._set_str("next", next_td, validated=True, inplace=False)
-        # step_mdp: every root entry but "next", reward and done flags, then the env's own entries
-        root = tensordict.exclude("next", "done", "terminated", "truncated", "reward", "_reset")
+        # step_mdp: every root entry but "next", reward and done flags, then the env's own
+        # entries (a dict built directly: a fifth of the cost of exclude() and six sets)
+        root = {key: value for key, value in tensordict._tensordict.items() if key not in _NOT_CARRIED}
+        new = next_td._tensordict
         finished = self._finished
         if finished.any():
-            mask = next_td._get_str("done", None)
+            mask = new["done"]
             obs = self._obs(self._reset_obs(finished))
-            nobs = next_td._get_str("observation", None)
-            root._set_str("observation", torch.where(mask.view(-1, *([1] * (nobs.ndim - 1))), obs, nobs), validated=True, inplace=False)
-            root._set_str("episode_reward", next_td._get_str("episode_reward", None).masked_fill(mask, 0.0), validated=True, inplace=False)
-            root._set_str("step_count", next_td._get_str("step_count", None).masked_fill(mask, 0), validated=True, inplace=False)
+            nobs = new["observation"]
+            root["observation"] = torch.where(mask.view(-1, *([1] * (nobs.ndim - 1))), obs, nobs)
+            root["episode_reward"] = new["episode_reward"].masked_fill(mask, 0.0)
+            root["step_count"] = new["step_count"].masked_fill(mask, 0)
             for key in ("done", "terminated", "truncated"):
-                root._set_str(key, torch.zeros(self._col, dtype=torch.bool), validated=True, inplace=False)
+                root[key] = torch.zeros(self._col, dtype=torch.bool)
         else:
             for key in ("observation", "episode_reward", "step_count", "done", "terminated", "truncated"):
-                root._set_str(key, next_td._get_str(key, None), validated=True, inplace=False)
-        return tensordict, root
+                root[key] = new[key]
+        return tensordict, TensorDict._new_unsafe(root, batch_size=tensordict.batch_size, device=tensordict.device)

@@ -486,15 +486,18 @@ class CategoricalSampler(TensorDictModuleBase):
     ``ExplorationType.RANDOM``, does what the actor's :class:`~torchrl.modules.ProbabilisticActor`
     does there, without building a ``torch.distributions.Categorical`` and going through
     tensordict's dispatch machinery: it writes the same three entries (``logits``, the
-    action, its log-probability) computed with the same operations as
-    ``Categorical(logits=...)``'s ``sample`` and ``log_prob`` (logits normalised by their
-    ``logsumexp``, ``softmax`` of those, one ``torch.multinomial`` draw per row, the
-    normalised logit of the drawn action). Same draws from the same RNG state, so the same
-    actions and log-probabilities bit for bit. In any other exploration mode (evaluation:
-    the greedy action) it calls the actor. The losses keep using the actor.
+    action, its log-probability) computed as ``Categorical(logits=...)``'s ``sample`` and
+    ``log_prob`` do (one ``torch.multinomial`` draw per row from the softmax, the normalised
+    logit of the drawn action), with one fused ``log_softmax`` where the distribution
+    subtracts a ``logsumexp`` (~-15 us per call). The same distribution: the
+    log-probabilities are the actor's up to float rounding (the losses' categorical fast path,
+    :meth:`~pg_modules.objectives.common.PolicyGradientLoss._policy`, computes them the same
+    way, so PPO's first ratio is exactly 1), and from the same RNG state the draws are the
+    actor's except where a uniform falls within a rounding error of a class boundary. In any
+    other exploration mode (evaluation: the greedy action) it calls the actor. The losses
+    keep using the actor.
 
-    Measured on CartPole (8 envs, 64-64 MLP, 1 thread): ~160 -> ~60 us per policy call,
-    collection from ~2.7 to ~1.9 ms per 40-frame batch.
+    Measured on CartPole (8 envs, 64-64 MLP, 1 thread): ~160 -> ~45 us per policy call.
 
     Example:
         >>> from tensordict import TensorDict
@@ -527,10 +530,10 @@ class CategoricalSampler(TensorDictModuleBase):
         if (interaction_type() or self.default_interaction_type) is not InteractionType.RANDOM:
             return self.actor(tensordict)
         logits = self.net(tensordict.get(self.in_key))
-        # torch.distributions.Categorical(logits=logits): .logits, .probs, .sample(), .log_prob()
-        normalized = logits - logits.logsumexp(dim=-1, keepdim=True)
-        probs = nn.functional.softmax(normalized, dim=-1)
-        action = torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, True).T.reshape(probs.shape[:-1])
+        # torch.distributions.Categorical(logits=logits)'s .logits (normalised), .probs, .sample()
+        # and .log_prob(), with log_softmax for its logits - logsumexp (equal up to rounding)
+        normalized = nn.functional.log_softmax(logits, dim=-1)
+        action = torch.multinomial(normalized.exp().reshape(-1, logits.shape[-1]), 1, True).view(logits.shape[:-1])
         log_prob = normalized.gather(-1, action.unsqueeze(-1)).squeeze(-1)
         tensordict.set(self.logits_key, logits)
         tensordict.set(self.action_key, action)

@@ -552,7 +552,9 @@ class PolicyGradientLoss(LossModule):
             if action.is_floating_point() and (action != action.round()).any():
                 raise ValueError(f"{self.tensor_keys.action} holds non-integer actions for a categorical actor")
             dist = actor.module[1].distribution_class(logits=logits) if need_dist else None
-            normalized = dist.logits if need_dist else logits - logits.logsumexp(dim=-1, keepdim=True)
+            # without the distribution: its normalised logits by one fused log_softmax (equal up
+            # to rounding; ~-20 us forward and backward), as the collection's CategoricalSampler
+            normalized = dist.logits if need_dist else torch.nn.functional.log_softmax(logits, dim=-1)
             index, log_pmf = torch.broadcast_tensors(action.long().unsqueeze(-1), normalized)
             return log_pmf.gather(-1, index[..., :1]).squeeze(-1), dist
         source = tensordict.select(*actor.in_keys, strict=False) if isolate else tensordict

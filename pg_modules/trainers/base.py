@@ -8,8 +8,9 @@
   ``seed + frames`` before its first reset;
 * the loop (:meth:`Trainer.train`): collect a batch, count its frames, hand it to
   :meth:`Trainer._update` (the subclass's algorithm), then the shared bookkeeping: frames/s and
-  training wall time, CSV rows and the progress bar (every batch, or every
-  :attr:`Trainer.log_interval_frames`), deterministic evaluation every ``eval.interval_frames``,
+  training wall time, CSV rows and the progress bar (every ``logger.interval_frames``: the
+  means over the gradient steps and episodes since the last row, :meth:`Trainer._row`),
+  deterministic evaluation every ``eval.interval_frames``,
   an atomic checkpoint every ``checkpoint.interval_frames``, the stop at ``total_frames`` or at
   a new solve; the final evaluation and save; the collector and eval env closed, the curve drawn;
 * the pieces updates share: :meth:`Trainer._gradient_step` (non-finite check, clipping,
@@ -46,6 +47,7 @@ from pg_modules.trainers.common import (
     NonFiniteLossError,
     ResumeError,
     RunLogger,
+    clip_grad_norm,
     evaluate,
     load_checkpoint,
     rng_state,
@@ -73,9 +75,10 @@ class Trainer:
 
     #: config groups whose choice a resume must keep
     RESUME_GROUPS = ("algo", "env", "network", "head", "optim")
-    #: frames between CSV rows and progress-bar refreshes (0: every batch); see :meth:`log_due`
-    log_interval_frames = 0
     next_log = 0
+    #: the parameters' one contiguous buffer (:func:`~pg_modules.trainers.common.flatten_parameters`)
+    #: where the subclass made one; ``parameters`` and the optimizer then hold it alone
+    flat_parameters = None
 
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
         self.cfg = cfg
@@ -100,6 +103,13 @@ class Trainer:
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.total_frames = cfg.total_frames  # read once: an OmegaConf lookup costs tens of us
         self.anneal_lr = cfg.optim.anneal_lr  # read once: an OmegaConf lookup per update costs ~50 us
+        # frames between CSV rows and progress-bar refreshes (0: every batch); see log_due. Rows
+        # are means since the last one: TorchRL's CSV logger checks and flushes its file for
+        # every scalar, ~0.1 ms per batch of A2C's 40 frames on CartPole when written every batch
+        self.log_interval_frames = cfg.logger.interval_frames
+        self._since_log: list = []  # (losses, grad norm or None) of the gradient steps since the last row
+        self._episodes_since_log: list[float] = []  # episode totals and lengths since the last row
+        self._lengths_since_log: list[float] = []
         self._eval_env = None
 
         self.frames = 0  # env frames collected over the whole run, resumes included
@@ -131,8 +141,9 @@ class Trainer:
         raise NotImplementedError
 
     def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict | None:  # pragma: no cover
-        """Trains on one collected batch; returns the metrics to log (``"train/..."``), or
-        ``None`` for nothing this batch (see :meth:`log_due`)."""
+        """Trains on one collected batch, recording its gradient steps in ``_since_log`` and its
+        episodes (:meth:`_track_episodes`); returns the row to log (:meth:`_row`) when
+        :meth:`log_due`, else ``None``."""
         raise NotImplementedError
 
     def log_due(self) -> bool:
@@ -181,18 +192,8 @@ class Trainer:
                 elapsed = time.perf_counter() - start
                 fps = (self.frames - frames_before) / elapsed
                 self.wall_time = wall_time_before + elapsed
-                if metrics is not None:  # every batch, or (log_interval_frames) when log_due()
-                    metrics["train/fps"] = fps
-                    metrics["train/wall_time"] = self.wall_time
-                    metrics.update(self._log_extra())
-                    logger.log(metrics, self.frames)
-                    logger.progress(
-                        self.frames,
-                        reward=metrics.get("train/episode_reward"),
-                        running=self.running_reward,
-                        eval=self.last_eval,
-                        fps=fps,
-                    )
+                if metrics is not None:  # when log_due()
+                    self._log_row(logger, metrics, fps)
                     self.next_log = self.frames + log_interval
                 if self.frames >= self.next_eval:
                     self._evaluate(logger)
@@ -203,6 +204,8 @@ class Trainer:
                 solved_now = self.solved_at is not None and self.solved_at > frames_before
                 if self.frames >= total_frames or (stop_when_solved and solved_now):
                     break
+            if self._since_log or self._episodes_since_log:  # a stop between rows (solved): the last one
+                self._log_row(logger, self._row(), fps)
             if self.last_eval_frames != self.frames:  # always report the final policy
                 self._evaluate(logger)
             self.save()
@@ -221,6 +224,21 @@ class Trainer:
             "fps": fps,
         }
 
+    def _log_row(self, logger: RunLogger, metrics: dict, fps: float) -> None:
+        """Writes a CSV row (``metrics`` plus frames/s, wall time and :meth:`_log_extra`) and
+        refreshes the progress bar."""
+        metrics["train/fps"] = fps
+        metrics["train/wall_time"] = self.wall_time
+        metrics.update(self._log_extra())
+        logger.log(metrics, self.frames)
+        logger.progress(
+            self.frames,
+            reward=metrics.get("train/episode_reward"),
+            running=self.running_reward,
+            eval=self.last_eval,
+            fps=fps,
+        )
+
     # --------------------------------------------------------------- updates
     def _gradient_step(self, batch: TensorDictBase, grad_norm: bool = True) -> tuple[TensorDictBase, torch.Tensor | None]:
         """One optimizer step on the loss of ``batch``: ``(detached losses, grad norm)``;
@@ -234,11 +252,14 @@ class Trainer:
                 f"non-finite loss at frame {self.frames} ({parts}); "
                 f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
             )
-        self.optimizer.zero_grad(set_to_none=True)
+        if self.flat_parameters is not None:  # gradients are views into its .grad: zeroed in place
+            self.flat_parameters.grad.zero_()
+        else:
+            self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         norm = None
         if grad_norm or self.max_grad_norm != math.inf:
-            norm = torch.nn.utils.clip_grad_norm_(self.parameters, self.max_grad_norm).detach()
+            norm = clip_grad_norm(self.parameters, self.max_grad_norm)
         self.optimizer.step()
         return losses.detach(), norm
 
@@ -250,27 +271,58 @@ class Trainer:
             for group, lr in zip(self.optimizer.param_groups, self._configured_lrs()):
                 group["lr"] = lr * remaining
 
+    def _track_episodes(self, batch: TensorDictBase, raw_reward: torch.Tensor) -> None:
+        """Running reward every batch; the episode totals and lengths kept for the next row."""
+        if not batch.get(("next", "done")).any():  # most batches of few frames: no episode end
+            return
+        metrics = self._episode_metrics(batch, raw_reward, {})
+        episodes = metrics.get("train/episodes")
+        if episodes:
+            self._episodes_since_log.extend([metrics["train/episode_reward"]] * episodes)
+            self._lengths_since_log.extend([metrics["train/episode_length"]] * episodes)
+
+    def _row(self) -> dict:
+        """A CSV row: the means over the gradient steps (each loss; the gradient norm where one was
+        computed) and over the episodes since the last row, and the running reward."""
+        metrics = {}
+        if self._since_log:
+            losses = torch.stack([step[0] for step in self._since_log]).mean(dim=0)
+            metrics = {f"train/{key}": float(value) for key, value in losses.items() if value.ndim == 0}
+            norms = [step[1] for step in self._since_log if step[1] is not None]
+            if norms:
+                metrics["train/grad_norm"] = float(torch.stack(norms).mean())
+        if self._episodes_since_log:
+            metrics["train/episode_reward"] = sum(self._episodes_since_log) / len(self._episodes_since_log)
+            metrics["train/episode_length"] = sum(self._lengths_since_log) / len(self._lengths_since_log)
+            metrics["train/episodes"] = len(self._episodes_since_log)
+            metrics["train/running_reward"] = self.running_reward
+        self._since_log, self._episodes_since_log, self._lengths_since_log = [], [], []
+        return metrics
+
     def _episode_metrics(self, batch: TensorDictBase, raw_reward: torch.Tensor, metrics: dict) -> dict:
         """Adds the episodes that ended in ``batch`` to ``metrics`` and the running reward:
         raw totals at the episodes' ends (done, or ``game_over`` where an Atari env ends
         training episodes at each lost life; ``compact_obs`` keeps only the root entries)."""
         done = batch.get(("next", "game_over"), None)
-        done = (batch.get(("next", "done")) if done is None else done).squeeze(-1)
+        done = (batch.get(("next", "done")) if done is None else done).reshape(-1).cpu().numpy()
+        if not done.any():
+            return metrics
+        # numpy on these few entries: a fifth of the cost of the same torch ops (~-0.1 ms per
+        # A2C update on CartPole)
         totals = batch.get(("next", "episode_reward"), None)
         if totals is None:
             totals = batch.get("episode_reward") + raw_reward
-        episode_rewards = totals[done].squeeze(-1).tolist()
-        if episode_rewards:
-            for reward in episode_rewards:
-                self.running_reward = (
-                    reward
-                    if self.running_reward is None
-                    else RUNNING_REWARD_DECAY * self.running_reward + (1 - RUNNING_REWARD_DECAY) * reward
-                )
-            metrics["train/episode_reward"] = float(np.mean(episode_rewards))
-            metrics["train/episode_length"] = float(batch.get("step_count")[done].float().mean() + 1)
-            metrics["train/running_reward"] = self.running_reward
-            metrics["train/episodes"] = len(episode_rewards)
+        episode_rewards = totals.reshape(-1).cpu().numpy()[done]
+        for reward in episode_rewards.tolist():
+            self.running_reward = (
+                reward
+                if self.running_reward is None
+                else RUNNING_REWARD_DECAY * self.running_reward + (1 - RUNNING_REWARD_DECAY) * reward
+            )
+        metrics["train/episode_reward"] = float(episode_rewards.mean())
+        metrics["train/episode_length"] = float(batch.get("step_count").reshape(-1).cpu().numpy()[done].mean() + 1)
+        metrics["train/running_reward"] = self.running_reward
+        metrics["train/episodes"] = len(episode_rewards)
         return metrics
 
     # ------------------------------------------------------------ evaluation

@@ -15,8 +15,8 @@ Ornstein-Uhlenbeck process's scale) anneals over ``algo.noise_annealing_frames``
 
 Run folder, seeding, logging, the progress bar, deterministic evaluation, checkpoints, resume
 and their validation are :class:`~pg_modules.trainers.base.Trainer`'s, as for the on-policy
-trainer; training rows are written every ``algo.log_interval_frames`` frames (the means over the
-updates in between).
+trainer, training rows too (every ``logger.interval_frames`` frames, the means over the updates
+in between).
 
 Checkpoints: ``checkpoint.pt`` holds the weights (target networks included), the optimizer,
 the exploration noise's annealed scale, the counters and the update credit. With
@@ -116,12 +116,8 @@ class OffPolicyTrainer(Trainer):
         self.batch_size, self.updates_per_frame = algo.batch_size, algo.updates_per_frame
         self.learning_starts = algo.learning_starts
         self.learning = False  # whether the buffer has held more than learning_starts transitions
-        self.log_interval_frames = algo.log_interval_frames  # (settings read once: not per frame)
         self.buffer_keys = None  # the entries the loss reads, found on the first batch
         self.update_credit = 0.0  # updates earned by collected frames, not yet taken
-        self._since_log: list = []  # (losses, grad norm) of the updates since the last row
-        self._episodes_since_log: list[float] = []
-        self._lengths_since_log: list[float] = []
 
     def _configured_lrs(self) -> list[float]:
         """``[actor, critic]``: ``algo.actor_lr`` (``null``: ``optim.lr``) and ``optim.lr``."""
@@ -158,7 +154,7 @@ class OffPolicyTrainer(Trainer):
         self.buffer.extend(batch.select(*self.buffer_keys).reshape(-1))
         if self.anneal_noise:
             self.noise.step(frames)
-        self._track_episodes(batch)
+        self._track_episodes(batch, batch.get(("next", "reward")))
         # frames beyond the first learning_starts in the buffer earn updates (SB3's and CleanRL's
         # rule: the first update follows transition learning_starts + 1)
         if self.learning:
@@ -180,37 +176,13 @@ class OffPolicyTrainer(Trainer):
         self.updates += steps
         if not due:
             return None
-        return self._metrics()
+        return self._row()
 
-    def _track_episodes(self, batch: TensorDictBase) -> None:
-        """Running reward every batch; the episode totals and lengths kept for the next row."""
-        if not batch.get(("next", "done")).any():  # most batches (one frame, no episode end)
-            return
-        metrics = self._episode_metrics(batch, batch.get(("next", "reward")), {})
-        episodes = metrics.get("train/episodes")
-        if episodes:
-            self._episodes_since_log.extend([metrics["train/episode_reward"]] * episodes)
-            self._lengths_since_log.extend([metrics["train/episode_length"]] * episodes)
-
-    def _metrics(self) -> dict:
-        """The means over the updates and episodes since the last row."""
-        metrics = {}
-        if self._since_log:
-            losses = torch.stack([step[0] for step in self._since_log]).mean(dim=0)
-            metrics = {f"train/{key}": float(value) for key, value in losses.items() if value.ndim == 0}
-            norms = [step[1] for step in self._since_log if step[1] is not None]
-            if norms:
-                metrics["train/grad_norm"] = float(norms[-1])  # the last update's
-            metrics["train/lr"] = self.optimizer.param_groups[1]["lr"]
-        if self._episodes_since_log:
-            metrics["train/episode_reward"] = sum(self._episodes_since_log) / len(self._episodes_since_log)
-            metrics["train/episode_length"] = sum(self._lengths_since_log) / len(self._lengths_since_log)
-            metrics["train/episodes"] = len(self._episodes_since_log)
-            metrics["train/running_reward"] = self.running_reward
+    def _log_extra(self) -> dict:
+        metrics = {"train/lr": self.optimizer.param_groups[1]["lr"]}  # the critic's
         if self.noise is not None:  # sigma, in units of the action half-range
             metrics["train/noise_sigma"] = noise_sigma(self.noise, self.cfg.algo.noise_sigma)
         metrics["train/buffer_size"] = len(self.buffer)
-        self._since_log, self._episodes_since_log, self._lengths_since_log = [], [], []
         return metrics
 
     # ----------------------------------------------------------- checkpoints

@@ -5,7 +5,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Binary, Bounded, Categorical, MultiOneHot, OneHot, Unbounded
 from torchrl.envs import ExplorationType, GymEnv, set_exploration_type
-from torchrl.modules import IndependentNormal, ProbabilisticActor
+from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from pg_modules.modules import (
     BernoulliAction,
@@ -399,13 +399,19 @@ def _lean_pair(n_actions=3, batch=(8,)):
     return actor, sampler
 
 
-def test_categorical_sampler_draws_the_actors_actions_and_log_probs_bit_for_bit():
+def test_categorical_sampler_draws_the_actors_actions_and_log_probs():
+    """Same entries, dtypes, logits and (from the same RNG state) actions as the actor; the
+    log-probabilities are the actor's distribution's up to float rounding, and exactly those the
+    losses' categorical fast path recomputes (so PPO's first ratio is exactly 1)."""
     from tensordict import TensorDict
     from torchrl.envs import ExplorationType, set_exploration_type
+
+    from pg_modules.objectives import A2CLoss
 
     actor, sampler = _lean_pair()
     assert sampler.in_keys == actor.in_keys and sampler.out_keys == actor.out_keys
     assert {id(p) for p in sampler.parameters()} == {id(p) for p in actor.parameters()}, "shares the actor's parameters"
+    loss = A2CLoss(actor, ValueOperator(nn.Linear(4, 1), in_keys=["observation"]))
     obs = torch.randn(5, 8, 4)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         for seed in range(20):
@@ -415,10 +421,15 @@ def test_categorical_sampler_draws_the_actors_actions_and_log_probs_bit_for_bit(
             got = sampler(TensorDict({"observation": obs}, obs.shape[:-1]))
             assert set(got.keys()) == set(expected.keys())
             for key in expected.keys():
-                assert got[key].dtype == expected[key].dtype and torch.equal(got[key], expected[key]), key
-            # the stored log-probability is the one the loss recomputes with the actor
+                assert got[key].dtype == expected[key].dtype, key
+                if key == "action_log_prob":
+                    torch.testing.assert_close(got[key], expected[key], rtol=0, atol=1e-6)
+                else:
+                    assert torch.equal(got[key], expected[key]), key
             dist = actor.get_dist(TensorDict({"observation": obs}, obs.shape[:-1]))
-            torch.testing.assert_close(dist.log_prob(got["action"]), got["action_log_prob"], rtol=0, atol=0)
+            torch.testing.assert_close(dist.log_prob(got["action"]), got["action_log_prob"], rtol=0, atol=1e-6)
+            recomputed, _ = loss._policy(got.clone(), isolate=True, need_dist=False)
+            assert torch.equal(recomputed, got["action_log_prob"])
 
 
 def test_categorical_sampler_matches_the_softmax_statistically():

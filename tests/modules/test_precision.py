@@ -186,7 +186,8 @@ def test_shared_trunk_is_wrapped_heads_stay_float32():
 
 
 def test_collection_policy_runs_a_wrapped_net():
-    """CategoricalSampler calls ``actor.module[0].module``, the Autocast wrapper: same draws as the actor."""
+    """CategoricalSampler calls ``actor.module[0].module``, the Autocast wrapper: same logits and
+    draws as the actor, log-probabilities up to float rounding."""
     actor = build_actor(nature_cfg(shared_trunk=False), CATEGORICAL, FRAMES, Categorical(6), precision=BF16)
     assert is_lean_categorical(actor) and isinstance(collection_policy(actor), CategoricalSampler)
     frames = torch.randint(0, 256, (3, 4, 84, 84), dtype=torch.uint8)
@@ -196,8 +197,9 @@ def test_collection_policy_runs_a_wrapped_net():
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             outs.append(policy(TensorDict({"observation": frames}, [3])))
     assert outs[1]["logits"].dtype == torch.float32
-    for key in ("logits", "action", "action_log_prob"):
+    for key in ("logits", "action"):
         assert torch.equal(outs[0][key], outs[1][key])
+    torch.testing.assert_close(outs[0]["action_log_prob"], outs[1]["action_log_prob"], rtol=0, atol=1e-6)
 
 
 # ----------------------------------------------------------------------------- a bf16 update against the fp32 one

@@ -124,8 +124,9 @@ def test_categorical_fast_policy_path_is_the_actors_get_dist(isolate):
 
 
 def test_categorical_fast_policy_path_without_the_distribution():
-    """``need_dist=False`` (no entropy bonus): the same log-probs and gradients, no distribution
-    built; actions that are no category indices are refused as the distribution's checks would."""
+    """``need_dist=False`` (no entropy bonus): the same log-probs and gradients up to float
+    rounding (log_softmax for the distribution's logits - logsumexp), no distribution built;
+    actions that are no category indices are refused as the distribution's checks would."""
     loss = A2CLoss(discrete_actor(), state_value())
     actor = loss.actor_network
     data = _categorical_batch()
@@ -137,9 +138,9 @@ def test_categorical_fast_policy_path_without_the_distribution():
         p.grad = None
     slow_log_prob = actor.get_dist(data.select("observation")).log_prob(data["action"])
     slow_log_prob.sum().backward()
-    assert torch.equal(log_prob, slow_log_prob)
+    torch.testing.assert_close(log_prob, slow_log_prob, rtol=0, atol=1e-6)
     for got, expected in zip(fast_grads, (p.grad for p in actor.parameters()), strict=True):
-        assert torch.equal(got, expected)
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="non-integer actions"):
         loss._policy(data.clone().set("action", data["action"].float() + 0.5), need_dist=False)
     with pytest.raises(RuntimeError, match="out of bounds"):

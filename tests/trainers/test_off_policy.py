@@ -15,7 +15,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 TINY = [
     "algo=ddpg", "env=pendulum", "total_frames=300", "algo.init_random_frames=100", "algo.learning_starts=100",
-    "algo.batch_size=32", "algo.buffer_size=1000", "algo.log_interval_frames=50", "network.hidden=[32]",
+    "algo.batch_size=32", "algo.buffer_size=1000", "logger.interval_frames=50", "network.hidden=[32]",
     "eval.interval_frames=150", "eval.episodes=2", "eval.max_steps=50", "checkpoint.interval_frames=150",
     "logger.progress_bar=false",
 ]
@@ -36,7 +36,7 @@ def test_ddpg_smoke_writes_logs_checkpoint_and_buffer(tmp_path):
                  "noise_sigma", "buffer_size", "episode_reward", "wall_time"):
         assert len(scalars(tmp_path, f"train/{name}")) >= 1, name
     rows = scalars(tmp_path, "train/loss_value")[:, 0]
-    assert rows[-1] == 300 and np.all(np.diff(rows[:-1]) >= 50)  # a row every log_interval_frames, and the last frame
+    assert rows[-1] == 300 and np.all(np.diff(rows[:-1]) >= 50)  # a row every logger.interval_frames, and the last frame
     evals = scalars(tmp_path, "eval/reward_mean")
     assert len(evals) == 2 and evals[-1, 0] == 300
     assert (tmp_path / "learning_curve.png").stat().st_size > 0

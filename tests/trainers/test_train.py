@@ -265,9 +265,11 @@ def test_reinforce_takes_its_entropy_and_critic_coefficients(tmp_path):
     trainer.collector.shutdown()
 
 
-def test_a2c_collects_with_the_lean_sampler_and_learns_exactly_as_with_the_actor(tmp_path, monkeypatch):
-    """The collector's CategoricalSampler and the device-less env change nothing: same batches,
-    same updates, for the same seed, as the ProbabilisticActor in a collector on a CPU env."""
+def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_path, monkeypatch):
+    """The collector's CategoricalSampler and the device-less env change nothing: same batches
+    (the sampler's log-probabilities up to float rounding: log_softmax for logits - logsumexp),
+    same updates (A2C recomputes log-probabilities), for the same seed, as the ProbabilisticActor
+    in a collector on a CPU env."""
     import pg_modules.trainers.on_policy as on_policy
     from pg_modules.modules.actors import CategoricalSampler
 
@@ -296,7 +298,10 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_exactly_as_with_the_actor
     for got, expected in zip(lean_batches, plain_batches, strict=True):
         assert set(got.keys(True, True)) == set(expected.keys(True, True))
         for key in expected.keys(True, True):
-            assert torch.equal(got[key], expected[key]), key
+            if key == "action_log_prob":
+                torch.testing.assert_close(got[key], expected[key], rtol=0, atol=1e-6)
+            else:
+                assert torch.equal(got[key], expected[key]), key
     for (name, got), expected in zip(lean.loss.state_dict().items(), plain.loss.state_dict().values()):
         assert torch.equal(got, expected), name
     # evaluation runs the actor (greedy, deterministic): the same returns, twice over

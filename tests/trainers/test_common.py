@@ -1,0 +1,144 @@
+"""The trainers' shared helpers: flat parameters, clipping, the optimizer kernels, CSV rows."""
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+from pg_modules.trainers import OnPolicyTrainer
+from pg_modules.trainers.common import clip_grad_norm, flatten_parameters, make_optimizer
+from tests.helpers import compose_cfg
+
+
+def _nets(seed=0):
+    torch.manual_seed(seed)
+    return nn.Sequential(nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, 3)), nn.Sequential(nn.Linear(4, 8), nn.Tanh(), nn.Linear(8, 1))
+
+
+def _loss(actor, critic, x):
+    return actor(x).logsumexp(-1).mean() + critic(x).pow(2).mean()
+
+
+def test_flatten_parameters_makes_views_and_keeps_values_and_state_dicts():
+    actor, critic = _nets()
+    before = {**{f"a.{k}": v.clone() for k, v in actor.state_dict().items()}, **{f"c.{k}": v.clone() for k, v in critic.state_dict().items()}}
+    params = [*actor.parameters(), *critic.parameters()]
+    flat = flatten_parameters(params)
+    assert flat.numel() == sum(p.numel() for p in params) and flat.grad is not None
+    after = {**{f"a.{k}": v for k, v in actor.state_dict().items()}, **{f"c.{k}": v for k, v in critic.state_dict().items()}}
+    for name, value in before.items():
+        assert torch.equal(after[name], value), name
+    for p in params:
+        assert p.untyped_storage().data_ptr() == flat.untyped_storage().data_ptr()
+        assert p.grad.untyped_storage().data_ptr() == flat.grad.untyped_storage().data_ptr()
+    # an in-place change of the flat parameter is the modules' (the optimizer's step)
+    with torch.no_grad():
+        flat.add_(1.0)
+    assert torch.equal(actor[0].weight, before["a.0.weight"] + 1)
+    # backward accumulates into the flat gradient, in place; zeroing it zeroes every parameter's
+    _loss(actor, critic, torch.randn(5, 4)).backward()
+    assert flat.grad.abs().sum() > 0 and all(p.grad.abs().sum() > 0 for p in params)
+    flat.grad.zero_()
+    assert all(p.grad.abs().sum() == 0 for p in params)
+    # a state dict loads into the views
+    actor.load_state_dict({k[2:]: v for k, v in before.items() if k.startswith("a.")})
+    assert torch.equal(actor[0].weight, before["a.0.weight"]) and actor[0].weight.data_ptr() != before["a.0.weight"].data_ptr()
+    assert torch.equal(flat[: actor[0].weight.numel()].view_as(actor[0].weight), before["a.0.weight"])
+
+
+def test_flatten_parameters_refuses_what_it_cannot_flatten():
+    assert flatten_parameters([nn.Parameter(torch.zeros(3))]) is None  # one tensor: nothing to gain
+    mixed = [nn.Parameter(torch.zeros(3)), nn.Parameter(torch.zeros(3, dtype=torch.float64))]
+    assert flatten_parameters(mixed) is None
+    frozen = [nn.Parameter(torch.zeros(3)), nn.Parameter(torch.zeros(2), requires_grad=False), nn.Parameter(torch.ones(2))]
+    flat = flatten_parameters(frozen)
+    assert flat.numel() == 5 and frozen[1].grad is None  # parameters without grad stay as they are
+
+
+@pytest.mark.parametrize("optim", [
+    {"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5},
+    {"name": "adam", "lr": 0.01, "eps": 1e-8},
+    {"name": "sgd", "lr": 0.1},
+])
+@pytest.mark.parametrize("fused", [False, True])
+def test_an_optimizer_on_flat_parameters_takes_the_per_parameter_steps(optim, fused):
+    """Elementwise optimizers and the clipping norm: the flat buffer changes no step."""
+    cfg = OmegaConf.create(optim)
+    x = torch.randn(6, 4)
+    runs = []
+    for flatten in (False, True):
+        actor, critic = _nets()
+        params = [*actor.parameters(), *critic.parameters()]
+        flat = flatten_parameters(params) if flatten else None
+        opt_params = [flat] if flatten else params
+        optimizer = make_optimizer(cfg, opt_params, fused=fused)
+        for _ in range(5):
+            if flatten:
+                flat.grad.zero_()
+            else:
+                optimizer.zero_grad(set_to_none=True)
+            _loss(actor, critic, x).backward()
+            norm = clip_grad_norm(opt_params, 0.1)
+            optimizer.step()
+        runs.append(([p.detach().clone() for p in params], norm))
+    (plain, plain_norm), (flat_run, flat_norm) = runs
+    torch.testing.assert_close(flat_norm, plain_norm, rtol=1e-6, atol=0)
+    for got, expected in zip(flat_run, plain, strict=True):
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-7)
+
+
+def test_clip_grad_norm_on_one_tensor_is_torchs():
+    for max_norm in (0.5, 100.0, float("inf")):
+        grads = torch.randn(50)
+        mine, theirs = nn.Parameter(torch.zeros(50)), nn.Parameter(torch.zeros(50))
+        mine.grad, theirs.grad = grads.clone(), grads.clone()
+        norm = clip_grad_norm([mine], max_norm)
+        expected = torch.nn.utils.clip_grad_norm_([theirs], max_norm)
+        assert torch.equal(norm, expected) and torch.equal(mine.grad, theirs.grad)
+
+
+def test_make_optimizer_runs_one_tensor_on_the_plain_kernel():
+    cfg = OmegaConf.create({"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5})
+    assert make_optimizer(cfg, [nn.Parameter(torch.zeros(3))]).defaults["foreach"] is False
+    assert make_optimizer(cfg, [nn.Parameter(torch.zeros(3)), nn.Parameter(torch.zeros(2))]).defaults["foreach"] is True
+    adam = OmegaConf.create({"name": "adam", "lr": 0.01, "eps": 1e-8})
+    assert make_optimizer(adam, [nn.Parameter(torch.zeros(3))], fused=True).defaults["fused"] is True
+
+
+def test_on_policy_trainer_steps_one_flat_parameter_and_resumes(tmp_path):
+    steps = ["algo=a2c", "total_frames=320", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
+             "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false"]
+    trainer = OnPolicyTrainer(compose_cfg(*steps), tmp_path / "a")
+    assert trainer.parameters == [trainer.flat_parameters]
+    assert [p for group in trainer.optimizer.param_groups for p in group["params"]] == [trainer.flat_parameters]
+    trainer.train()
+    weights = {k: v.clone() for k, v in trainer.loss.state_dict().items()}
+    resumed = OnPolicyTrainer(compose_cfg(*steps, "total_frames=640", f"resume={tmp_path / 'a'}"), tmp_path / "b")
+    for name, value in resumed.loss.state_dict().items():
+        assert torch.equal(value, weights[name]), name
+    state = resumed.optimizer.state[resumed.flat_parameters]
+    assert state["square_avg"].shape == resumed.flat_parameters.shape and state["square_avg"].abs().sum() > 0
+    assert resumed.train()["frames"] >= 640
+
+
+def test_csv_rows_every_logger_interval_frames_with_the_means_in_between(tmp_path):
+    """Rows at each ``logger.interval_frames`` and at the end; a row's loss is the mean of the
+    gradient steps since the previous row (the updates' own losses, recorded here)."""
+    cfg = compose_cfg("algo=a2c", "total_frames=640", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
+                      "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false", "logger.interval_frames=192")
+    trainer = OnPolicyTrainer(cfg, tmp_path)
+    recorded = []
+    original = trainer._gradient_step
+
+    def record(batch, grad_norm=True):
+        losses, norm = original(batch, grad_norm)
+        recorded.append(float(losses["loss_objective"]))
+        return losses, norm
+
+    trainer._gradient_step = record
+    trainer.train()
+    rows = np.loadtxt(tmp_path / "logs" / "scalars" / "train" / "loss_objective.csv", delimiter=",", ndmin=2)
+    # batches of 64 frames: rows at 64 (the first batch), 256, 448, 640 (every 192 frames and the end)
+    assert rows[:, 0].tolist() == [64, 256, 448, 640]
+    np.testing.assert_allclose(rows[:, 1], [recorded[0], np.mean(recorded[1:4]), np.mean(recorded[4:7]), np.mean(recorded[7:10])], rtol=1e-5)
