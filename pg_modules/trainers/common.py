@@ -119,11 +119,15 @@ def flatten_parameters(params) -> torch.nn.Parameter | None:
         return None
     flat = torch.nn.Parameter(torch.cat([p.detach().reshape(-1) for p in params]))
     flat.grad = torch.zeros_like(flat)
+    values, grads = flat.detach(), flat.grad
     offset = 0
     for p in params:
         n = p.numel()
-        p.data = flat.data[offset : offset + n].view_as(p)
-        p.grad = flat.grad[offset : offset + n].view_as(p)
+        # the same Python object, now a parameter over the flat storage (swap_tensors) that
+        # shares its version counter: an optimizer's in-place step on the flat parameter counts
+        # as a change of every parameter (autograd's checks, caches keyed on versions)
+        torch.utils.swap_tensors(p, torch.nn.Parameter(values[offset : offset + n].view_as(p)))
+        p.grad = grads[offset : offset + n].view_as(p)
         offset += n
     return flat
 

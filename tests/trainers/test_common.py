@@ -142,3 +142,25 @@ def test_csv_rows_every_logger_interval_frames_with_the_means_in_between(tmp_pat
     # batches of 64 frames: rows at 64 (the first batch), 256, 448, 640 (every 192 frames and the end)
     assert rows[:, 0].tolist() == [64, 256, 448, 640]
     np.testing.assert_allclose(rows[:, 1], [recorded[0], np.mean(recorded[1:4]), np.mean(recorded[4:7]), np.mean(recorded[7:10])], rtol=1e-5)
+
+
+def test_a_flat_step_is_seen_by_caches_keyed_on_parameter_versions():
+    """The parameters share the flat buffer's version counter: a step on the flat parameter
+    refreshes the bf16 weight copy a no-grad Autocast call runs from (a stale copy would collect
+    with the old policy)."""
+    from pg_modules.modules.precision import autocast
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(4, 8), nn.Tanh(), nn.Linear(8, 2))
+    low = autocast(net, torch.bfloat16, device_type="cpu")
+    flat = flatten_parameters(net.parameters())
+    x = torch.randn(3, 4)
+    versions = [p._version for p in net.parameters()]
+    with torch.no_grad():
+        before = low(x)
+        flat.add_(0.5)
+        after = low(x)
+    assert all(p._version > v for p, v in zip(net.parameters(), versions))
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        expected = net(x).float()
+    assert not torch.equal(before, after) and torch.equal(after, expected)
