@@ -191,7 +191,7 @@ class FlattenBatch(nn.Module):
         self.event_dims = event_dims
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = ToFloat()(x)
+        x = to_float(x)
         batch = x.shape[: x.ndim - self.event_dims]
         out = self.module(x.reshape(-1, *x.shape[x.ndim - self.event_dims :]))
         return out.reshape(*batch, *out.shape[1:])
@@ -214,12 +214,17 @@ class ToFloat(nn.Module):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.is_floating_point():
-            return x
-        device_type = x.device.type
-        if torch.is_autocast_enabled(device_type):
-            return x.to(torch.get_autocast_dtype(device_type))
-        return x.to(torch.get_default_dtype())
+        return to_float(x)
+
+
+def to_float(x: torch.Tensor) -> torch.Tensor:
+    """:class:`ToFloat`'s cast as a function (no module built per call)."""
+    if x.is_floating_point():
+        return x
+    device_type = x.device.type
+    if torch.is_autocast_enabled(device_type):
+        return x.to(torch.get_autocast_dtype(device_type))
+    return x.to(torch.get_default_dtype())
 
 
 class ConcatInputs(nn.Module):
@@ -239,7 +244,7 @@ class ConcatInputs(nn.Module):
         self.module = module
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
-        return self.module(torch.cat([ToFloat()(x) for x in inputs], dim=-1))
+        return self.module(torch.cat([to_float(x) for x in inputs], dim=-1))
 
 
 def split_output_layer(net: nn.Module) -> tuple[nn.Module, nn.Linear]:
