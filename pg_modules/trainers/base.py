@@ -49,6 +49,7 @@ from pg_modules.trainers.common import (
     RunLogger,
     clip_grad_norm,
     evaluate,
+    flat_optimizer_state,
     load_checkpoint,
     rng_state,
     save_checkpoint,
@@ -370,6 +371,14 @@ class Trainer:
         """Atomically write ``<run_dir>/checkpoint.pt``."""
         return save_checkpoint(self.state_dict(), self.run_dir)
 
+    def _saved_optimizer_state(self, saved: dict) -> dict:
+        """The checkpoint's optimizer state, laid out for :attr:`flat_parameters` where it was
+        saved over the separate parameters (a checkpoint from before they were flattened)."""
+        if self.flat_parameters is None or len(saved.get("param_groups", [{}])[0].get("params", [])) == 1:
+            return saved
+        sizes = [p.numel() for p in self.loss.parameters() if p.requires_grad]
+        return flat_optimizer_state(saved, sizes) or saved
+
     def _restore(self, state: dict) -> None:
         saved = state["config"]
         for group in self.RESUME_GROUPS:
@@ -387,7 +396,7 @@ class Trainer:
         }
         try:
             self.loss.load_state_dict(state["loss"])
-            self.optimizer.load_state_dict(state["optimizer"])
+            self.optimizer.load_state_dict(self._saved_optimizer_state(state["optimizer"]))
         except (RuntimeError, ValueError, KeyError) as error:
             first_line = str(error).strip().splitlines()[0]
             raise ResumeError(

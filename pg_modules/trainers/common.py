@@ -29,6 +29,7 @@ __all__ = [
     "resolve_device",
     "make_optimizer",
     "flatten_parameters",
+    "flat_optimizer_state",
     "clip_grad_norm",
     "evaluate",
     "RunLogger",
@@ -130,6 +131,42 @@ def flatten_parameters(params) -> torch.nn.Parameter | None:
         p.grad = grads[offset : offset + n].view_as(p)
         offset += n
     return flat
+
+
+def flat_optimizer_state(state: dict, sizes: list[int]) -> dict | None:
+    """An optimizer state dict saved over separate parameters of ``sizes`` elements (one group,
+    in :func:`flatten_parameters`' order), laid out for their flat parameter: each per-element
+    entry (Adam's moments, RMSprop's square averages) concatenated, each scalar (``step``) taken
+    from the first parameter, where they agree. ``None`` when ``state`` is not such a dict. A
+    resume of a checkpoint written before the parameters were flattened goes on with its
+    optimizer state this way.
+
+    Example:
+        >>> saved = {"state": {0: {"square_avg": torch.ones(2, 2)}, 1: {"square_avg": torch.zeros(3)}},
+        ...          "param_groups": [{"lr": 0.1, "params": [0, 1]}]}
+        >>> flat = flat_optimizer_state(saved, [4, 3])
+        >>> flat["state"][0]["square_avg"].tolist(), flat["param_groups"][0]["params"]
+        ([1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0], [0])
+    """
+    groups = state.get("param_groups", [])
+    if len(groups) != 1 or len(groups[0]["params"]) != len(sizes) or len(sizes) < 2:
+        return None
+    ids, per_param = groups[0]["params"], state.get("state", {})
+    entries = [per_param.get(i, {}) for i in ids]
+    flat_entry = {}
+    for key in entries[0]:
+        values = [entry.get(key) for entry in entries]
+        if any(not isinstance(value, torch.Tensor) for value in values):
+            return None
+        if all(value.numel() == size for value, size in zip(values, sizes)):
+            flat_entry[key] = torch.cat([value.reshape(-1) for value in values])
+        elif all(value.numel() == 1 and torch.equal(value, values[0]) for value in values):
+            flat_entry[key] = values[0]
+        else:
+            return None
+    if any(set(entry) != set(entries[0]) for entry in entries):
+        return None
+    return {"state": {0: flat_entry} if flat_entry else {}, "param_groups": [{**groups[0], "params": [0]}]}
 
 
 @torch.no_grad()

@@ -164,3 +164,25 @@ def test_a_flat_step_is_seen_by_caches_keyed_on_parameter_versions():
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         expected = net(x).float()
     assert not torch.equal(before, after) and torch.equal(after, expected)
+
+
+def test_a_checkpoint_from_before_the_flat_buffer_resumes_with_its_optimizer_state(tmp_path, monkeypatch):
+    """A run saved with per-parameter optimizer state (the parameters not flattened, as before
+    the flat buffer) resumes in a flat trainer with the same moments, concatenated."""
+    import pg_modules.trainers.on_policy as on_policy
+
+    steps = ["algo=a2c", "optim=adam", "total_frames=256", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
+             "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false"]
+    with monkeypatch.context() as patch:
+        patch.setattr(on_policy, "flatten_parameters", lambda params: None)
+        old = OnPolicyTrainer(compose_cfg(*steps), tmp_path / "old")
+        assert old.flat_parameters is None and len(old.parameters) > 1
+        old.train()
+    saved = old.optimizer.state_dict()
+    resumed = OnPolicyTrainer(compose_cfg(*steps, "total_frames=512", f"resume={tmp_path / 'old'}"), tmp_path / "new")
+    state = resumed.optimizer.state[resumed.flat_parameters]
+    for key in ("exp_avg", "exp_avg_sq"):
+        expected = torch.cat([saved["state"][i][key].reshape(-1) for i in saved["param_groups"][0]["params"]])
+        assert torch.equal(state[key], expected), key
+    assert float(state["step"]) == float(saved["state"][0]["step"]) == 4
+    assert resumed.train()["frames"] >= 512
