@@ -8,3 +8,6 @@ defaults:
 env:
   name: pong
   solved_reward: 18       # the issue's bar: a 10-episode evaluation of +18 stops the run (eval.stop_when_solved)
+  action_subset: null     # env=pong's Karpathy action subset: not used by the standard setup (all of Pong's actions)
+optim:
+  alpha: null             # env=pong's RMSprop decay: not used by Adam
