@@ -274,9 +274,7 @@ class Trainer:
 
     def _track_episodes(self, batch: TensorDictBase, raw_reward: torch.Tensor) -> None:
         """Running reward every batch; the episode totals and lengths kept for the next row."""
-        if not batch.get(("next", "done")).any():  # most batches of few frames: no episode end
-            return
-        metrics = self._episode_metrics(batch, raw_reward, {})
+        metrics = self._episode_metrics(batch, raw_reward, {})  # returns at once when no episode ended
         episodes = metrics.get("train/episodes")
         if episodes:
             self._episodes_since_log.extend([metrics["train/episode_reward"]] * episodes)
@@ -374,10 +372,10 @@ class Trainer:
     def _saved_optimizer_state(self, saved: dict) -> dict:
         """The checkpoint's optimizer state, laid out for :attr:`flat_parameters` where it was
         saved over the separate parameters (a checkpoint from before they were flattened)."""
-        if self.flat_parameters is None or len(saved.get("param_groups", [{}])[0].get("params", [])) == 1:
+        if self.flat_parameters is None:
             return saved
         sizes = [p.numel() for p in self.loss.parameters() if p.requires_grad]
-        return flat_optimizer_state(saved, sizes) or saved
+        return flat_optimizer_state(saved, sizes) or saved  # None: not per-parameter (already flat)
 
     def _restore(self, state: dict) -> None:
         saved = state["config"]
