@@ -5,6 +5,8 @@ defaults:
   - network: mlp
   - head: categorical
   - optim: adam
+  - collector: single     # which TorchRL collector: single | multi_sync | multi_async | ray (conf/collector/)
+  - logger: csv             # csv | tensorboard | wandb (conf/logger/): CSV always, TensorBoard / offline wandb beside it
   # algo and env come after network/head/optim: their defaults pick the ones that suit them
   # (where both pick an optimizer, the env's wins: env=pong's RMSprop)
   - algo: reinforce
@@ -19,30 +21,31 @@ precision: auto           # networks' compute dtype: auto (bfloat16 autocast of 
 total_frames: 300000      # budget in env frames (agent steps, all envs together)
 resume: null              # a run folder (or its checkpoint.pt) to continue
 
-collector:                # batches from TorchRL's Collector; each algo sets its mode
-  mode: episodes          # episodes: whole episodes per update (REINFORCE) | steps: steps_per_env steps of every env (A2C, PPO)
-  episodes_per_batch: 20  # mode=episodes: whole episodes per update (Karpathy: 10)
-  frames_per_batch: 512   # mode=episodes: env steps the collector takes between checks
-  steps_per_env: 5        # mode=steps: a batch is env.num_envs x steps_per_env frames
-
 eval:
   interval_frames: 5000   # deterministic evaluation every this many frames (0: only at the end)
   episodes: 10            # evaluation episodes, run as parallel envs
   max_steps: 1000         # step cap of an evaluation episode
   stop_when_solved: true  # stop once the evaluation reaches env.solved_reward
+  video: false            # true: each evaluation also records video_episodes deterministic episodes on one rendering env to
+                          # <run>/videos/eval_<frames>.mp4 (each capped at max_steps; MuJoCo/classic control: gymnasium's
+                          # rgb_array render, Pong/Atari: the ALE's RGB screen). Needs: pip install imageio imageio-ffmpeg
+  video_episodes: 1       # episodes in each video
 
 checkpoint:
   interval_frames: 50000  # atomic <run folder>/checkpoint.pt every this many frames (0: only at the end)
 
-logger:
+logger:                   # + name (and wandb's project, mode) from the logger group above
   progress_bar: true
   interval_frames: 1000  # a training CSV row (means since the last one) every this many frames (0: every batch)
 
 hydra:
   job:
     chdir: false
+  callbacks:
+    sweep_summary:          # <sweep dir>/sweep_summary.csv: a row per finished job; exit 1 if any failed
+      _target_: pg_modules.sweeps.SweepSummary
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.algo}_${hydra:runtime.choices.env}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${job_dirname:${hydra.job.num},${hydra.job.override_dirname}}  # <n>_<overrides>, cut to fit a file name

@@ -29,10 +29,12 @@ from pg_modules.envs.gym_vector import VECTORIZATIONS
 from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, NOISES, PRECISIONS, SIGMA_MODES
 from pg_modules.modules.networks import ACTIVATIONS
 from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, OFF_POLICY_ALGOS, RETURN_TYPES
-from pg_modules.trainers.common import OPTIMIZERS, find_checkpoint
+from pg_modules.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
+from pg_modules.trainers.collectors import COLLECTOR_KINDS
 from pg_modules.trainers.off_policy import BUFFER_STORAGES
+from pg_modules.utils import missing_package
 
-__all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice"]
+__all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice", "check_logger", "check_video"]
 
 ACTION_SPACES = ("discrete", "continuous")
 #: networks that read frames, and the pixel env backends each one is for
@@ -65,9 +67,13 @@ def check_range(cfg, field, low=-math.inf, high=math.inf, *, low_open=False, hig
     value = _get(cfg, field)
     if value is None and optional:
         return
-    lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
-    allowed = f"must be a number in {lo}{low}, {high}{hi}" + (" or null" if optional else "")
-    if isinstance(value, bool) or not isinstance(value, Real) or math.isnan(value):
+    if high == math.inf:  # no upper bound: infinity is never a usable value
+        allowed = "must be a finite number" + ("" if low == -math.inf else f" {'>' if low_open else '>='} {low}")
+    else:
+        lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
+        allowed = f"must be a number in {lo}{low}, {high}{hi}"
+    allowed += " or null" if optional else ""
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
         _fail(field, value, allowed)
     if value < low or value > high or (low_open and value == low) or (high_open and value == high):
         _fail(field, value, allowed)
@@ -111,13 +117,14 @@ def validate(cfg: DictConfig) -> None:
     check_int(cfg, "collector.episodes_per_batch", 1)
     check_int(cfg, "collector.frames_per_batch", 1)
     check_int(cfg, "collector.steps_per_env", 1)
+    _validate_collector(cfg)
     check_int(cfg, "eval.interval_frames", 0)
     check_int(cfg, "eval.episodes", 1)
     check_int(cfg, "eval.max_steps", 1)
     check_bool(cfg, "eval.stop_when_solved")
     check_int(cfg, "checkpoint.interval_frames", 0)
-    check_bool(cfg, "logger.progress_bar")
-    check_int(cfg, "logger.interval_frames", 0)
+    check_video(cfg)
+    check_logger(cfg)
 
     _validate_env(cfg)  # first: the algo's checks use env.num_envs
     _validate_algo(cfg)
@@ -129,6 +136,63 @@ def validate(cfg: DictConfig) -> None:
             find_checkpoint(cfg.resume)
         except FileNotFoundError as error:
             _fail("resume", cfg.resume, str(error).removeprefix("resume: "))
+
+
+def check_video(cfg):
+    """``eval.video`` is a bool, ``eval.video_episodes`` an integer >= 1, and with videos on,
+    imageio's ffmpeg plugin imports (a one-line ``pip install`` hint otherwise) and a gym env
+    renders a frame (``pygame`` for classic control, an OpenGL backend for MuJoCo).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> try:
+        ...     check_video(OmegaConf.create({"eval": {"video": "yes", "video_episodes": 1}}))
+        ... except ConfigError as error:
+        ...     print(error)
+        eval.video = 'yes': must be true or false
+    """
+    check_bool(cfg, "eval.video")
+    check_int(cfg, "eval.video_episodes", 1)
+    if cfg.eval.video:
+        from pg_modules.envs.video import make_video_env, video_requirement
+
+        hint = video_requirement()
+        if hint is not None:
+            _fail("eval.video", True, hint)
+        if OmegaConf.select(cfg, "env.backend") in GYM_BACKENDS:  # a rendered frame, before any training
+            try:
+                make_video_env(cfg.env, seed=0).close()
+            except RuntimeError as error:
+                _fail("eval.video", True, str(error))
+
+
+def check_logger(cfg):
+    """The ``logger`` fields, and that the chosen backend's package imports (a one-line
+    ``pip install`` hint otherwise). Configs without ``logger.name`` (before the logger group)
+    log to CSV.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"logger": {"name": "tb", "progress_bar": True, "interval_frames": 0}})
+        >>> try:
+        ...     check_logger(cfg)
+        ... except ConfigError as error:
+        ...     print(error)
+        logger.name = 'tb': must be one of csv, tensorboard, wandb
+    """
+    check_bool(cfg, "logger.progress_bar")
+    check_int(cfg, "logger.interval_frames", 0)
+    name = OmegaConf.select(cfg, "logger.name", default="csv")
+    if name not in LOGGER_BACKENDS:
+        _fail("logger.name", name, f"must be one of {', '.join(LOGGER_BACKENDS)}")
+    if name == "wandb":
+        check_choice(cfg, "logger.mode", WANDB_MODES)
+        project = _get(cfg, "logger.project")
+        if not isinstance(project, str) or not re.fullmatch(r"[\w.-]{1,128}", project):
+            _fail("logger.project", project, "must be a wandb project name (letters, digits, _ . -)")
+    hint = logger_requirement(name)
+    if hint is not None:
+        _fail("logger.name", name, hint)
 
 
 def _validate_algo(cfg):
@@ -169,6 +233,27 @@ def _validate_algo(cfg):
                 "algo.minibatch_size", cfg.algo.minibatch_size,
                 f"must be at most the batch, env.num_envs x collector.steps_per_env = {batch}",
             )
+
+
+def _validate_collector(cfg):
+    """``collector=`` (the group's ``kind``): worker counts, and what cannot leave the trainer's process."""
+    kind = cfg.collector.get("kind", "single")
+    if kind not in COLLECTOR_KINDS:
+        _fail("collector.kind", kind, f"must be one of {', '.join(COLLECTOR_KINDS)} (choose it with collector=<kind>)")
+    if kind == "single":
+        return
+    check_int(cfg, "collector.workers", 1)
+    for key in ("normalize_observations", "normalize_rewards"):
+        if cfg.env.get(key, False):
+            _fail(
+                f"env.{key}", True,
+                f"collector={kind} runs the envs in worker processes, where the normalisation statistics "
+                "would stay (evaluation and checkpoints need them): use collector=single",
+            )
+    if kind == "ray":
+        hint = missing_package("collector=ray", "ray", install='pip install "ray[default]"')
+        if hint is not None:
+            raise ConfigError(hint)
 
 
 def _validate_off_policy(cfg):

@@ -17,7 +17,28 @@ from contextlib import nullcontext
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
-__all__ = ["with_params", "params_installed", "tensor_module"]
+__all__ = ["with_params", "params_installed", "tensor_module", "missing_package"]
+
+
+def missing_package(what: str, *modules: str, install: str) -> str | None:
+    """``None`` when every one of ``modules`` imports, else one line: ``what`` needs the first that
+    does not, why, and the command that installs it (for optional packages: loggers, video, Ray).
+
+    Example:
+        >>> missing_package("collector=ray", "json", install="pip install json") is None
+        True
+        >>> missing_package("logger=foo", "no_such_module_here", install="pip install foo")
+        "logger=foo needs no_such_module_here, which does not import (No module named 'no_such_module_here'): pip install foo"
+    """
+    import importlib
+
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as error:
+            reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+            return f"{what} needs {module}, which does not import ({reason}): {install}"
+    return None
 
 
 def with_params(module: nn.Module, params: TensorDictBase | None):

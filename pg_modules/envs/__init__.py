@@ -16,22 +16,29 @@ from pg_modules.envs.normalization import (
     RewardRunningScale,
     load_normalization_state_dict,
     normalization_state_dict,
+    normalization_transforms,
     share_normalization,
 )
+from pg_modules.envs.pong import ActionSubset, FrameDifference, KarpathyPreprocess, make_pong_env
 
 __all__ = [
+    "ActionSubset",
     "AleVectorEnv",
     "BACKENDS",
     "GYM_BACKENDS",
     "CartPoleMaskedReset",
+    "FrameDifference",
     "GymVectorEnv",
+    "KarpathyPreprocess",
     "ObservationRunningNorm",
     "RewardRunningScale",
     "ale_game_name",
     "load_normalization_state_dict",
     "make_env",
     "make_eval_env",
+    "make_pong_env",
     "make_vector_env",
     "normalization_state_dict",
+    "normalization_transforms",
     "share_normalization",
 ]

@@ -74,6 +74,7 @@ def make_env(
     num_envs: int | None = None,
     device: str | torch.device = "cpu",
     evaluation: bool = False,
+    render: bool = False,
 ) -> EnvBase:
     """Build the env described by ``cfg`` (an ``env`` config node), seeded with ``seed``.
 
@@ -81,6 +82,9 @@ def make_env(
     ``evaluation=True`` builds the normalisation transforms of an evaluation env (observation
     statistics frozen, no reward normalisation), and an ``atari`` env without episodic life;
     prefer :func:`make_eval_env`, which also hands it the training statistics.
+    ``render=True`` (gym backends, for videos: :mod:`pg_modules.envs.video`): the gymnasium envs
+    are made with ``render_mode="rgb_array"`` in a ``SyncVectorEnv`` (``env.vectorization``
+    ignored: gymnasium's numpy CartPole does not render per sub-env).
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -97,11 +101,12 @@ def make_env(
                 cfg.id,
                 num_envs,
                 max_episode_steps=max_steps,
-                vectorization=cfg.get("vectorization", "auto") or "auto",
+                vectorization="sync" if render else cfg.get("vectorization", "auto") or "auto",
                 device=device,
+                **({"render_mode": "rgb_array"} if render else {}),
             )
         else:
-            env = _gym_wrapper_env(cfg.id, num_envs, max_steps, device)
+            env = _gym_wrapper_env(cfg.id, num_envs, max_steps, device, render=render)
         transforms = normalization_transforms(cfg, evaluation=evaluation)
         if transforms:
             env = env.append_transform(Compose(*transforms)) if isinstance(env, TransformedEnv) else TransformedEnv(env, Compose(*transforms))
@@ -134,10 +139,17 @@ def make_env(
 
 
 def make_eval_env(
-    cfg, train_env: EnvBase, *, seed: int, num_envs: int | None = None, device: str | torch.device = "cpu"
+    cfg,
+    train_env: EnvBase | None,
+    *,
+    seed: int,
+    num_envs: int | None = None,
+    device: str | torch.device = "cpu",
+    render: bool = False,
 ) -> EnvBase:
     """An evaluation env for ``train_env``: the same env, observation normalisation frozen on the
     *training* statistics (shared tensors: always the current ones), rewards left raw.
+    ``train_env=None``: the statistics of a fresh env. ``render``: see :func:`make_env`.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -150,15 +162,17 @@ def make_eval_env(
         >>> evaluation.transform[0].mean is train.transform[0].mean
         True
     """
-    env = make_env(cfg, seed=seed, num_envs=num_envs, device=device, evaluation=True)
-    if cfg.get("normalize_observations", False):
+    env = make_env(cfg, seed=seed, num_envs=num_envs, device=device, evaluation=True, render=render)
+    if cfg.get("normalize_observations", False) and train_env is not None:
         share_normalization(env, train_env)
     return env
 
 
-def _gym_wrapper_env(env_id: str, num_envs: int, max_episode_steps: int | None, device) -> EnvBase:
+def _gym_wrapper_env(env_id: str, num_envs: int, max_episode_steps: int | None, device, render: bool = False) -> EnvBase:
+    kwargs = {"render_mode": "rgb_array"} if render else {}
+
     def make():
-        return gym.make(env_id, max_episode_steps=max_episode_steps)
+        return gym.make(env_id, max_episode_steps=max_episode_steps, **kwargs)
 
     vector_env = gym.vector.SyncVectorEnv([make] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     env = GymWrapper(vector_env, device=device, categorical_action_encoding=True)

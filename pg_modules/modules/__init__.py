@@ -13,13 +13,17 @@ from pg_modules.modules.actors import (
     DISCRETE_HEADS,
     HEADS,
     SIGMA_MODES,
+    HEAD_BUILDERS,
     BernoulliAction,
+    CategoricalSampler,
     ClippedNormal,
     GaussianScale,
     OneHotCategoricalAction,
     bernoulli_actor,
     categorical_actor,
+    collection_policy,
     gaussian_actor,
+    head_output_features,
     tanh_normal_actor,
     unbatch_action_spec,
 )
@@ -43,7 +47,19 @@ from pg_modules.modules.factory import (
     build_deterministic_actor,
     build_network,
 )
-from pg_modules.modules.networks import ConcatInputs, FlattenBatch, atari_cnn, karpathy_net, mlp, nature_cnn, split_output_layer
+from pg_modules.modules.networks import (
+    ACTIVATIONS,
+    POLICY_GAIN,
+    VALUE_GAIN,
+    ConcatInputs,
+    FlattenBatch,
+    atari_cnn,
+    karpathy_net,
+    mlp,
+    nature_cnn,
+    orthogonal_init_,
+    split_output_layer,
+)
 from pg_modules.modules.precision import PRECISIONS, Autocast, autocast, is_autocast, resolve_precision
 
 __all__ = [
@@ -64,6 +80,10 @@ __all__ = [
     "bernoulli_actor",
     "gaussian_actor",
     "tanh_normal_actor",
+    "HEAD_BUILDERS",
+    "head_output_features",
+    "CategoricalSampler",
+    "collection_policy",
     "NOISES",
     "TanhBounds",
     "EpisodeStart",
@@ -82,6 +102,10 @@ __all__ = [
     "atari_cnn",
     "nature_cnn",
     "split_output_layer",
+    "orthogonal_init_",
+    "ACTIVATIONS",
+    "POLICY_GAIN",
+    "VALUE_GAIN",
     "Autocast",
     "autocast",
     "is_autocast",

@@ -9,11 +9,35 @@ Example:
 
 from pg_modules.objectives.factory import OFF_POLICY_ALGOS
 from pg_modules.trainers.base import Trainer
-from pg_modules.trainers.common import NonFiniteLossError, ResumeError, evaluate, plot_run
-from pg_modules.trainers.off_policy import OffPolicyTrainer
-from pg_modules.trainers.on_policy import OnPolicyTrainer
+from pg_modules.trainers.common import (
+    NonFiniteLossError,
+    ResumeError,
+    RunLogger,
+    evaluate,
+    load_checkpoint,
+    make_optimizer,
+    plot_run,
+    save_checkpoint,
+)
+from pg_modules.trainers.off_policy import OffPolicyTrainer, make_replay_buffer
+from pg_modules.trainers.on_policy import OnPolicyTrainer, make_collector
 
-__all__ = ["Trainer", "OnPolicyTrainer", "OffPolicyTrainer", "trainer_class", "NonFiniteLossError", "ResumeError", "evaluate", "plot_run"]
+__all__ = [
+    "Trainer",
+    "OnPolicyTrainer",
+    "OffPolicyTrainer",
+    "trainer_class",
+    "make_collector",
+    "make_replay_buffer",
+    "make_optimizer",
+    "evaluate",
+    "RunLogger",
+    "plot_run",
+    "save_checkpoint",
+    "load_checkpoint",
+    "NonFiniteLossError",
+    "ResumeError",
+]
 
 
 def trainer_class(algo: str) -> type[Trainer]:

@@ -42,6 +42,7 @@ from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import model_precision
+from pg_modules.trainers.collectors import frames_collected
 from pg_modules.trainers.common import (
     LOG_NAME,
     NonFiniteLossError,
@@ -173,7 +174,7 @@ class Trainer:
         """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
         cfg = self.cfg
         total_frames, stop_when_solved = cfg.total_frames, cfg.eval.stop_when_solved
-        logger = RunLogger(self.run_dir, cfg.total_frames, self.frames, progress_bar=cfg.logger.progress_bar)
+        logger = RunLogger.from_config(cfg, self.run_dir, self.frames)  # CSV, + TensorBoard / wandb (logger.name)
         frames_before = self.frames
         collector_frames = 0
         start = time.perf_counter()
@@ -186,7 +187,7 @@ class Trainer:
             for batch in self.collector if self.frames < total_frames else ():
                 frames_before_batch = self.frames
                 # the collector's own count includes steps of episodes still in flight
-                collector_frames_now = self.collector._frames
+                collector_frames_now = frames_collected(self.collector)
                 self.frames += collector_frames_now - collector_frames
                 collector_frames = collector_frames_now
                 metrics = self._update(batch, frames_before_batch)
@@ -326,7 +327,9 @@ class Trainer:
 
     # ------------------------------------------------------------ evaluation
     def _evaluate(self, logger: RunLogger) -> None:
-        """Deterministic evaluation of :attr:`actor` on ``eval.episodes`` parallel envs."""
+        """Deterministic evaluation of :attr:`actor` on ``eval.episodes`` parallel envs; with
+        ``eval.video``, ``eval.video_episodes`` more on one rendering env, written to
+        ``<run_dir>/videos/eval_<frames>.mp4`` (:mod:`pg_modules.envs.video`)."""
         cfg = self.cfg
         if self._eval_env is None:
             self._eval_env = make_eval_env(cfg.env, self.env, seed=cfg.seed + 1_000_003, num_envs=cfg.eval.episodes)
@@ -339,6 +342,24 @@ class Trainer:
             {"eval/reward_mean": self.last_eval, "eval/reward_std": spread, "eval/wall_time": self.wall_time}, self.frames
         )
         logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
+        if cfg.eval.get("video", False):  # eval.video_episodes more episodes on one rendering env
+            from pg_modules.envs.video import VIDEO_DIR, make_video_env, record_video
+
+            video_env = make_video_env(cfg.env, self.env, seed=cfg.seed + 2_000_003)  # built, used, closed: no env held between evaluations
+            try:
+                self.actor.eval()
+                video = record_video(
+                    video_env,
+                    self.actor,
+                    self.run_dir / VIDEO_DIR / f"eval_{self.frames}.mp4",
+                    max_steps=cfg.eval.max_steps,
+                    episodes=cfg.eval.get("video_episodes", 1),
+                )
+            finally:
+                self.actor.train()
+                video_env.close()
+            logger.log_video(video["path"], self.frames)
+            logger.write(f"[eval] video {video['path']}: {video['frames']} frames, return {video['returns']}")
         solved = cfg.env.get("solved_reward")
         if solved is not None and self.last_eval >= solved and self.solved_at is None:
             self.solved_at = self.frames

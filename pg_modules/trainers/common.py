@@ -13,6 +13,7 @@ import math
 import os
 import random
 import tempfile
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
+
+from pg_modules.utils import missing_package
 
 __all__ = [
     "OPTIMIZERS",
@@ -33,6 +36,8 @@ __all__ = [
     "clip_grad_norm",
     "evaluate",
     "RunLogger",
+    "LOGGER_BACKENDS",
+    "logger_requirement",
     "save_checkpoint",
     "load_checkpoint",
     "find_checkpoint",
@@ -82,12 +87,24 @@ def make_optimizer(cfg, params, *, fused: bool = False) -> torch.optim.Optimizer
     foreach = {"foreach": tensors > 1}
     kernel = {"fused": True} if fused else foreach
     if cfg.name == "adam":
-        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, **kernel)
-    if cfg.name == "rmsprop":
+        optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, **kernel)
+    elif cfg.name == "rmsprop":
         return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps, **foreach)
-    if cfg.name == "sgd":
-        return torch.optim.SGD(params, lr=cfg.lr, **kernel)
-    raise ValueError(f"optim.name must be one of {OPTIMIZERS}, got {cfg.name!r}")
+    elif cfg.name == "sgd":
+        optimizer = torch.optim.SGD(params, lr=cfg.lr, **kernel)
+    else:
+        raise ValueError(f"optim.name must be one of {OPTIMIZERS}, got {cfg.name!r}")
+    if fused:
+        optimizer.register_step_post_hook(_count_fused_step)
+    return optimizer
+
+
+def _count_fused_step(optimizer, args, kwargs) -> None:
+    """A fused step writes the parameters in place without bumping their version counters
+    (torch 2.13; the plain and foreach kernels do): bump them, or whatever is keyed on versions
+    (the bf16 weight copy of :class:`~pg_modules.modules.precision.LowPrecision`, autograd's
+    saved-tensor checks) would take the parameters for unchanged."""
+    torch.autograd.graph.increment_version([p for group in optimizer.param_groups for p in group["params"]])
 
 
 def flatten_parameters(params) -> torch.nn.Parameter | None:
@@ -215,24 +232,123 @@ def evaluate(env: EnvBase, policy: TensorDictModule, max_steps: int) -> torch.Te
     return returns
 
 
+#: ``logger.name`` values: the CSV files are always written, the others log beside them
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb")
+#: what to ``pip install`` for each optional backend (the module it imports has the same name)
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
+#: ``logger.mode`` values of the wandb backend
+WANDB_MODES = ("offline", "online")
+
+
+def logger_requirement(backend: str) -> str | None:
+    """``None`` when logger ``backend`` can run here, else a one-line hint naming the package
+    to ``pip install`` (the import of ``tensorboard`` or ``wandb`` failed).
+
+    Example:
+        >>> logger_requirement("csv") is None
+        True
+    """
+    package = LOGGER_PACKAGES.get(backend)
+    return None if package is None else missing_package(f"the {backend} logger", package, install=f"pip install {package}")
+
+
 class RunLogger:
-    """TorchRL's CSV logger in the run folder, a tqdm progress bar, and a learning-curve plot.
+    """TorchRL's CSV logger in the run folder, a tqdm progress bar, a learning-curve plot, and
+    optionally TorchRL's TensorBoard or (offline) wandb logger beside the CSV files.
 
     Scalars land in ``<run_dir>/logs/scalars/<name>.csv`` (``step,value`` rows, step =
-    env frames); :meth:`plot` draws ``<run_dir>/learning_curve.png`` from them.
+    env frames) whatever the ``backend``; :meth:`plot` draws ``<run_dir>/learning_curve.png``
+    from them. ``backend``:
+
+    * ``"csv"``: nothing else;
+    * ``"tensorboard"``: :class:`~torchrl.record.loggers.TensorboardLogger` event files in
+      ``<run_dir>/tensorboard/`` (each scalar at step = env frames; ``config`` as a text entry);
+    * ``"wandb"``: :class:`~torchrl.record.loggers.WandbLogger`, one history row per
+      :meth:`log` call (``train/step`` / ``eval/step`` = env frames), files in
+      ``<run_dir>/wandb/``. ``wandb_mode="offline"`` (default) needs no account and no network
+      (``wandb sync <run_dir>/wandb/offline-run-*`` uploads it later); the run id is kept in
+      ``<run_dir>/wandb/run_id``, so a resumed run continues the same wandb run.
+
+    Example:
+        >>> import tempfile
+        >>> run_dir = tempfile.mkdtemp()
+        >>> logger = RunLogger(run_dir, total_frames=100, progress_bar=False)
+        >>> logger.log({"train/loss": 0.5}, frames=10)
+        >>> logger.close()
+        >>> (Path(run_dir) / "logs" / "scalars" / "train" / "loss.csv").read_text().split()
+        ['10,0.5']
     """
 
-    def __init__(self, run_dir: str | Path, total_frames: int, initial_frames: int = 0, progress_bar: bool = True):
+    def __init__(
+        self,
+        run_dir: str | Path,
+        total_frames: int,
+        initial_frames: int = 0,
+        progress_bar: bool = True,
+        backend: str = "csv",
+        *,
+        project: str = "pg_modules",
+        wandb_mode: str = "offline",
+        run_name: str | None = None,
+        config: dict | None = None,
+    ):
+        if backend not in LOGGER_BACKENDS:
+            raise ValueError(f"logger backend must be one of {', '.join(LOGGER_BACKENDS)}, got {backend!r}")
+        hint = logger_requirement(backend)
+        if hint is not None:
+            raise ImportError(hint)
         self.run_dir = Path(run_dir)
+        self.backend = backend
         self.csv = CSVLogger(exp_name=LOG_NAME, log_dir=str(self.run_dir))
+        self.extra = None  # the TensorBoard or wandb logger
+        run_name = run_name or self.run_dir.name
+        if backend == "tensorboard":
+            from torchrl.record.loggers import TensorboardLogger
+
+            self.extra = TensorboardLogger(exp_name="tensorboard", log_dir=str(self.run_dir))
+            if config is not None:
+                self.extra.experiment.add_text("config", f"```\n{_yaml(config)}\n```", global_step=initial_frames)
+        elif backend == "wandb":
+            self.extra = _wandb_logger(self.run_dir, run_name, project, wandb_mode, config)
         self.bar = tqdm(
             total=total_frames, initial=initial_frames, unit="frames", unit_scale=True, dynamic_ncols=True, disable=not progress_bar
         )
         self.postfix: dict[str, str] = {}
 
+    @classmethod
+    def from_config(cls, cfg, run_dir: str | Path, initial_frames: int = 0) -> RunLogger:
+        """The logger of a run config: ``logger.name`` (``csv`` where absent), ``logger.project``,
+        ``logger.mode``, ``logger.progress_bar``; the whole config goes to TensorBoard / wandb."""
+        from omegaconf import OmegaConf
+
+        logger_cfg = cfg.logger
+        backend = logger_cfg.get("name", "csv") or "csv"
+        config = OmegaConf.to_container(cfg, resolve=True) if backend != "csv" else None
+        return cls(
+            run_dir,
+            cfg.total_frames,
+            initial_frames,
+            progress_bar=logger_cfg.progress_bar,
+            backend=backend,
+            project=logger_cfg.get("project", "pg_modules"),
+            wandb_mode=logger_cfg.get("mode", "offline"),
+            config=config,
+        )
+
     def log(self, metrics: dict[str, float], frames: int) -> None:
+        metrics = {name: float(value) for name, value in metrics.items()}
         for name, value in metrics.items():
-            self.csv.log_scalar(name, float(value), step=frames)
+            self.csv.log_scalar(name, value, step=frames)
+        if self.extra is not None:
+            self.extra.log_metrics(metrics, step=frames)
+
+    def log_video(self, path: str | Path, frames: int) -> None:
+        """An evaluation video written to ``path`` (mp4): the wandb backend adds it to the run
+        (``eval/video``, a copy of the file); CSV and TensorBoard keep only the file."""
+        if self.backend == "wandb":
+            import wandb
+
+            self.extra.experiment.log({"eval/video": wandb.Video(str(path), format="mp4"), "eval/step": frames})
 
     def progress(self, frames: int, **postfix: float) -> None:
         self.bar.update(frames - self.bar.n)
@@ -247,6 +363,56 @@ class RunLogger:
 
     def close(self) -> None:
         self.bar.close()
+        if self.backend == "tensorboard":
+            self.extra.experiment.close()
+        elif self.backend == "wandb":
+            import wandb
+
+            self.extra.experiment.finish()
+            if wandb.run is None:  # no other run in this process: stop wandb's service, which closes the run's files
+                wandb.teardown()
+        self.extra = None
+
+
+def _yaml(config: dict) -> str:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_yaml(OmegaConf.create(config))
+
+
+def _wandb_logger(run_dir: Path, run_name: str, project: str, mode: str, config: dict | None):
+    """TorchRL's :class:`~torchrl.record.loggers.WandbLogger` in ``<run_dir>/wandb/``: quiet (no
+    console capture, no system-metrics sampling), the run id kept in ``<run_dir>/wandb/run_id``
+    (a resume continues the run); ``WANDB_MODE`` is left as it was (TorchRL sets it for offline)."""
+    if mode not in WANDB_MODES:
+        raise ValueError(f"wandb mode must be one of {', '.join(WANDB_MODES)}, got {mode!r}")
+    import wandb
+    from torchrl.record.loggers import WandbLogger
+
+    folder = run_dir / "wandb"
+    folder.mkdir(parents=True, exist_ok=True)
+    id_file = folder / "run_id"
+    run_id = id_file.read_text().strip() if id_file.exists() else uuid.uuid4().hex[:12]
+    id_file.write_text(run_id + "\n")
+    settings = wandb.Settings(console="off", silent=True, x_disable_stats=True, x_disable_machine_info=True, disable_git=True)
+    previous = os.environ.get("WANDB_MODE")
+    try:
+        return WandbLogger(
+            exp_name=run_name,
+            offline=mode == "offline",
+            save_dir=str(run_dir),
+            id=run_id,
+            project=project,
+            log_env_packages=False,
+            mode=mode,
+            config=config,
+            settings=settings,
+        )
+    finally:
+        if previous is None:
+            os.environ.pop("WANDB_MODE", None)
+        else:
+            os.environ["WANDB_MODE"] = previous
 
 
 def plot_run(run_dir: str | Path, title: str = "") -> Path | None:
@@ -341,10 +507,14 @@ def save_checkpoint(state: dict, run_dir: str | Path) -> Path:
 def find_checkpoint(path: str | Path) -> Path:
     """The checkpoint file for ``resume=``: a checkpoint file, or a run folder holding one."""
     path = Path(path).expanduser()
-    if path.is_dir():
+    folder = path if path.is_dir() else None
+    if folder is not None:
         path = path / CHECKPOINT_NAME
     if not path.is_file():
-        found = sorted(glob.glob(str(Path(path).parent / "**" / CHECKPOINT_NAME), recursive=True))
+        # a sweep's folder, say: the run folders one or two levels down that hold one
+        found = [] if folder is None else sorted(
+            glob.glob(str(folder / "*" / CHECKPOINT_NAME)) + glob.glob(str(folder / "*" / "*" / CHECKPOINT_NAME))
+        )
         hint = f" (found: {', '.join(found[:3])})" if found else ""
         raise FileNotFoundError(f"resume: no checkpoint at {path}{hint}")
     return path

@@ -46,6 +46,7 @@ from pg_modules.envs import make_env
 from pg_modules.modules import exploration_noise, noisy_collection_policy
 from pg_modules.objectives import SoftUpdate
 from pg_modules.objectives.factory import build_loss, build_model
+from pg_modules.trainers import collectors
 from pg_modules.trainers.base import Trainer
 from pg_modules.trainers.common import find_checkpoint, make_optimizer
 from pg_modules.trainers.on_policy import _device_less_env
@@ -132,9 +133,12 @@ class OffPolicyTrainer(Trainer):
         random_frames = max(0, cfg.algo.init_random_frames - self.frames)
         random_frames = math.ceil(random_frames / frames_per_batch) * frames_per_batch
         devices = {} if self.env.device is None else dict(policy_device=self.device, storing_device=self.device, env_device="cpu")
-        return Collector(
+        self.remote_policy = collectors.in_workers(cfg.collector)
+        return collectors.make_collector(
+            cfg,
             self.env,
             self.collection_policy,
+            seed=cfg.seed + self.frames,
             frames_per_batch=frames_per_batch,
             total_frames=-1,
             init_random_frames=random_frames or None,
@@ -174,6 +178,8 @@ class OffPolicyTrainer(Trainer):
             self._since_log.append(self._gradient_step(sample(), grad_norm=due and i == steps - 1))
             updater.step()
         self.updates += steps
+        if steps and self.remote_policy:  # the workers' copies of the actor (and noise) get the new weights
+            self.collector.update_policy_weights_()
         if not due:
             return None
         return self._row()

@@ -34,6 +34,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacem
 from pg_modules.envs import make_env, make_eval_env  # noqa: F401  (make_eval_env: the evaluation env, base.Trainer)
 from pg_modules.modules.actors import collection_policy
 from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model
+from pg_modules.trainers import collectors
 from pg_modules.trainers.base import CONFIG_BUFFERS, RUNNING_REWARD_DECAY, Trainer, next_multiple, run_precision
 from pg_modules.trainers.common import evaluate, flatten_parameters, make_optimizer  # noqa: F401  (evaluate: base.Trainer's)
 
@@ -103,12 +104,15 @@ class OnPolicyTrainer(Trainer):
         # the collector samples with a lean stand-in of a categorical actor (its parameters, the
         # same draws; ~+20% steps/s on CartPole A2C, see CategoricalSampler); else the actor itself
         self.collection_policy = collection_policy(self.actor)
-        return make_collector(cfg, self.env, self.collection_policy, self.device, keep_next)
+        collector = make_collector(cfg, self.env, self.collection_policy, self.device, keep_next, seed=cfg.seed + self.frames)
+        # a copy of the policy elsewhere (worker processes, another device) gets the new weights after each update
+        self.remote_policy = collectors.in_workers(cfg.collector) or collector.policy is not self.collection_policy
+        return collector
 
     @property
     def frames_per_batch(self) -> int:
         """Frames of one batch in ``collector.mode=steps`` (the only mode of the epoch algorithms)."""
-        return self.cfg.env.num_envs * self.cfg.collector.steps_per_env
+        return collectors.frames_per_batch(self.cfg.collector, self.cfg.env.num_envs * self.cfg.collector.steps_per_env)
 
     # ------------------------------------------------------------------ update
     def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict:
@@ -132,7 +136,7 @@ class OnPolicyTrainer(Trainer):
                 steps.append(self._gradient_step(self.minibatches.sample()))
             losses = torch.stack([step[0] for step in steps]).mean(dim=0)  # averaged over the gradient steps
             grad_norm = torch.stack([step[1] for step in steps]).mean()
-        if self.collector.policy is not self.collection_policy:  # a copy (another device): send it the new weights
+        if self.remote_policy:
             self.collector.update_policy_weights_()
         self.updates += 1
         self._since_log.append((losses, grad_norm))
@@ -154,8 +158,9 @@ def _device_less_env(cfg, device: torch.device) -> bool:
     )
 
 
-def make_collector(cfg, env, policy, device, store_next_observation: bool) -> Collector:
-    """TorchRL's Collector in the mode of ``cfg.collector.mode`` (see the module docstring).
+def make_collector(cfg, env, policy, device, store_next_observation: bool, seed: int = 0):
+    """The collector of ``cfg.collector.kind`` (:mod:`~pg_modules.trainers.collectors`) in the
+    mode of ``cfg.collector.mode`` (see the module docstring).
 
     A device-less ``env`` (``env.device is None``, CPU tensors) gets a collector without
     devices: no per-step casts (see :func:`_device_less_env`)."""
@@ -172,9 +177,11 @@ def make_collector(cfg, env, policy, device, store_next_observation: bool) -> Co
         compact_obs=not store_next_observation,
     )
     if cfg.collector.mode == "episodes":
-        return Collector(
+        return collectors.make_collector(
+            cfg,
             env,
             policy,
+            seed=seed,
             frames_per_batch=cfg.collector.frames_per_batch,
             trajs_per_batch=cfg.collector.episodes_per_batch,
             traj_format="cat",
@@ -183,9 +190,11 @@ def make_collector(cfg, env, policy, device, store_next_observation: bool) -> Co
     # fixed-length batches need no trajectory ids, and each batch is used up before the next
     # one is collected, so the collector may refill the same tensordict (about +40% steps/s
     # on CartPole's 40-frame batches, benchmarks/env_step_rate.py)
-    return Collector(
+    return collectors.make_collector(
+        cfg,
         env,
         policy,
+        seed=seed,
         frames_per_batch=cfg.env.num_envs * cfg.collector.steps_per_env,
         track_traj_ids=False,
         return_same_td=True,

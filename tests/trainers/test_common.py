@@ -186,3 +186,29 @@ def test_a_checkpoint_from_before_the_flat_buffer_resumes_with_its_optimizer_sta
         assert torch.equal(state[key], expected), key
     assert float(state["step"]) == float(saved["state"][0]["step"]) == 4
     assert resumed.train()["frames"] >= 512
+
+
+@pytest.mark.parametrize("name, flat", [("adam", True), ("adam", False), ("sgd", True), ("rmsprop", True)])
+def test_every_optimizer_step_counts_as_a_change_of_the_parameters(name, flat):
+    """Fused kernels write in place without bumping version counters; make_optimizer bumps them,
+    so the bf16 weight copy a collector runs from is refreshed after every step (before, PPO's
+    fused Adam left the collector on its first weights: PPO Pong stayed at -21)."""
+    from pg_modules.modules.precision import Autocast
+
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(4, 16), nn.ReLU(), nn.Linear(16, 3))
+    wrapped = Autocast(net, torch.bfloat16, "cpu")
+    params = [flatten_parameters(net.parameters())] if flat else list(net.parameters())
+    cfg = OmegaConf.create({"name": name, "lr": 0.1, "eps": 1e-5, "alpha": 0.99})
+    optimizer = make_optimizer(cfg, params, fused=True)
+    x = torch.randn(8, 4)
+    for _ in range(3):
+        with torch.no_grad():
+            cached = wrapped(x)  # from the bf16 copy
+        fresh = wrapped(x.requires_grad_())  # autocast over the float32 weights
+        torch.testing.assert_close(cached, fresh.detach(), rtol=0, atol=0)
+        for p in net.parameters():
+            p.grad = None if not flat else p.grad
+        fresh.sum().backward()
+        optimizer.step()
+        x = x.detach()

@@ -1,0 +1,100 @@
+"""The ``collector=`` group (pg_modules.trainers.collectors): TorchRL's multi-process collectors
+with 2 workers in the real trainers, their batch layout, and the policy weights reaching the workers."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+import torch
+from torch import nn
+
+from pg_modules.config import ConfigError, validate
+from pg_modules.trainers import OffPolicyTrainer, OnPolicyTrainer
+from tests.helpers import compose_cfg as compose
+
+TINY = ["eval.interval_frames=0", "eval.episodes=1", "logger.progress_bar=false", "checkpoint.interval_frames=0"]
+
+
+def logits_layer(actor) -> nn.Linear:
+    return [module for module in actor.modules() if isinstance(module, nn.Linear)][-1]
+
+
+def force_action(trainer, action: int) -> None:
+    """Make the categorical actor pick ``action`` with probability ~1, in place."""
+    layer = logits_layer(trainer.actor)
+    with torch.no_grad():
+        layer.weight.zero_()
+        layer.bias.fill_(-20.0)
+        layer.bias[action] = 20.0
+
+
+@pytest.mark.parametrize("kind", ["multi_sync", "multi_async"])
+def test_workers_act_with_the_trainers_latest_weights(tmp_path, kind):
+    cfg = compose("algo=a2c", f"collector={kind}", "env.num_envs=2", "collector.steps_per_env=4", *TINY)
+    validate(cfg)
+    trainer = OnPolicyTrainer(cfg, tmp_path)
+    try:
+        batches = iter(trainer.collector)
+        batch = next(batches)
+        workers = 2 if kind == "multi_sync" else 1
+        assert batch.batch_size == torch.Size([2 * workers, 4])  # the workers' envs side by side, time last
+        assert trainer.frames_per_batch == 8 * workers
+        for action in (0, 1, 0):
+            force_action(trainer, action)
+            trainer.collector.update_policy_weights_()
+            # an async worker may hand over a rollout it began before the update: the next one is new
+            for _ in range(1 if kind == "multi_sync" else 3):
+                batch = next(batches)
+            assert (batch.get("action").argmax(-1) if batch.get("action").ndim == 3 else batch.get("action")).eq(action).all()
+    finally:
+        trainer.collector.shutdown()
+
+
+def test_reinforce_whole_episodes_from_two_workers(tmp_path):
+    cfg = compose("collector=multi_sync", "total_frames=400", "collector.frames_per_batch=50",
+                  "collector.episodes_per_batch=4", *TINY)
+    validate(cfg)
+    result = OnPolicyTrainer(cfg, tmp_path).train()
+    assert result["frames"] >= 400 and result["updates"] >= 1
+    assert result["eval_reward"] is not None
+
+
+def test_ddpg_fills_its_buffer_from_two_workers(tmp_path):
+    cfg = compose("algo=ddpg", "env=pendulum", "collector=multi_sync", "total_frames=300", "algo.init_random_frames=100",
+                  "algo.learning_starts=100", "algo.batch_size=32", *TINY)
+    validate(cfg)
+    trainer = OffPolicyTrainer(cfg, tmp_path)
+    result = trainer.train()
+    assert result["frames"] >= 300 and result["updates"] > 0
+    assert len(trainer.buffer) == result["frames"]
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["collector=multi_sync", "collector.workers=0"], "collector.workers = 0: must be an integer >= 1"),
+        (["collector=multi_async", "algo=a2c", "env=inverted_pendulum", "env.normalize_observations=true"],
+         "env.normalize_observations = True: collector=multi_async runs the envs in worker processes"),
+        (["collector.kind=threads"], "collector.kind = 'threads': must be one of single, multi_sync, multi_async, ray"),
+    ],
+)
+def test_bad_collector_configs_fail_in_one_line(overrides, message):
+    with pytest.raises(ConfigError, match="^" + message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        validate(compose(*overrides))
+
+
+def test_ray_collector_without_ray_names_the_package(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # an import of ray fails
+    with pytest.raises(ConfigError, match=r"^collector=ray needs ray, which does not import \(.*\): pip install \"ray\[default\]\"$"):
+        validate(compose("collector=ray"))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
+def test_ray_collector_trains(tmp_path):  # a local Ray: ~40 s to start
+    cfg = compose("algo=a2c", "collector=ray", "total_frames=400", *TINY)
+    result = OnPolicyTrainer(cfg, tmp_path).train()
+    assert result["frames"] >= 400 and result["updates"] > 0
