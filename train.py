@@ -4,7 +4,11 @@ The on-policy algorithms train in :class:`~pg_modules.trainers.OnPolicyTrainer`,
 in :class:`~pg_modules.trainers.OffPolicyTrainer`. Every hyperparameter is in ``conf/`` (see
 ``python train.py --cfg job``); each run
 writes its config, CSV logs, learning curve and checkpoint to its run folder
-(``outputs/<date>/<time>_<algo>_<env>``; ``-m`` sweeps go to ``multirun/``).
+(``outputs/<date>/<time>_<algo>_<env>``; ``-m`` sweeps go to ``multirun/``); ``resume=<run folder>``
+goes on in that folder (``conf/config.yaml``'s ``hydra.run.dir``), its logs cut back to the checkpoint.
+
+SIGINT (Ctrl-C) and SIGTERM end the current batch, write a checkpoint and exit with one line and
+128 + the signal's number (130, 143); a second signal stops at once (the last checkpoint stays).
 """
 
 from __future__ import annotations
@@ -12,16 +16,35 @@ from __future__ import annotations
 import logging
 import math
 import sys
+from pathlib import Path
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from hydra.types import RunMode
-from omegaconf import DictConfig
+try:  # Ctrl-C during the imports: one line, not an import traceback
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+    from omegaconf import DictConfig, OmegaConf
 
-from pg_modules.config import ConfigError, validate
-from pg_modules.sweeps import pin_job_cores, read_status, release_job_cores, write_status
+    from pg_modules.config import ConfigError, validate
+    from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, release_job_cores, write_status
+except KeyboardInterrupt:
+    print("interrupted before training started: nothing saved", file=sys.stderr)
+    sys.exit(130)
 
 log = logging.getLogger("pg_modules")
+
+
+def _resume_dir(resume, default: str) -> str:
+    """``hydra.run.dir``'s ``resume_dir`` resolver: the resumed run's folder, else ``default``
+    (:func:`pg_modules.trainers.common.resume_run_dir`; torch is imported only on a resume)."""
+    if resume is None:
+        return default
+    from pg_modules.trainers.common import resume_run_dir
+
+    return resume_run_dir(resume, default)
+
+
+if not OmegaConf.has_resolver("resume_dir"):
+    OmegaConf.register_new_resolver("resume_dir", _resume_dir)
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
@@ -33,6 +56,10 @@ def main(cfg: DictConfig) -> float | None:
     in_sweep = hydra_cfg.mode == RunMode.MULTIRUN
     try:
         result = run(cfg, run_dir, hydra_cfg if in_sweep else None)
+    except Interrupted as error:  # SIGINT / SIGTERM: one line, no traceback; a sweep stops too
+        print(error, file=sys.stderr)
+        write_status(run_dir, "interrupted", error=str(error), exit_code=error.exit_code)
+        sys.exit(error.exit_code)
     except RunFailed as error:
         print(error, file=sys.stderr)
         if in_sweep or read_status(run_dir) is None:  # never overwrite the record of a run already in this folder
@@ -50,6 +77,14 @@ def main(cfg: DictConfig) -> float | None:
         release_job_cores()
     write_status(run_dir, "completed", result=result["eval_reward"])
     return result["eval_reward"]
+
+
+class Interrupted(RuntimeError):
+    """SIGINT or SIGTERM ended the run (a checkpoint written, or none yet)."""
+
+    def __init__(self, message: str, exit_code: int):
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 class RunFailed(RuntimeError):
@@ -72,16 +107,24 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
         if cores is not None:
             log.info("job %s pinned to cores %s", sweep_hydra_cfg.job.num, cores)
 
-    from pg_modules.trainers import NonFiniteLossError, ResumeError, trainer_class
+    try:
+        from pg_modules.trainers import NonFiniteLossError, ResumeError, trainer_class
+        from pg_modules.trainers.common import TrainingInterrupted
 
-    try:
-        trainer = trainer_class(cfg.algo.name)(cfg, run_dir)
-    except ResumeError as error:
-        raise RunFailed(f"config error: {error}", 2) from None
-    try:
-        result = trainer.train()
-    except NonFiniteLossError as error:
-        raise RunFailed(f"training stopped: {error}", 1) from None
+        try:
+            trainer = trainer_class(cfg.algo.name)(cfg, run_dir)
+        except ResumeError as error:
+            raise RunFailed(f"config error: {error}", 2) from None
+        if cfg.resume:  # the run goes on (in this folder, by default): no longer completed, failed or interrupted
+            (Path(run_dir) / STATUS_FILE).unlink(missing_ok=True)
+        try:
+            result = trainer.train()
+        except NonFiniteLossError as error:
+            raise RunFailed(f"training stopped: {error}", 1) from None
+        except TrainingInterrupted as error:
+            raise Interrupted(str(error), error.exit_code) from None
+    except KeyboardInterrupt:  # Ctrl-C before training started (or a second one): the last checkpoint stays
+        raise Interrupted(f"interrupted at once: nothing saved; the last checkpoint in {run_dir}, if any, stays", 130) from None
     log.info(
         "done: %d frames, %d updates, eval reward %s, running reward %s, %.0f frames/s; run folder %s",
         result["frames"],
@@ -95,4 +138,16 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        # an unknown key or option, or a malformed override: one line and exit 2 (Hydra's own
+        # message spans several lines and exits 1)
+        from pg_modules.config import override_error
+
+        line = override_error(sys.argv[1:], Path(__file__).resolve().parent / "conf")
+        if line is not None:
+            print(line, file=sys.stderr)
+            sys.exit(2)
+        main()
+    except KeyboardInterrupt:  # Ctrl-C while Hydra starts (before the run's own handling)
+        print("interrupted before training started: nothing saved", file=sys.stderr)
+        sys.exit(130)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import tempfile
 import time
 
@@ -42,6 +43,15 @@ def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float
     return result["fps"], result["eval_reward"]
 
 
+def require_sb3() -> None:
+    """Exit with one line naming what to install when Stable-Baselines3 does not import."""
+    from pg_modules.utils import missing_package
+
+    hint = missing_package("benchmarks/a2c_cartpole_sb3.py", "stable_baselines3", install='pip install -e ".[bench]"')
+    if hint is not None:
+        sys.exit(hint)
+
+
 def run_sb3(seed: int, frames: int) -> tuple[float, float]:
     from stable_baselines3 import A2C
     from stable_baselines3.common.env_util import make_vec_env
@@ -63,6 +73,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=100_000)
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our run")
     args = parser.parse_args()
+    require_sb3()
     torch.set_num_threads(1)
     ours, sb3 = [], []
     for seed in args.seeds:

@@ -49,6 +49,16 @@ print(frames / (time.perf_counter() - start))
 """
 
 
+def require_sb3() -> None:
+    """Exit with one line naming what to install when Stable-Baselines3 (or OpenCV, which its
+    AtariWrapper needs) does not import."""
+    from pg_modules.utils import missing_package
+
+    hint = missing_package("benchmarks/atari_sb3.py", "stable_baselines3", "cv2", install='pip install -e ".[bench]"')
+    if hint is not None:
+        sys.exit(f"{hint} (or run with --skip-sb3)")
+
+
 def sb3_rate(frames: int, threads: int) -> float:
     out = subprocess.run([sys.executable, "-c", SB3_CHILD, str(frames), str(threads)], check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -73,6 +83,8 @@ def main() -> None:
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our runs")
     args = parser.parse_args()
+    if not args.skip_sb3:
+        require_sb3()
     start = time.perf_counter()
     sb3 = None if args.skip_sb3 else sb3_rate(args.frames, args.threads)
     if sb3 is not None:

@@ -143,6 +143,15 @@ def bare(steps: int, warmup: int, seed: int, adam: str) -> float:
     return _rates(start, _clock(), size - mark)
 
 
+def require_sb3() -> None:
+    """Exit with one line naming what to install when Stable-Baselines3 does not import."""
+    from pg_modules.utils import missing_package
+
+    hint = missing_package("benchmarks/ddpg_speed.py", "stable_baselines3", install='pip install -e ".[bench]"')
+    if hint is not None:
+        sys.exit(f"{hint} (or run with --skip-sb3)")
+
+
 def sb3(steps: int, warmup: int, seed: int) -> float:
     from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
@@ -182,6 +191,8 @@ def main() -> None:
                         help="also time ours collecting K steps per batch (then K updates): collector.steps_per_env=K")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of our run, e.g. collector.steps_per_env=8")
     args = parser.parse_intermixed_args()
+    if not args.skip_sb3:
+        require_sb3()
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     loops = {"ours": lambda: ours(args.steps, args.warmup, 0, args.overrides)}

@@ -33,6 +33,8 @@ eval:
 
 checkpoint:
   interval_frames: 50000  # atomic <run folder>/checkpoint.pt every this many frames (0: only at the end)
+  keep: 3                 # checkpoints kept: checkpoint.pt (the newest) is a link to checkpoint-<frames>.pt, the
+                          # keep newest of which stay (1: checkpoint.pt alone). The replay buffer is kept once
 
 logger:                   # + name (and wandb's project, mode) from the logger group above
   progress_bar: true
@@ -44,8 +46,8 @@ hydra:
   callbacks:
     sweep_summary:          # <sweep dir>/sweep_summary.csv: a row per finished job; exit 1 if any failed
       _target_: pg_modules.sweeps.SweepSummary
-  run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.algo}_${hydra:runtime.choices.env}
+  run:                      # resume=<run folder or its checkpoint>: that folder (the run goes on in it), else a new one
+    dir: ${resume_dir:${resume},outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.algo}_${hydra:runtime.choices.env}}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${job_dirname:${hydra.job.num},${hydra.job.override_dirname}}  # <n>_<overrides>, cut to fit a file name

@@ -1,9 +1,29 @@
 """Validation of a composed run config, before anything expensive is built.
 
-Hydra already rejects unknown group options (``env=foo`` lists the choices) and
-unknown keys (the config is in struct mode). :func:`validate` checks the values:
-ranges, types, choices and impossible combinations, and raises :class:`ConfigError`
-with one line naming the field and what is allowed.
+Each config group declares its keys in a schema next to the code it configures:
+
+* ``pg_modules/trainers/schema.py``: the top-level keys (``seed``, ``device``, ...), ``eval``,
+  ``checkpoint``, ``collector``, ``logger``, ``optim`` and ``resume`` (the checkpoint is opened and
+  its algo/env/network/head/optim compared here, before any env is built);
+* ``pg_modules/envs/schema.py``: ``env``, one schema per ``env.backend``;
+* ``pg_modules/objectives/schema.py``: ``algo``, one schema per ``algo.name``;
+* ``pg_modules/modules/schema.py``: ``network`` (per ``network.name``) and ``head`` (per ``head.name``).
+
+A schema is data: :class:`Field` entries (type, range or choices, null allowed, key optional)
+plus the group's cross-field rules (functions of the whole config); :class:`Options` picks an
+option's :class:`Schema` by the group's name key and refuses keys that option does not declare
+(``+algo.gama=0.9`` gets past Hydra's struct mode). :func:`validate` just walks :func:`schemas`,
+and every failure is a :class:`ConfigError` with one line ``field = value: what is allowed``.
+
+Why not Hydra structured configs (dataclasses in the ConfigStore, as BenchMARL's): Hydra would
+then type-check while composing, in its own multi-line message from inside Hydra's code, and
+could not express the ranges, choices and cross-group rules (a head that suits the env's
+action space, PPO's minibatch within the batch); these schemas keep every check in one place per
+group and one line ``field = value: allowed`` for each, raised before any env or network exists.
+
+Hydra itself rejects unknown group options (``env=foo`` lists the choices) and unknown keys
+(the config is in struct mode) while composing; :func:`hydra_error_line` makes one line of
+those errors, and :func:`override_error` checks a command line's overrides that way.
 
 Example:
     >>> from omegaconf import OmegaConf
@@ -17,37 +37,38 @@ Example:
 from __future__ import annotations
 
 import math
-import re
-from numbers import Real
+from dataclasses import dataclass
+from numbers import Real as _RealNumber
+from typing import Callable
 
-import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from pg_modules.advantages import BASELINES
-from pg_modules.envs.factory import BACKENDS, GYM_BACKENDS
-from pg_modules.envs.gym_vector import VECTORIZATIONS
-from pg_modules.modules import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, NETWORKS, NOISES, PRECISIONS, SIGMA_MODES
-from pg_modules.modules.networks import ACTIVATIONS
-from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, OFF_POLICY_ALGOS, RETURN_TYPES
-from pg_modules.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
-from pg_modules.trainers.collectors import COLLECTOR_KINDS
-from pg_modules.trainers.off_policy import BUFFER_STORAGES
-from pg_modules.utils import missing_package
+__all__ = [
+    "ConfigError",
+    "validate",
+    "check_range",
+    "check_int",
+    "check_choice",
+    "check_bool",
+    "check_str",
+    "check_logger",
+    "check_video",
+    "Field",
+    "Int",
+    "Real",
+    "Bool",
+    "Choice",
+    "Str",
+    "IntList",
+    "Schema",
+    "Options",
+    "schemas",
+    "hydra_error_line",
+    "override_error",
+]
 
-__all__ = ["ConfigError", "validate", "check_range", "check_int", "check_choice", "check_logger", "check_video"]
-
-ACTION_SPACES = ("discrete", "continuous")
-#: networks that read frames, and the pixel env backends each one is for
-IMAGE_NETWORKS = {
-    "karpathy": ("pong",),
-    "atari_cnn": ("pong",),
-    "nature_cnn": ("atari", "pong"),  # 4x84x84 stacks (or Pong's 80x80 frames)
-}
-LOSS_TYPES = ("l2", "l1", "smooth_l1")
-#: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
-COLLECTOR_MODES = ("episodes", "steps")
-#: ALE Pong's minimal action set: NOOP, FIRE, RIGHT (up), LEFT (down), RIGHTFIRE, LEFTFIRE
-PONG_ACTIONS = 6
+#: numpy's seeds (``np.random.seed``) are below 2**32
+MAX_SEED = 2**32 - 1
 
 
 class ConfigError(ValueError):
@@ -59,7 +80,13 @@ def _get(cfg, field):
 
 
 def _fail(field, value, allowed):
+    if isinstance(value, (DictConfig, ListConfig)):
+        value = OmegaConf.to_container(value)
     raise ConfigError(f"{field} = {value!r}: {allowed}")
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def check_range(cfg, field, low=-math.inf, high=math.inf, *, low_open=False, high_open=False, optional=False):
@@ -73,22 +100,34 @@ def check_range(cfg, field, low=-math.inf, high=math.inf, *, low_open=False, hig
         lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
         allowed = f"must be a number in {lo}{low}, {high}{hi}"
     allowed += " or null" if optional else ""
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, _RealNumber) or not math.isfinite(value):
         _fail(field, value, allowed)
     if value < low or value > high or (low_open and value == low) or (high_open and value == high):
         _fail(field, value, allowed)
 
 
-def check_int(cfg, field, minimum=0):
-    """``field`` is an integer >= ``minimum``."""
+def check_int(cfg, field, minimum=0, maximum=None, *, optional=False):
+    """``field`` is an integer >= ``minimum`` (and <= ``maximum``; null too where ``optional``).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> try:
+        ...     check_int(OmegaConf.create({"seed": 2**32}), "seed", 0, MAX_SEED)
+        ... except ConfigError as error:
+        ...     print(error)
+        seed = 4294967296: must be an integer in [0, 4294967295]
+    """
     value = _get(cfg, field)
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        _fail(field, value, f"must be an integer >= {minimum}")
+    if value is None and optional:
+        return
+    allowed = f"must be an integer >= {minimum}" if maximum is None else f"must be an integer in [{minimum}, {maximum}]"
+    if not _is_int(value) or value < minimum or (maximum is not None and value > maximum):
+        _fail(field, value, allowed + (" or null" if optional else ""))
 
 
 def check_choice(cfg, field, choices):
     value = _get(cfg, field)
-    if value not in choices:
+    if isinstance(value, (DictConfig, ListConfig)) or isinstance(value, bool) or value not in choices:
         _fail(field, value, f"must be one of {', '.join(map(str, choices))}")
 
 
@@ -98,44 +137,276 @@ def check_bool(cfg, field):
         _fail(field, value, "must be true or false")
 
 
-def validate(cfg: DictConfig) -> None:
-    """Raise :class:`ConfigError` on the first invalid field of a run config."""
-    check_int(cfg, "seed", 0)
-    device = _get(cfg, "device")
-    if not isinstance(device, str) or not re.fullmatch(r"auto|cpu|cuda(:\d+)?|mps", device):
-        _fail("device", device, "must be auto, cpu, cuda, cuda:<index> or mps")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        _fail("device", device, "CUDA is not available on this machine: use auto or cpu")
-    if device.startswith("cuda:") and int(device[5:]) >= torch.cuda.device_count():
-        _fail("device", device, f"this machine has {torch.cuda.device_count()} CUDA device(s)")
-    if device == "mps" and not torch.backends.mps.is_available():
-        _fail("device", device, "MPS is not available on this machine: use auto or cpu")
-    check_int(cfg, "threads", 0)
-    check_choice(cfg, "precision", PRECISIONS)
-    check_int(cfg, "total_frames", 1)
-    check_choice(cfg, "collector.mode", COLLECTOR_MODES)
-    check_int(cfg, "collector.episodes_per_batch", 1)
-    check_int(cfg, "collector.frames_per_batch", 1)
-    check_int(cfg, "collector.steps_per_env", 1)
-    _validate_collector(cfg)
-    check_int(cfg, "eval.interval_frames", 0)
-    check_int(cfg, "eval.episodes", 1)
-    check_int(cfg, "eval.max_steps", 1)
-    check_bool(cfg, "eval.stop_when_solved")
-    check_int(cfg, "checkpoint.interval_frames", 0)
-    check_video(cfg)
-    check_logger(cfg)
+def check_str(cfg, field, *, optional=False, allowed="must be a string"):
+    """``field`` is a non-empty string (or null where ``optional``)."""
+    value = _get(cfg, field)
+    if value is None and optional:
+        return
+    if not isinstance(value, str) or not value:
+        _fail(field, value, allowed + (" or null" if optional and "null" not in allowed else ""))
 
-    _validate_env(cfg)  # first: the algo's checks use env.num_envs
-    _validate_algo(cfg)
-    _validate_model(cfg)
-    _validate_optim(cfg)
 
-    if cfg.resume is not None:
+# --- the schema language ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Field:
+    """One key of a config group and what it allows.
+
+    ``kind``: ``int`` (``low`` the minimum, ``high`` the maximum or inf), ``real`` (range
+    ``[low, high]``, ends open with ``low_open`` / ``high_open``; always finite), ``bool``,
+    ``choice`` (one of ``choices``), ``str`` (non-empty) or ``int_list`` (a list of integers in
+    ``[low, high]``, at least ``min_len`` long). ``optional``: null is allowed (``None`` is
+    also what Hydra gives a key set to ``null``); ``if_present``: the key may be missing from
+    the group. ``allowed`` replaces the generated "what is allowed" text.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"optim": {"lr": [0.1]}})
+        >>> try:
+        ...     Real("lr", 0.0, low_open=True).check(cfg, "optim")
+        ... except ConfigError as error:
+        ...     print(error)
+        optim.lr = [0.1]: must be a finite number > 0.0
+    """
+
+    key: str
+    kind: str
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple = ()
+    optional: bool = False
+    if_present: bool = False
+    min_len: int = 0
+    allowed: str | None = None
+
+    def path(self, group: str) -> str:
+        return f"{group}.{self.key}" if group else self.key
+
+    def check(self, cfg, group: str = "") -> None:
+        path = self.path(group)
+        if self.if_present:
+            parent = _get(cfg, group) if group else cfg
+            if not isinstance(parent, DictConfig) or self.key not in parent:
+                return
+        if self.allowed is None:
+            self._check(cfg, path)
+            return
         try:
-            find_checkpoint(cfg.resume)
-        except FileNotFoundError as error:
-            _fail("resume", cfg.resume, str(error).removeprefix("resume: "))
+            self._check(cfg, path)
+        except ConfigError:
+            pass
+        else:
+            return
+        _fail(path, _get(cfg, path), self.allowed)  # outside the except: no chained traceback
+
+    def _check(self, cfg, path):
+        kind = self.kind
+        if kind == "int":
+            check_int(cfg, path, int(self.low), None if self.high == math.inf else int(self.high), optional=self.optional)
+        elif kind == "real":
+            check_range(cfg, path, self.low, self.high, low_open=self.low_open, high_open=self.high_open, optional=self.optional)
+        elif kind == "bool":
+            if not (self.optional and _get(cfg, path) is None):
+                check_bool(cfg, path)
+        elif kind == "choice":
+            if not (self.optional and _get(cfg, path) is None):
+                check_choice(cfg, path, self.choices)
+        elif kind == "str":
+            check_str(cfg, path, optional=self.optional)
+        elif kind == "int_list":
+            value = _get(cfg, path)
+            if value is None and self.optional:
+                return
+            if not isinstance(value, ListConfig) or len(value) < self.min_len or not all(
+                _is_int(item) and self.low <= item <= self.high for item in value
+            ):
+                _fail(path, value, f"must be a list of at least {self.min_len} integers in [{self.low}, {self.high}]")
+        else:
+            raise ValueError(f"Field kind {kind!r}: one of int, real, bool, choice, str, int_list")
+
+
+def Int(key, minimum=0, maximum=None, **options) -> Field:
+    """An integer field >= ``minimum`` (and <= ``maximum``)."""
+    return Field(key, "int", minimum, math.inf if maximum is None else maximum, **options)
+
+
+def Real(key, low=-math.inf, high=math.inf, **options) -> Field:
+    """A finite real field in ``[low, high]`` (``low_open`` / ``high_open`` for open ends)."""
+    return Field(key, "real", low, high, **options)
+
+
+def Bool(key, **options) -> Field:
+    return Field(key, "bool", **options)
+
+
+def Choice(key, choices, **options) -> Field:
+    return Field(key, "choice", choices=tuple(choices), **options)
+
+
+def Str(key, **options) -> Field:
+    return Field(key, "str", **options)
+
+
+def IntList(key, low=-math.inf, high=math.inf, min_len=0, **options) -> Field:
+    return Field(key, "int_list", low, high, min_len=min_len, **options)
+
+
+Rule = Callable[[DictConfig], None]
+
+
+@dataclass(frozen=True)
+class Schema:
+    """A config group's fields (checked in order) and then its cross-field rules.
+
+    ``group``: the dotted path of the group (``""``: the top level). A rule is a function of the
+    whole config that raises :class:`ConfigError` (use :func:`fail`).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> schema = Schema("eval", (Int("episodes", 1), Bool("video")))
+        >>> try:
+        ...     schema.check(OmegaConf.create({"eval": {"episodes": None, "video": False}}))
+        ... except ConfigError as error:
+        ...     print(error)
+        eval.episodes = None: must be an integer >= 1
+        >>> schema.keys()
+        ('episodes', 'video')
+    """
+
+    group: str
+    fields: tuple[Field, ...] = ()
+    rules: tuple[Rule, ...] = ()
+    #: keys only the rules check (no field of their own)
+    also: tuple[str, ...] = ()
+
+    def check(self, cfg) -> None:
+        for entry in self.fields:
+            entry.check(cfg, self.group)
+        for rule in self.rules:
+            rule(cfg)
+
+    def keys(self, cfg=None) -> tuple[str, ...]:
+        """The keys this schema declares (``cfg`` is for :meth:`Options.keys`' signature)."""
+        return tuple(entry.key for entry in self.fields) + self.also
+
+
+@dataclass(frozen=True)
+class Options:
+    """A group whose keys depend on one of its own (``algo.name``, ``env.backend``, ...): the
+    ``key``'s value picks the :class:`Schema` in ``options``. ``common`` is checked before it
+    (and whatever the option), ``hint`` is added to the message of an unknown option,
+    ``default`` is the option where the key is missing.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> head = Options("head", "name", {"categorical": Schema("head"), "gaussian": Schema("head", (Real("init_sigma", 0.0, low_open=True),))})
+        >>> try:
+        ...     head.check(OmegaConf.create({"head": {"name": "gaussian", "init_sigma": 0}}))
+        ... except ConfigError as error:
+        ...     print(error)
+        head.init_sigma = 0: must be a finite number > 0.0
+    """
+
+    group: str
+    key: str
+    options: dict
+    common: Schema | None = None
+    hint: str = ""
+    default: str | None = None
+    #: refuse keys the option does not declare (added with ``+group.key=``, which Hydra's struct
+    #: mode lets through): they would be ignored
+    strict: bool = True
+
+    def choice(self, cfg):
+        node = _get(cfg, self.group)
+        if self.default is not None and (not isinstance(node, DictConfig) or self.key not in node):
+            return self.default
+        path = f"{self.group}.{self.key}"
+        value = _get(cfg, path)
+        if isinstance(value, (DictConfig, ListConfig)) or isinstance(value, bool) or value not in self.options:
+            _fail(path, value, f"must be one of {', '.join(self.options)}{self.hint}")
+        return value
+
+    def schema(self, cfg) -> Schema:
+        return self.options[self.choice(cfg)]
+
+    def check_keys(self, cfg) -> None:
+        """Every key of the group is one the chosen option declares (a close match suggested).
+
+        Example:
+            >>> from omegaconf import OmegaConf
+            >>> optim = Options("optim", "name", {"sgd": Schema("optim", (Real("lr", 0.0, low_open=True),))})
+            >>> try:
+            ...     optim.check_keys(OmegaConf.create({"optim": {"name": "sgd", "lr": 0.1, "lrr": 0.2}}))
+            ... except ConfigError as error:
+            ...     print(error)
+            optim.lrr = 0.2: is not a key of optim with optim.name=sgd (it would be ignored); did you mean optim.lr?
+        """
+        import difflib
+
+        declared = self.keys(cfg)
+        node = _get(cfg, self.group)
+        for key in node:
+            if key not in declared:
+                close = difflib.get_close_matches(str(key), declared, n=1)
+                hint = f"; did you mean {self.group}.{close[0]}?" if close else f"; its keys: {', '.join(declared)}"
+                _fail(
+                    f"{self.group}.{key}", node[key],
+                    f"is not a key of {self.group} with {self.group}.{self.key}={self.choice(cfg)} (it would be ignored){hint}",
+                )
+
+    def keys(self, cfg) -> tuple[str, ...]:
+        """The keys ``cfg``'s option declares: the name key, ``common``'s and the option's."""
+        common = () if self.common is None else self.common.keys()
+        return (self.key, *common, *self.schema(cfg).keys())
+
+    def check(self, cfg) -> None:
+        name = self.choice(cfg)
+        if self.strict:
+            self.check_keys(cfg)
+        if self.common is not None:
+            self.common.check(cfg)
+        self.options[name].check(cfg)
+
+
+def fail(field, value, allowed):
+    """Raise the one-line :class:`ConfigError` ``field = value: allowed`` (for schema rules)."""
+    _fail(field, value, allowed)
+
+
+# --- the walk ----------------------------------------------------------------------------------
+
+
+def schemas() -> tuple:
+    """The groups' schemas in the order :func:`validate` checks them: the top-level keys, the
+    collector, evaluation, checkpoint and logger; the env (the algo's rules use
+    ``env.num_envs``), the algo, network, head, optimizer; last the resume checkpoint (the
+    only check that reads a file)."""
+    from pg_modules.envs.schema import ENV
+    from pg_modules.modules.schema import HEAD, NETWORK
+    from pg_modules.objectives.schema import ALGO
+    from pg_modules.trainers.schema import CHECKPOINT, COLLECTOR, EVAL, LOGGER, OPTIM, RESUME, RUN
+
+    return (RUN, COLLECTOR, EVAL, CHECKPOINT, LOGGER, ENV, ALGO, NETWORK, HEAD, OPTIM, RESUME)
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` on the first invalid field of a run config.
+
+    Example:
+        >>> from tests.helpers import compose_cfg
+        >>> validate(compose_cfg("algo=ppo"))
+        >>> try:
+        ...     validate(compose_cfg("seed=-1"))
+        ... except ConfigError as error:
+        ...     print(error)
+        seed = -1: must be an integer in [0, 4294967295]
+    """
+    for schema in schemas():
+        schema.check(cfg)
 
 
 def check_video(cfg):
@@ -151,19 +422,9 @@ def check_video(cfg):
         ...     print(error)
         eval.video = 'yes': must be true or false
     """
-    check_bool(cfg, "eval.video")
-    check_int(cfg, "eval.video_episodes", 1)
-    if cfg.eval.video:
-        from pg_modules.envs.video import make_video_env, video_requirement
+    from pg_modules.trainers.schema import VIDEO
 
-        hint = video_requirement()
-        if hint is not None:
-            _fail("eval.video", True, hint)
-        if OmegaConf.select(cfg, "env.backend") in GYM_BACKENDS:  # a rendered frame, before any training
-            try:
-                make_video_env(cfg.env, seed=0).close()
-            except RuntimeError as error:
-                _fail("eval.video", True, str(error))
+    VIDEO.check(cfg)
 
 
 def check_logger(cfg):
@@ -180,202 +441,96 @@ def check_logger(cfg):
         ...     print(error)
         logger.name = 'tb': must be one of csv, tensorboard, wandb
     """
-    check_bool(cfg, "logger.progress_bar")
-    check_int(cfg, "logger.interval_frames", 0)
-    name = OmegaConf.select(cfg, "logger.name", default="csv")
-    if name not in LOGGER_BACKENDS:
-        _fail("logger.name", name, f"must be one of {', '.join(LOGGER_BACKENDS)}")
-    if name == "wandb":
-        check_choice(cfg, "logger.mode", WANDB_MODES)
-        project = _get(cfg, "logger.project")
-        if not isinstance(project, str) or not re.fullmatch(r"[\w.-]{1,128}", project):
-            _fail("logger.project", project, "must be a wandb project name (letters, digits, _ . -)")
-    hint = logger_requirement(name)
-    if hint is not None:
-        _fail("logger.name", name, hint)
+    from pg_modules.trainers.schema import LOGGER
 
-
-def _validate_algo(cfg):
-    check_choice(cfg, "algo.name", ALGOS)
-    name = cfg.algo.name
-    check_range(cfg, "algo.gamma", 0.0, 1.0)
-    if name in OFF_POLICY_ALGOS:
-        _validate_off_policy(cfg)
-        return
-    check_range(cfg, "algo.entropy_coeff", 0.0)
-    check_range(cfg, "algo.critic_coeff", 0.0)
-    check_choice(cfg, "algo.loss_critic_type", LOSS_TYPES)
-    if name == "reinforce":
-        check_choice(cfg, "algo.return_type", RETURN_TYPES)
-        check_bool(cfg, "algo.reset_on_reward")
-        check_choice(cfg, "algo.baseline", BASELINES)
-        check_range(cfg, "algo.running_mean_decay", 0.0, 1.0, high_open=True)
-        check_bool(cfg, "algo.standardize")
-        if cfg.collector.mode != "episodes":
-            _fail("collector.mode", cfg.collector.mode, "algo=reinforce needs whole episodes: use collector.mode=episodes")
-    check_bool(cfg, "algo.separate_losses")
-    if name in ("a2c", "online_ac", "ppo"):
-        check_choice(cfg, "algo.estimator", tuple(ESTIMATORS))
-        check_range(cfg, "algo.lmbda", 0.0, 1.0)
-        check_int(cfg, "algo.nstep", 1)
-        check_choice(cfg, "algo.critic_target", CRITIC_TARGETS)
-    if name == "ppo":
-        check_range(cfg, "algo.clip_epsilon", 0.0, 1.0, low_open=True, high_open=True)
-        check_range(cfg, "algo.clip_value", 0.0, low_open=True, optional=True)
-        check_bool(cfg, "algo.normalize_advantage")
-        check_int(cfg, "algo.epochs", 1)
-        check_int(cfg, "algo.minibatch_size", 1)
-        if cfg.collector.mode != "steps":
-            _fail("collector.mode", cfg.collector.mode, "algo=ppo draws minibatches from fixed-size rollouts: use collector.mode=steps")
-        batch = cfg.env.num_envs * cfg.collector.steps_per_env
-        if cfg.algo.minibatch_size > batch:
-            _fail(
-                "algo.minibatch_size", cfg.algo.minibatch_size,
-                f"must be at most the batch, env.num_envs x collector.steps_per_env = {batch}",
-            )
-
-
-def _validate_collector(cfg):
-    """``collector=`` (the group's ``kind``): worker counts, and what cannot leave the trainer's process."""
-    kind = cfg.collector.get("kind", "single")
-    if kind not in COLLECTOR_KINDS:
-        _fail("collector.kind", kind, f"must be one of {', '.join(COLLECTOR_KINDS)} (choose it with collector=<kind>)")
-    if kind == "single":
-        return
-    check_int(cfg, "collector.workers", 1)
-    for key in ("normalize_observations", "normalize_rewards"):
-        if cfg.env.get(key, False):
-            _fail(
-                f"env.{key}", True,
-                f"collector={kind} runs the envs in worker processes, where the normalisation statistics "
-                "would stay (evaluation and checkpoints need them): use collector=single",
-            )
-    if kind == "ray":
-        hint = missing_package("collector=ray", "ray", install='pip install "ray[default]"')
-        if hint is not None:
-            raise ConfigError(hint)
-
-
-def _validate_off_policy(cfg):
-    """algo=ddpg: continuous actions, two vector-input networks, the buffer and exploration fields."""
-    if cfg.env.action_space != "continuous":
-        _fail("algo.name", cfg.algo.name, f"DPG needs a continuous action space; env={cfg.env.name} has discrete actions")
-    if cfg.network.name != "mlp":
-        _fail("network.name", cfg.network.name, "algo=ddpg's Q(s, a) concatenates observation and action: use network=mlp")
-    if cfg.network.shared_trunk is not False:
-        _fail("network.shared_trunk", cfg.network.shared_trunk, "algo=ddpg trains separate actor and critic networks: use false")
-    if cfg.collector.mode != "steps":
-        _fail("collector.mode", cfg.collector.mode, "algo=ddpg collects env.num_envs x steps_per_env frames per batch: use steps")
-    check_range(cfg, "algo.tau", 0.0, 1.0, low_open=True)
-    check_choice(cfg, "algo.loss_function", LOSS_TYPES)
-    check_bool(cfg, "algo.delay_actor")
-    check_bool(cfg, "algo.delay_value")
-    check_range(cfg, "algo.actor_lr", 0.0, low_open=True, optional=True)
-    check_int(cfg, "algo.batch_size", 1)
-    check_int(cfg, "algo.buffer_size", 1)
-    check_choice(cfg, "algo.buffer_storage", BUFFER_STORAGES)
-    buffer_dir = _get(cfg, "algo.buffer_dir")
-    if buffer_dir is not None and not isinstance(buffer_dir, str):
-        _fail("algo.buffer_dir", buffer_dir, "must be a folder path or null")
-    check_bool(cfg, "algo.save_buffer")
-    check_int(cfg, "algo.init_random_frames", 0)
-    check_int(cfg, "algo.learning_starts", 0)
-    if cfg.algo.learning_starts >= cfg.algo.buffer_size:
-        _fail("algo.learning_starts", cfg.algo.learning_starts, f"must be below algo.buffer_size = {cfg.algo.buffer_size}")
-    check_range(cfg, "algo.updates_per_frame", 0.0, low_open=True)
-    check_choice(cfg, "algo.noise", NOISES)
-    check_range(cfg, "algo.noise_sigma", 0.0)
-    check_range(cfg, "algo.noise_sigma_end", 0.0, optional=True)
-    check_int(cfg, "algo.noise_annealing_frames", 0)
-    if cfg.algo.noise == "ou" and cfg.algo.noise_sigma_end is not None and cfg.algo.noise_sigma_end > cfg.algo.noise_sigma:
-        _fail("algo.noise_sigma_end", cfg.algo.noise_sigma_end, f"noise=ou anneals down: must be at most algo.noise_sigma = {cfg.algo.noise_sigma}")
-    check_range(cfg, "algo.ou_theta", 0.0, low_open=True)
-    check_range(cfg, "algo.ou_dt", 0.0, low_open=True)
-
-
-def _validate_env(cfg):
-    check_choice(cfg, "env.backend", BACKENDS)
-    check_choice(cfg, "env.action_space", ACTION_SPACES)
-    check_int(cfg, "env.num_envs", 1)
-    check_range(cfg, "env.solved_reward", optional=True)
-    if cfg.env.backend in GYM_BACKENDS:
-        for flag in ("normalize_observations", "normalize_rewards"):
-            if cfg.env.get(flag) is not None:
-                check_bool(cfg, f"env.{flag}")
-        if cfg.env.get("reward_norm_gamma") is not None:
-            check_range(cfg, "env.reward_norm_gamma", 0.0, 1.0)
-        if cfg.env.get("vectorization") is not None:
-            check_choice(cfg, "env.vectorization", VECTORIZATIONS)
-    if cfg.env.backend == "pong":
-        check_int(cfg, "env.frameskip", 1)
-        check_range(cfg, "env.repeat_action_probability", 0.0, 1.0)
-        subset = cfg.env.action_subset
-        if not isinstance(subset, (list, ListConfig)) or len(subset) < 2 or not all(
-            isinstance(a, int) and not isinstance(a, bool) and 0 <= a < PONG_ACTIONS for a in subset
-        ):
-            _fail("env.action_subset", subset, f"must list at least two of Pong's ALE actions 0..{PONG_ACTIONS - 1}")
-    elif cfg.env.backend == "atari":
-        from pg_modules.envs.factory import atari_game
-
-        try:
-            atari_game(cfg.env)  # env.game: a known ALE game
-        except ValueError as error:
-            raise ConfigError(str(error)) from None
-        # the other atari keys are optional (defaults: pg_modules.envs.factory.ATARI_KEYS)
-        for field, low in (("frameskip", 1), ("noop_max", 0), ("stack", 1), ("height", 1), ("width", 1),
-                           ("max_episode_frames", 1), ("num_threads", 0)):
-            if field in cfg.env:
-                check_int(cfg, f"env.{field}", low)
-        if "repeat_action_probability" in cfg.env:
-            check_range(cfg, "env.repeat_action_probability", 0.0, 1.0)
-        for flag in ("grayscale", "maxpool", "fire_reset", "episodic_life", "full_action_space", "reward_clipping"):
-            if flag in cfg.env:
-                check_bool(cfg, f"env.{flag}")
-    else:
-        if cfg.env.get("max_episode_steps") is not None:
-            check_int(cfg, "env.max_episode_steps", 1)
+    LOGGER.check(cfg)
 
 
 def _validate_model(cfg):
-    check_choice(cfg, "network.name", NETWORKS)
-    if cfg.network.name == "mlp":
-        hidden = cfg.network.hidden
-        if not isinstance(hidden, (list, ListConfig)) or not all(
-            isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden
-        ):
-            _fail("network.hidden", hidden, "must be a list of positive layer widths, e.g. [64, 64]")
-        check_choice(cfg, "network.activation", tuple(ACTIVATIONS))
-    else:
-        check_int(cfg, "network.hidden", 1)
-        backends = IMAGE_NETWORKS[cfg.network.name]
-        if cfg.env.backend not in backends:
-            frames = "stacks of 84x84 Atari frames" if cfg.network.name == "nature_cnn" else "80x80 frames"
-            envs = " or ".join(f"env={backend}" for backend in backends)
-            _fail("network.name", cfg.network.name, f"reads {frames}: use it with {envs}, or network=mlp for env={cfg.env.name}")
+    """The ``network`` and ``head`` groups (their schemas in :mod:`pg_modules.modules.schema`)."""
+    from pg_modules.modules.schema import HEAD, NETWORK
 
-    check_choice(cfg, "head.name", HEADS)
-    head, space = cfg.head.name, cfg.env.action_space
-    if space == "discrete" and head not in DISCRETE_HEADS:
-        _fail("head.name", head, f"is for continuous actions; env={cfg.env.name} has discrete actions: use one of {', '.join(DISCRETE_HEADS)}")
-    if space == "continuous" and head not in CONTINUOUS_HEADS:
-        _fail("head.name", head, f"is for discrete actions; env={cfg.env.name} has continuous actions: use one of {', '.join(CONTINUOUS_HEADS)}")
-    if head == "bernoulli" and cfg.env.backend == "pong" and len(cfg.env.action_subset) != 2:
-        _fail("head.name", head, f"chooses between exactly two actions; env.action_subset has {len(cfg.env.action_subset)}")
-    if head == "gaussian":
-        check_choice(cfg, "head.sigma", SIGMA_MODES)
-        check_range(cfg, "head.init_sigma", 0.0, low_open=True)
-        check_bool(cfg, "head.clip")
-    check_bool(cfg, "network.shared_trunk")
-    if cfg.network.shared_trunk and cfg.network.name == "mlp" and not cfg.network.hidden:
-        _fail("network.hidden", cfg.network.hidden, "network.shared_trunk=true needs at least one hidden layer to share")
+    NETWORK.check(cfg)
+    HEAD.check(cfg)
 
 
-def _validate_optim(cfg):
-    check_choice(cfg, "optim.name", OPTIMIZERS)
-    check_range(cfg, "optim.lr", 0.0, low_open=True)
-    if cfg.optim.name in ("adam", "rmsprop"):
-        check_range(cfg, "optim.eps", 0.0, low_open=True)
-    if cfg.optim.name == "rmsprop":
-        check_range(cfg, "optim.alpha", 0.0, 1.0, high_open=True)
-    check_range(cfg, "optim.max_grad_norm", 0.0, low_open=True, optional=True)
-    check_bool(cfg, "optim.anneal_lr")
+def hydra_error_line(error: BaseException) -> str:
+    """One line from a Hydra composition or override error (Hydra's own messages span lines:
+    the choices of an unknown option, ``full_key``/``object_type`` of an unknown key).
+
+    Example:
+        >>> from tests.helpers import compose_cfg
+        >>> try:
+        ...     compose_cfg("algo.gama=0.9")
+        ... except Exception as error:
+        ...     print(hydra_error_line(error))
+        algo.gama = 0.9: is not a key of this config (Key 'gama' is not in struct)
+        >>> try:
+        ...     compose_cfg("env=doom")
+        ... except Exception as error:
+        ...     print(hydra_error_line(error))
+        env=doom: no such option; env is one of atari, cartpole, halfcheetah, hopper, inverted_pendulum, pendulum, pong
+    """
+    import re
+
+    text = str(error)
+    cause = error.__cause__
+    while cause is not None:  # an unknown key: omegaconf's "not in struct" is the cause
+        if str(cause) not in ("", "None"):  # (antlr's parse errors print as None)
+            text += "\n" + str(cause)
+        cause = cause.__cause__
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    missing = re.search(r"Could not find '([^']+)/([^'/]+)'", text)
+    if missing:
+        group, option = missing.groups()
+        options = re.search(r"Available options in '[^']+':\n((?:\t.*\n?)+)", text)
+        listed = ", ".join(line.strip() for line in options.group(1).splitlines() if line.strip()) if options else ""
+        return f"{group}={option}: no such option" + (f"; {group} is one of {listed}" if listed else "")
+    key = re.search(r"Could not override '([^']+)'", text)
+    if key and "not in struct" in text:
+        reason = next(line for line in lines if "not in struct" in line)
+        value = re.search(r"use \+" + re.escape(key.group(1)) + r"=(.*)", text)
+        shown = f" = {value.group(1).strip()}" if value else ""
+        return f"{key.group(1)}{shown}: is not a key of this config ({reason})"
+    return "; ".join(line for line in lines if not line.startswith(("full_key:", "object_type=", "Set the environment", "See https://hydra.cc")))
+
+
+def override_error(argv, config_dir, config_name: str = "config") -> str | None:
+    """The one line (``config error: ...``) of a command line whose overrides Hydra cannot
+    compose (an unknown key or option, a bad override), else ``None``; for a script's
+    ``__main__`` to print and exit 2 before ``hydra.main`` prints Hydra's multi-line message.
+    Command lines with flags (``-m``, ``--cfg``, ...) or ``hydra.`` overrides are left to Hydra
+    (``None``): sweeps' comma lists and the launcher's keys are not plain compose overrides.
+
+    Example:
+        >>> from tests.helpers import CONF
+        >>> print(override_error(["algo.gama=0.9"], CONF))
+        config error: algo.gama = 0.9: is not a key of this config (Key 'gama' is not in struct)
+        >>> print(override_error(["algo=ppo", "seed=[1"], CONF))
+        config error: seed=[1: not a Hydra override (no viable alternative at input '[1')
+        >>> override_error(["algo=ppo", "seed=3"], CONF) is None
+        True
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+
+    overrides = list(argv)
+    if any(arg.startswith("-") or arg.lstrip("+~").startswith(("hydra.", "hydra/")) for arg in overrides):
+        return None
+    if GlobalHydra.instance().is_initialized():
+        return None  # inside a Hydra app already
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    for override in overrides:  # a malformed one: Hydra's parse error does not say which
+        try:
+            parser.parse_override(override)
+        except HydraException as error:  # parse_override raises the plain HydraException
+            return f"config error: {override}: not a Hydra override ({hydra_error_line(error)})"
+    try:
+        with initialize_config_dir(config_dir=str(config_dir), version_base=None):
+            compose(config_name, overrides=overrides)
+    except HydraException as error:
+        return f"config error: {hydra_error_line(error)}"
+    return None

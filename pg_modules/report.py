@@ -603,7 +603,7 @@ def _markdown(rows: list[dict], runs: list[Run], folders, out: Path, reps: int, 
     if shared:
         lines += [f"Overrides shared by every group: `{' '.join(shared)}`", ""]
     lines += [
-        "| group | runs | failed | final eval reward: mean [95% CI] | IQM [95% CI] | frames | wall time (min) |",
+        "| group | runs (completed) | failed | final eval reward: mean [95% CI] | IQM [95% CI] | frames | wall time (min) |",
         "|---|---:|---:|---|---|---:|---:|",
     ]
     for row in rows:

@@ -39,6 +39,8 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from pg_modules.utils import missing_package
+
 __all__ = ["SweepSummary", "write_status", "read_status", "pin_job_cores", "core_share", "release_job_cores", "SUMMARY_FIELDS"]
 
 log = logging.getLogger("pg_modules")
@@ -46,6 +48,12 @@ log = logging.getLogger("pg_modules")
 STATUS_FILE = "status.json"
 SUMMARY_FILE = "sweep_summary.csv"
 SUMMARY_FIELDS = ("job", "overrides", "status", "result", "error", "run_dir")
+#: (launcher plugin, the package it runs on, our extra that installs it)
+LAUNCHER_PACKAGES = (
+    ("hydra_plugins.hydra_joblib_launcher", "joblib", "sweeps"),
+    ("hydra_plugins.hydra_submitit_launcher", "submitit", "sweeps"),
+    ("hydra_plugins.hydra_ray_launcher", "ray", "ray"),
+)
 #: launchers whose jobs run side by side on this machine, and the config key of their parallelism
 PARALLEL_LAUNCHERS = {"hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher": "n_jobs"}
 
@@ -83,6 +91,16 @@ class SweepSummary(Callback):
     A job's row comes from its ``status.json`` (written by ``train.py``) or, for a job that
     raised (Hydra marks it failed), from the exception; a job killed before it ended has no row.
     """
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """A launcher whose plugin is installed but whose own package is not: one line, exit 2."""
+        target = config.hydra.launcher.get("_target_", "")
+        for plugin, module, extra in LAUNCHER_PACKAGES:
+            if target.startswith(plugin):
+                hint = missing_package(f"hydra/launcher={target.rsplit('.', 1)[-1]}", module, install=f'pip install -e ".[{extra}]"')
+                if hint is not None:
+                    print(f"config error: {hint}", file=sys.stderr)
+                    sys.exit(2)
 
     def on_job_end(self, config: DictConfig, job_return: Any, **kwargs: Any) -> None:
         hydra_cfg = config.hydra

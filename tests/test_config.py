@@ -90,7 +90,8 @@ def test_cli_exits_with_one_line_before_building_anything(tmp_path):
 def test_cli_unknown_group_option_lists_choices(tmp_path):
     result = run_cli("env=doom", f"hydra.run.dir={tmp_path}")
     assert result.returncode != 0
-    assert "Available options in 'env'" in result.stderr and "cartpole" in result.stderr
+    # Hydra's message, or the one line of pg_modules.config.override_error where train.py checks first
+    assert ("Available options in 'env'" in result.stderr or "env is one of" in result.stderr) and "cartpole" in result.stderr
 
 
 def test_cli_unknown_key_is_refused(tmp_path):
@@ -127,3 +128,35 @@ def test_actor_critic_pong_takes_the_standard_atari_setup(algo):
     for group in ("network", "head", "algo", "collector"):
         assert pong[group] == atari[group], group
     assert compose_cfg("env=pong").env.backend == "pong"
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["algo=a2c", "collector=multi_sync"],
+        ["algo=online_ac", "logger=wandb"],
+        ["algo=qac", "logger=tensorboard"],
+        ["algo=ppo", "env=pong", "collector=ray"],
+        ["algo=a2c", "env=atari", "optim=sgd"],
+        ["env=pong", "collector=multi_async"],
+        ["algo=ddpg", "env=halfcheetah"],
+        ["algo=ppo", "env=pendulum", "head=tanh_normal"],
+        ["algo=a2c", "env=pong", "network=atari_cnn"],
+    ],
+)
+def test_every_key_of_every_group_is_declared_in_its_schema(overrides):
+    """The schemas (pg_modules/*/schema.py) are the one place that declares a group's keys:
+    a key the yamls compose but no schema declares would go unchecked."""
+    from pg_modules.config import schemas
+
+    cfg = compose_cfg(*overrides)
+    declared = {}
+    for schema in schemas():
+        keys = schema.keys(cfg)
+        declared.setdefault(schema.group, set()).update(keys)
+    top = {key for key, value in cfg.items() if not hasattr(value, "keys")}
+    assert top <= declared[""], top - declared[""]
+    for group in ("algo", "env", "network", "head", "optim", "collector", "logger", "eval", "checkpoint"):
+        undeclared = set(cfg[group]) - declared[group]
+        assert not undeclared, f"{group}: {sorted(undeclared)} in the composed config, in no schema"

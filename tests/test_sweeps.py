@@ -7,9 +7,7 @@ Each sweep here runs the real ``train.py`` on CartPole with a budget of one batc
 
 from __future__ import annotations
 
-import csv
 import importlib.util
-import json
 import os
 import subprocess
 import sys
@@ -168,3 +166,13 @@ def test_ray_launcher_local(tmp_path):
     done, folder = sweep(tmp_path, "hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=1", "seed=0,1")
     assert done.returncode == 0, done.stderr[-2000:]
     assert [row["status"] for row in summary(folder).values()] == ["completed", "completed"]
+
+
+def test_a_launcher_without_its_package_is_one_line(monkeypatch):
+    import pytest as _pytest
+
+    monkeypatch.setitem(sys.modules, "joblib", None)
+    config = OmegaConf.create({"hydra": {"launcher": {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"}}})
+    with _pytest.raises(SystemExit) as exit_info:
+        SweepSummary().on_multirun_start(config)
+    assert exit_info.value.code == 2

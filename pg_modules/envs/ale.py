@@ -91,7 +91,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.transforms import VecGymEnvTransform
 
-__all__ = ["AleVectorEnv", "RAW_FRAMES", "ale_game_name", "ale_rom_ids", "make_native_vector_env"]
+__all__ = ["AleVectorEnv", "RAW_FRAMES", "ale_game_name", "ale_rom_ids", "game_hint", "make_native_vector_env", "missing_rom"]
 
 _INT64_MAX = torch.iinfo(torch.int64).max
 
@@ -108,11 +108,65 @@ RAW_FRAMES = {
 }
 
 
-#: what to say about an unknown game name
+#: what to say about an unknown game name (:func:`game_hint` adds the closest names)
 GAME_HINT = (
     "is not an ALE game: use its CamelCase name (Breakout, MontezumaRevenge, ALE/Breakout-v5) or ROM id "
     "(breakout, montezuma_revenge); the ROM ids: python -c \"import ale_py.roms; print(ale_py.roms.get_all_rom_ids())\""
 )
+
+
+def _camel_case(rom: str) -> str:
+    """``"montezuma_revenge"`` -> ``"MontezumaRevenge"``, ``"tic_tac_toe_3d"`` -> ``"TicTacToe3D"`` (gymnasium's names)."""
+    return "".join(part.upper() if part[:1].isdigit() else part.capitalize() for part in rom.split("_"))
+
+
+def game_hint(game) -> str:
+    """:data:`GAME_HINT` for ``game``, with the (at most three) closest ALE game names first (difflib's
+    near misses, or failing those its looser matches).
+
+    Example:
+        >>> game_hint("Breakuot").split(";")[0]
+        'is not an ALE game: did you mean Breakout? Use its CamelCase name (Breakout, MontezumaRevenge, ALE/Breakout-v5) or ROM id (breakout, montezuma_revenge)'
+    """
+    import difflib
+
+    key = _game_key(game) if isinstance(game, str) and game else ""
+    roms = {rom.replace("_", ""): rom for rom in ale_rom_ids()}
+    close = []
+    for cutoff in (0.6, 0.4) if key else ():  # the near misses; failing those, the looser matches
+        close = close or [_camel_case(roms[match]) for match in difflib.get_close_matches(key, roms, n=3, cutoff=cutoff)]
+    if not close:
+        return GAME_HINT
+    names = close[0] if len(close) == 1 else f"{', '.join(close[:-1])} or {close[-1]}"
+    head, tail = GAME_HINT.split(": ", 1)
+    return f"{head}: did you mean {names}? {tail[0].upper()}{tail[1:]}"
+
+
+def _game_key(game: str) -> str:
+    """``game`` without an ``ALE/`` prefix, ``-v<N>`` version, ``NoFrameskip`` / ``Deterministic``
+    suffix, underscores and case: what :func:`ale_game_name` matches against the ROM ids."""
+    name = game.split("/")[-1].split("-")[0]
+    for suffix in ("NoFrameskip", "Deterministic"):
+        name = name.removesuffix(suffix)
+    return name.replace("_", "").lower()
+
+
+def missing_rom(rom: str) -> str | None:
+    """``None`` when the ROM file of ALE game ``rom`` (a ROM id) is where ale_py loads it from (its
+    own ``roms`` folder, or ``$ALE_ROMS_DIR``), else one line naming the game and what to do."""
+    from ale_py import roms
+
+    custom = os.environ.get("ALE_ROMS_DIR")
+    folder = custom or os.path.dirname(roms.__file__)
+    path = os.path.join(folder, f"{rom}.bin")
+    if os.path.isfile(path):
+        return None
+    where = f"ALE_ROMS_DIR={custom}" if custom else "ale_py's ROM folder"
+    fix = "unset ALE_ROMS_DIR or put the ROM there" if custom else "reinstall it: pip install --force-reinstall ale-py"
+    return (
+        f"the ROM of the ALE game {_camel_case(rom)} ({rom}.bin) is missing from {where} ({folder}): "
+        f"ale-py >= 0.9 ships the ROMs of every game; {fix}"
+    )
 
 
 @functools.cache
@@ -128,7 +182,7 @@ def ale_game_name(game: str) -> str:
 
     Matching ignores case and underscores, and a gymnasium id loses its ``ALE/`` prefix, its
     ``-v<N>`` version and the ``NoFrameskip`` / ``Deterministic`` suffixes. Raises ``ValueError``
-    (one line) on an unknown name.
+    (one line, naming the closest games: :func:`game_hint`) on an unknown name.
 
     Example:
         >>> [ale_game_name(g) for g in ("Breakout", "MontezumaRevenge", "ALE/Pong-v5", "ms_pacman", "TicTacToe3D")]
@@ -136,13 +190,10 @@ def ale_game_name(game: str) -> str:
     """
     if not isinstance(game, str) or not game:
         raise ValueError(f"{game!r} {GAME_HINT}")
-    name = game.split("/")[-1].split("-")[0]
-    for suffix in ("NoFrameskip", "Deterministic"):
-        name = name.removesuffix(suffix)
     roms = {rom.replace("_", ""): rom for rom in ale_rom_ids()}
-    rom = roms.get(name.replace("_", "").lower())
+    rom = roms.get(_game_key(game))
     if rom is None:
-        raise ValueError(f"{game!r} {GAME_HINT}")
+        raise ValueError(f"{game!r} {game_hint(game)}")
     return rom
 
 

@@ -58,7 +58,7 @@ from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum,
 from pg_modules.envs.gym_vector import GymVectorEnv
 from pg_modules.envs.normalization import normalization_transforms, share_normalization
 
-__all__ = ["ATARI_KEYS", "BACKENDS", "GYM_BACKENDS", "atari_game", "make_env", "make_eval_env"]
+__all__ = ["ATARI_KEYS", "BACKENDS", "GYM_BACKENDS", "GYM_EXTRAS", "atari_game", "env_requirement", "make_env", "make_eval_env"]
 
 #: ``env.backend`` values; ``gym`` and ``gym_wrapper`` take any gymnasium id
 BACKENDS = ("gym", "gym_wrapper", "pong", "atari")
@@ -202,17 +202,84 @@ ATARI_KEYS = {
 }
 
 
+#: gymnasium env families that need a package beyond gymnasium: (entry-point prefix, the module
+#: to import, how to install it)
+_ALE_INSTALL = "pip install ale-py"
+GYM_EXTRAS = (
+    ("gymnasium.envs.mujoco", "mujoco", 'pip install "gymnasium[mujoco]"'),
+    ("gymnasium.envs.box2d", "Box2D", 'pip install "gymnasium[box2d]"'),
+    ("ale_py", "ale_py", _ALE_INSTALL),
+)
+
+
+def env_requirement(cfg) -> str | None:
+    """``None`` when what the env of ``cfg`` (an ``env`` config node) needs is installed, else one
+    line naming what is missing and how to install it (for the config validator, before any env
+    is built): MuJoCo for the MuJoCo envs (``env=inverted_pendulum|hopper|halfcheetah``), Box2D
+    for the Box2D ones, ale-py for ``env=pong|atari`` (and ``ALE/...`` ids), and the ROM file of
+    the ALE game. An unknown id or game name answers ``None``: :func:`make_env` and
+    :func:`atari_game` report those.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> import sys
+        >>> hopper = OmegaConf.create({"name": "hopper", "backend": "gym", "id": "Hopper-v5"})
+        >>> env_requirement(hopper) is None  # gymnasium[mujoco] is a dependency of pg_modules
+        True
+        >>> import mujoco
+        >>> sys.modules["mujoco"] = None  # as if it were not installed
+        >>> env_requirement(hopper)
+        'env=hopper (Hopper-v5) needs mujoco, which does not import (import of mujoco halted; None in sys.modules): pip install "gymnasium[mujoco]"'
+        >>> sys.modules["mujoco"] = mujoco
+    """
+    from pg_modules.utils import missing_package
+
+    backend = cfg.get("backend", None)
+    name = cfg.get("name", None)
+    if backend in GYM_BACKENDS:
+        env_id = cfg.get("id", None)
+        if not isinstance(env_id, str):
+            return None
+        what = f"env={name} ({env_id})" if name else f"env.id={env_id}"
+        if env_id.startswith("ALE/"):  # registered by ale_py itself: gym.spec cannot look it up without it
+            return missing_package(what, "ale_py", install=_ALE_INSTALL)
+        try:
+            entry_point = gym.spec(env_id).entry_point
+        except (gym.error.Error, ImportError):  # not a registered id: the validator's id check says so
+            return None
+        if not isinstance(entry_point, str):
+            return None
+        for prefix, module, install in GYM_EXTRAS:
+            if entry_point.startswith(prefix):
+                return missing_package(what, module, install=install)
+        return None
+    if backend not in ("pong", "atari"):
+        return None
+    what = f"env={name}" if name else f"env.backend={backend}"
+    hint = missing_package(what, "ale_py", install=_ALE_INSTALL)
+    if hint is not None:
+        return hint
+    from pg_modules.envs.ale import ale_game_name, missing_rom
+
+    try:
+        rom = atari_game(cfg) if backend == "atari" else ale_game_name(cfg.get("id", None))
+    except ValueError:
+        return None
+    rom_hint = missing_rom(rom)
+    return None if rom_hint is None else f"{what}: {rom_hint}"
+
+
 def atari_game(cfg) -> str:
     """The ALE ROM id of an ``atari`` env config (``env.game``, else ``env.id``); a ``ValueError``
     naming ``env.game`` when it is not an ALE game."""
-    from pg_modules.envs.ale import GAME_HINT, ale_game_name
+    from pg_modules.envs.ale import ale_game_name, game_hint
 
     key = "id" if cfg.get("game", None) is None and cfg.get("id", None) is not None else "game"
     game = cfg.get(key, None)
     try:
         rom = ale_game_name(game)
     except ValueError:
-        raise ValueError(f"env.{key} = {game!r}: {GAME_HINT}") from None
+        raise ValueError(f"env.{key} = {game!r}: {game_hint(game)}") from None
     env_id = cfg.get("id", None)
     if key == "game" and env_id is not None:  # e.g. env=pong's id merged with env=atari's game
         try:

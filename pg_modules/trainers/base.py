@@ -11,14 +11,22 @@
   training wall time, CSV rows and the progress bar (every ``logger.interval_frames``: the
   means over the gradient steps and episodes since the last row, :meth:`Trainer._row`),
   deterministic evaluation every ``eval.interval_frames``,
-  an atomic checkpoint every ``checkpoint.interval_frames``, the stop at ``total_frames`` or at
-  a new solve; the final evaluation and save; the collector and eval env closed, the curve drawn;
-* the pieces updates share: :meth:`Trainer._gradient_step` (non-finite check, clipping,
-  optimizer step), the learning-rate schedule, the episode statistics of a batch;
+  an atomic checkpoint every ``checkpoint.interval_frames`` (the last ``checkpoint.keep``
+  kept), the stop at ``total_frames``, at a new solve or at SIGINT / SIGTERM (the batch ends, a
+  checkpoint is written, :class:`~pg_modules.trainers.common.TrainingInterrupted`); the final
+  evaluation and save; the collector and eval env closed, the curve drawn;
+* the pieces updates share: :meth:`Trainer._gradient_step` (non-finite loss and gradient
+  checks, clipping, optimizer step), the learning-rate schedule, the episode statistics of a
+  batch; after each batch's updates the parameters are checked finite
+  (:meth:`Trainer._check_parameters`), and :meth:`Trainer.save` never writes non-finite ones:
+  a :class:`~pg_modules.trainers.common.NonFiniteLossError` names the frame, the update, the
+  loss terms and the parameter, and leaves the last checkpoint as it was;
 * checkpoints (:meth:`Trainer.state_dict`, :meth:`Trainer._restore`): weights, optimizer,
-  normalisation statistics, counters, RNG and the config, plus the subclass's
-  :meth:`Trainer._extra_state`; a resume refuses another algo, env, network, head or optimizer
-  and takes hyperparameters from its own config.
+  normalisation statistics, counters, RNG (torch, CUDA, numpy, Python) and the config, plus the
+  subclass's :meth:`Trainer._extra_state`; a resume refuses another algo, env, network, head or
+  optimizer, takes hyperparameters (learning rates, coefficients) from its own config, and cuts
+  the run folder's CSV logs back to the checkpoint's frame (:func:`~pg_modules.trainers.common.cut_logs`).
+  The envs are not restored: the collector starts new episodes, seeded with ``seed + frames``.
 
 Subclasses: :class:`~pg_modules.trainers.on_policy.OnPolicyTrainer` and
 :class:`~pg_modules.trainers.off_policy.OffPolicyTrainer`. They implement :meth:`Trainer._build`
@@ -30,6 +38,8 @@ from __future__ import annotations
 
 import math
 import random
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -48,7 +58,9 @@ from pg_modules.trainers.common import (
     NonFiniteLossError,
     ResumeError,
     RunLogger,
+    TrainingInterrupted,
     clip_grad_norm,
+    cut_logs,
     evaluate,
     flat_optimizer_state,
     load_checkpoint,
@@ -121,8 +133,14 @@ class Trainer:
         self.last_eval_frames: int | None = None
         self.solved_at: int | None = None
         self.wall_time = 0.0  # seconds of training over the whole run, resumes included (logged)
+        self.saved_frames: int | None = None  # frames of the last checkpoint written or resumed
         if saved is not None:
             self._restore(saved)
+            self.saved_frames = self.frames
+            # the rows logged after the checkpoint (up to a kill) are logged again by this run
+            cut_logs(self.run_dir, self.frames)
+        self._stop_signal: int | None = None  # SIGINT / SIGTERM received: stop after this batch
+        self._last_losses = None  # the losses of the last gradient step (named by a non-finite stop)
         self.next_eval = next_multiple(self.frames, cfg.eval.interval_frames)
         self.next_checkpoint = next_multiple(self.frames, cfg.checkpoint.interval_frames)
 
@@ -182,15 +200,19 @@ class Trainer:
         fps = 0.0  # frames/s up to the last update (the final evaluation and save excluded)
         log_interval = self.log_interval_frames
         self.next_log = self.frames  # the first batch is logged
+        self._stop_signal = None
+        handlers = self._install_stop_handlers()
         try:
             # a resumed run that already reached its budget only re-evaluates and saves
-            for batch in self.collector if self.frames < total_frames else ():
+            for batch in _until_error_after_stop(self.collector if self.frames < total_frames else (), self):
                 frames_before_batch = self.frames
                 # the collector's own count includes steps of episodes still in flight
                 collector_frames_now = frames_collected(self.collector)
                 self.frames += collector_frames_now - collector_frames
                 collector_frames = collector_frames_now
+                updates_before = self.updates
                 metrics = self._update(batch, frames_before_batch)
+                self._check_parameters(frames_before_batch, updates_before)
                 elapsed = time.perf_counter() - start
                 fps = (self.frames - frames_before) / elapsed
                 self.wall_time = wall_time_before + elapsed
@@ -204,14 +226,18 @@ class Trainer:
                     self.next_checkpoint = next_multiple(self.frames, cfg.checkpoint.interval_frames)
                 # a resumed run that was solved before goes on: only a new solve stops it
                 solved_now = self.solved_at is not None and self.solved_at > frames_before
-                if self.frames >= total_frames or (stop_when_solved and solved_now):
+                if self.frames >= total_frames or (stop_when_solved and solved_now) or self._stop_signal is not None:
                     break
-            if self._since_log or self._episodes_since_log:  # a stop between rows (solved): the last one
+            if self._since_log or self._episodes_since_log:  # a stop between rows (solved, a signal): the last one
                 self._log_row(logger, self._row(), fps)
+            if self._stop_signal is not None:  # SIGINT / SIGTERM: a checkpoint of this batch, no final evaluation
+                self.save()
+                raise TrainingInterrupted(self._stop_signal, self.frames, self.run_dir)
             if self.last_eval_frames != self.frames:  # always report the final policy
                 self._evaluate(logger)
             self.save()
         finally:
+            self._restore_stop_handlers(handlers)
             self.collector.shutdown()
             if self._eval_env is not None:
                 self._eval_env.close()
@@ -225,6 +251,30 @@ class Trainer:
             "solved_at": self.solved_at,
             "fps": fps,
         }
+
+    # ---------------------------------------------------------------- signals
+    def _install_stop_handlers(self) -> dict:
+        """SIGINT and SIGTERM set :attr:`_stop_signal`: the loop ends the batch, saves a
+        checkpoint and raises :class:`TrainingInterrupted`. A second signal stops at once
+        (``KeyboardInterrupt``; the last checkpoint stays). Only in the main thread (elsewhere
+        Python cannot install handlers): the previous handlers, to restore."""
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+
+        def handler(signum, frame):
+            if self._stop_signal is not None:
+                raise KeyboardInterrupt
+            self._stop_signal = signum
+
+        previous = {}
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, handler)
+        return previous
+
+    @staticmethod
+    def _restore_stop_handlers(previous: dict) -> None:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
     def _log_row(self, logger: RunLogger, metrics: dict, fps: float) -> None:
         """Writes a CSV row (``metrics`` plus frames/s, wall time and :meth:`_log_extra`) and
@@ -251,8 +301,8 @@ class Trainer:
         if not torch.isfinite(loss):
             parts = ", ".join(f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items())
             raise NonFiniteLossError(
-                f"non-finite loss at frame {self.frames} ({parts}); "
-                f"nothing was stepped and the last checkpoint in {self.run_dir} is kept"
+                f"non-finite loss at frame {self.frames}, update {self.updates + 1} ({parts}); "
+                f"nothing was stepped and {self._kept()}"
             )
         if self.flat_parameters is not None:  # gradients are views into its .grad: zeroed in place
             self.flat_parameters.grad.zero_()
@@ -260,10 +310,62 @@ class Trainer:
             self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         norm = None
+        losses = losses.detach()
+        self._last_losses = losses
         if grad_norm or self.max_grad_norm != math.inf:
             norm = clip_grad_norm(self.parameters, self.max_grad_norm)
+            if not torch.isfinite(norm):  # a finite loss, a NaN or infinite gradient: nothing stepped
+                raise NonFiniteLossError(
+                    f"non-finite gradient at frame {self.frames}, update {self.updates + 1} "
+                    f"({self._loss_terms(losses)}): {self._non_finite_key(grads=True)}; "
+                    f"nothing was stepped and {self._kept()}"
+                )
         self.optimizer.step()
-        return losses.detach(), norm
+        return losses, norm
+
+    def _loss_terms(self, losses) -> str:
+        if losses is None:
+            return "no loss computed"
+        return ", ".join(
+            f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items() if key.startswith("loss")
+        ) or "no loss terms"
+
+    def _kept(self) -> str:
+        where = "no checkpoint yet" if self.saved_frames is None else f"frame {self.saved_frames}"
+        return f"the last checkpoint in {self.run_dir} ({where}) is kept"
+
+    def _non_finite_key(self, grads: bool = False) -> str:
+        """The first parameter (its name in the loss module) with a NaN or infinite value (or gradient)."""
+        for name, p in self.loss.named_parameters():
+            tensor = p.grad if grads else p
+            if tensor is not None and not bool(torch.isfinite(tensor).all()):
+                nan = bool(torch.isnan(tensor).any())
+                return f"{'gradient of ' if grads else ''}{name} is {'NaN' if nan else 'infinite'}"
+        return "(no single parameter found)"
+
+    def parameters_finite(self) -> bool:
+        """Whether every trained parameter is finite: a sum over :attr:`flat_parameters` where
+        there is one, else one per parameter (a NaN or infinity makes it non-finite; a sum that
+        overflows on finite values is told apart by the exact per-parameter pass). ~6 us on
+        CartPole A2C's flat parameter, ~35 us over DDPG HalfCheetah's 12 tensors (``isfinite``
+        would take ~16 and ~400 us)."""
+        params = [self.flat_parameters] if self.flat_parameters is not None else self.parameters
+        total = params[0].detach().sum() if len(params) == 1 else torch.stack([p.detach().sum() for p in params]).sum()
+        if bool(torch.isfinite(total)):
+            return True
+        return all(bool(torch.isfinite(p).all()) for p in params)
+
+    def _check_parameters(self, frames_before_batch: int, updates_before: int) -> None:
+        """:class:`NonFiniteLossError` when the updates of the last batch left a parameter NaN or
+        infinite (after finite losses and gradients: an optimizer step that overflowed); the
+        checkpoint on disk is not touched."""
+        if self.updates == updates_before or self.parameters_finite():
+            return
+        steps = f"update {self.updates}" if self.updates == updates_before + 1 else f"updates {updates_before + 1}-{self.updates}"
+        raise NonFiniteLossError(
+            f"non-finite parameter after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
+            f"{self._non_finite_key()}; nothing was saved and {self._kept()}"
+        )
 
     def _anneal_learning_rate(self, frames_before_batch: int) -> None:
         """``optim.anneal_lr``: each group's learning rate falls linearly towards 0 at
@@ -387,8 +489,15 @@ class Trainer:
         }
 
     def save(self) -> Path:
-        """Atomically write ``<run_dir>/checkpoint.pt``."""
-        return save_checkpoint(self.state_dict(), self.run_dir)
+        """Atomically write ``<run_dir>/checkpoint.pt`` (``checkpoint.keep`` kept); never a
+        checkpoint whose parameters are not finite (:class:`NonFiniteLossError`)."""
+        if not self.parameters_finite():
+            raise NonFiniteLossError(
+                f"non-finite parameter at frame {self.frames}: {self._non_finite_key()}; nothing was saved and {self._kept()}"
+            )
+        path = save_checkpoint(self.state_dict(), self.run_dir, keep=self.cfg.checkpoint.get("keep", 1))
+        self.saved_frames = self.frames
+        return path
 
     def _saved_optimizer_state(self, saved: dict) -> dict:
         """The checkpoint's optimizer state, laid out for :attr:`flat_parameters` where it was
@@ -441,6 +550,23 @@ class Trainer:
         self.wall_time = state.get("wall_time", 0.0)
         self._restore_extra(state)
         set_rng_state(state["rng"])
+
+
+def _until_error_after_stop(batches, trainer: Trainer):
+    """``batches``, ended without an error when the collector fails after a stop signal (a
+    Ctrl-C in a terminal also reaches the collector's worker processes): the trainer's state is
+    that of the last finished batch, which the interrupted run then saves."""
+    iterator = iter(batches)
+    while True:
+        try:
+            batch = next(iterator)
+        except StopIteration:
+            return
+        except Exception:
+            if trainer._stop_signal is None:
+                raise
+            return
+        yield batch
 
 
 def resolve_device_and_threads(cfg) -> torch.device:

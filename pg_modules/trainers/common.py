@@ -29,6 +29,7 @@ __all__ = [
     "OPTIMIZERS",
     "NonFiniteLossError",
     "ResumeError",
+    "TrainingInterrupted",
     "resolve_device",
     "make_optimizer",
     "flatten_parameters",
@@ -41,6 +42,9 @@ __all__ = [
     "save_checkpoint",
     "load_checkpoint",
     "find_checkpoint",
+    "checkpoint_files",
+    "cut_logs",
+    "resume_run_dir",
     "rng_state",
     "set_rng_state",
     "plot_run",
@@ -52,7 +56,28 @@ LOG_NAME = "logs"
 
 
 class NonFiniteLossError(RuntimeError):
-    """A loss came out NaN or infinite; nothing is stepped and the last checkpoint is kept."""
+    """A loss, gradient or parameter came out NaN or infinite; nothing of that step is saved and
+    the last checkpoint is kept."""
+
+
+class TrainingInterrupted(RuntimeError):
+    """SIGINT or SIGTERM stopped training at the end of a batch, after a checkpoint was written.
+
+    ``exit_code``: 128 + the signal's number (130 for SIGINT, 143 for SIGTERM), the shell's
+    convention for a process ended by a signal."""
+
+    def __init__(self, signum: int, frames: int, run_dir: str | Path, saved: bool = True):
+        import signal
+
+        self.signum, self.frames, self.run_dir, self.saved = signum, frames, Path(run_dir), saved
+        self.exit_code = 128 + signum
+        name = signal.Signals(signum).name
+        if saved:
+            message = (f"{name}: interrupted at frame {frames}: checkpoint saved in {self.run_dir}; "
+                       f"resume={self.run_dir} continues")
+        else:
+            message = f"{name}: interrupted at frame {frames}: nothing saved"
+        super().__init__(message)
 
 
 class ResumeError(ValueError):
@@ -483,25 +508,169 @@ def set_rng_state(state: dict) -> None:
     random.setstate(state["python"])
 
 
-def save_checkpoint(state: dict, run_dir: str | Path) -> Path:
-    """Write ``state`` to ``<run_dir>/checkpoint.pt`` atomically (temp file + rename).
+#: temporary files of checkpoint writes (a write killed midway leaves one: the next save removes it)
+TMP_PATTERN = ".checkpoint-*.tmp"
 
-    A crash mid-write leaves the previous checkpoint intact.
+
+def checkpoint_files(run_dir: str | Path) -> list[tuple[int, Path]]:
+    """The numbered checkpoints ``checkpoint-<frames>.pt`` of ``run_dir`` (``checkpoint.keep`` > 1),
+    ``(frames, path)``, oldest first."""
+    found = []
+    for path in Path(run_dir).glob("checkpoint-*.pt"):
+        frames = path.stem.removeprefix("checkpoint-")
+        if frames.isdigit():
+            found.append((int(frames), path))
+    return sorted(found)
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
+    """Write ``state`` to ``<run_dir>/checkpoint.pt`` atomically (temp file, fsync, rename).
+
+    A crash or ``kill -9`` mid-write leaves the previous checkpoint intact; the temporary file it
+    leaves (``.checkpoint-*.tmp``) is removed by the next save. With ``keep`` > 1 the checkpoint
+    is written as ``checkpoint-<frames>.pt`` and ``checkpoint.pt`` is (atomically) a hard link to
+    it, the newest; the ``keep`` newest numbered files are kept, and any numbered file past
+    ``state["frames"]`` (a stretch that a resume from an earlier checkpoint gave up) is removed.
+    With ``keep`` = 1 only ``checkpoint.pt`` remains.
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    for leftover in run_dir.glob(TMP_PATTERN):  # killed writes of earlier saves
+        leftover.unlink(missing_ok=True)
     path = run_dir / CHECKPOINT_NAME
+    frames = int(state.get("frames", 0))
     fd, tmp = tempfile.mkstemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp")
+    link = None
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
+        if keep > 1:
+            numbered = run_dir / f"checkpoint-{frames}.pt"
+            os.replace(tmp, numbered)
+            link = run_dir / f".checkpoint-{uuid.uuid4().hex[:8]}.tmp"
+            try:
+                os.link(numbered, link)
+            except OSError:  # no hard links on this file system: a copy
+                import shutil
+
+                shutil.copyfile(numbered, link)
+            os.replace(link, path)
+        else:
+            os.replace(tmp, path)
+        _fsync_dir(run_dir)
     finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+        for name in (tmp, link):
+            if name is not None and os.path.exists(name):
+                os.remove(name)
+    numbered = checkpoint_files(run_dir)
+    older = [p for f, p in numbered if f < frames]
+    stale = [p for f, p in numbered if f > frames] + (older[: max(0, len(older) - (keep - 1))] if keep > 1 else older)
+    if keep <= 1:
+        stale += [p for f, p in numbered if f == frames]
+    for old in stale:
+        old.unlink(missing_ok=True)
     return path
+
+
+def cut_logs(run_dir: str | Path, frames: int) -> int:
+    """Cut every CSV under ``<run_dir>/logs/scalars`` back to its rows at ``frames`` or before (a
+    resume from the checkpoint at ``frames``: the rows logged after it, up to a kill, are
+    dropped and logged again by the resumed run); a torn last line (a kill mid-write) goes too.
+    Each file is rewritten atomically. Evaluation videos past ``frames`` are removed. Returns
+    the number of rows dropped."""
+    run_dir = Path(run_dir)
+    dropped = 0
+    scalars = run_dir / LOG_NAME / "scalars"
+    for leftover in scalars.rglob(".*.cut-tmp") if scalars.is_dir() else ():
+        leftover.unlink(missing_ok=True)
+    for path in sorted(scalars.rglob("*.csv")) if scalars.is_dir() else ():
+        text = path.read_text()
+        lines = text.splitlines(keepends=True)
+        kept = []
+        for line in lines:
+            step, sep, value = line.partition(",")
+            try:
+                ok = line.endswith("\n") and sep and float(step) <= frames
+                float(value)
+            except ValueError:
+                ok = False
+            if ok:
+                kept.append(line)
+        if len(kept) == len(lines):
+            continue
+        dropped += len(lines) - len(kept)
+        tmp = path.with_name(f".{path.name}.cut-tmp")
+        with open(tmp, "w") as f:
+            f.write("".join(kept))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    for video in (run_dir / "videos").glob("eval_*.mp4"):
+        number = video.stem.removeprefix("eval_")
+        if number.isdigit() and int(number) > frames:
+            video.unlink(missing_ok=True)
+    return dropped
+
+
+_HYDRA_KEPT: set[str] = set()  # run folders whose .hydra files this process already kept
+
+
+def resume_run_dir(resume, default: str) -> str:
+    """``hydra.run.dir`` (the ``resume_dir`` resolver of ``conf/config.yaml``): the folder of
+    ``resume=`` (a run folder, or a checkpoint file in one) when it holds a checkpoint, else
+    ``default``. A resumed run so goes on in its own folder; before Hydra writes this
+    invocation's ``.hydra/{config,hydra,overrides}.yaml`` there, the previous ones are kept as
+    ``.hydra/config.<n>.yaml`` (and ``hydra.<n>``, ``overrides.<n>``), n = 1, 2, ... in order.
+
+    Example:
+        >>> resume_run_dir(None, "outputs/x")
+        'outputs/x'
+    """
+    if resume is None or str(resume) in ("", "None", "null"):
+        return default
+    import zipfile
+
+    path = Path(str(resume)).expanduser()
+    folder = path if path.is_dir() else path.parent
+    checkpoint = folder / CHECKPOINT_NAME if path.is_dir() else path
+    # only a real checkpoint (torch's zip format) redirects: a text file or a typo must not get
+    # this invocation's .hydra files written beside it; the run then fails with one clear line
+    if not (checkpoint.is_file() and checkpoint.suffix == ".pt" and zipfile.is_zipfile(checkpoint)):
+        return default
+    _keep_hydra_files(folder)
+    return str(folder)
+
+
+def _keep_hydra_files(folder: Path) -> None:
+    import shutil
+
+    hydra_dir = folder / ".hydra"
+    key = str(folder.resolve())
+    if key in _HYDRA_KEPT or not (hydra_dir / "config.yaml").is_file():
+        return
+    _HYDRA_KEPT.add(key)
+    taken = [int(p.stem.split(".")[1]) for p in hydra_dir.glob("config.*.yaml") if p.stem.split(".")[1].isdigit()]
+    n = max(taken, default=0) + 1
+    for name in ("config", "hydra", "overrides"):
+        source = hydra_dir / f"{name}.yaml"
+        if source.is_file():
+            shutil.copyfile(source, hydra_dir / f"{name}.{n}.yaml")
+
 
 
 def find_checkpoint(path: str | Path) -> Path:

@@ -21,9 +21,17 @@ in between).
 Checkpoints: ``checkpoint.pt`` holds the weights (target networks included), the optimizer,
 the exploration noise's annealed scale, the counters and the update credit. With
 ``algo.save_buffer=true`` (the default) the replay buffer is saved beside it, in
-``<run folder>/replay_buffer/`` (TorchRL's ``ReplayBuffer.dumps``: storage, writer cursor,
-written count; written to a temporary folder, then swapped in), and a resume loads it and goes
-on updating at once, as if never stopped. With ``algo.save_buffer=false`` (or no buffer folder
+``<run folder>/replay_buffer/`` (:func:`save_replay_buffer`: a memory-mapped copy of the storage,
+TensorDict's memmap format, and ``buffer.json`` with the writer's cursor and written count), and
+a resume loads it and goes on updating at once, as if never stopped. The copy is incremental:
+each save writes only the transitions written since the last one (a checkpoint of a 1M buffer
+every 50k frames writes 50k rows, not 1M), then ``buffer.json`` atomically; the first save (or
+one after the buffer's size or entries changed) writes a whole copy into a temporary folder and
+swaps it in. The copy on disk changes only in a save, so a failed (non-finite) update or a kill
+between saves leaves it as the last save wrote it; a resume takes the checkpoint's written
+count (a kill between the buffer's save and ``checkpoint.pt``'s leaves the buffer ahead: the
+rows past the checkpoint are ignored, or, once the ring buffer has wrapped, stand in for the
+older rows they overwrote). With ``algo.save_buffer=false`` (or no buffer folder
 in the resumed run) a resume starts from an empty buffer: it collects ``algo.learning_starts``
 transitions with the current policy and noise (the uniform random start is not repeated)
 before updating again.
@@ -31,13 +39,14 @@ before updating again.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
 from pathlib import Path
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import AdditiveGaussianModule
@@ -51,7 +60,8 @@ from pg_modules.trainers.base import Trainer
 from pg_modules.trainers.common import find_checkpoint, make_optimizer
 from pg_modules.trainers.on_policy import _device_less_env
 
-__all__ = ["OffPolicyTrainer", "BUFFER_DIR", "BUFFER_STORAGES", "make_replay_buffer", "save_replay_buffer", "noise_sigma"]
+__all__ = ["OffPolicyTrainer", "BUFFER_DIR", "BUFFER_STORAGES", "make_replay_buffer", "save_replay_buffer",
+           "load_replay_buffer", "noise_sigma"]
 
 #: the replay buffer's folder in a run folder (``algo.save_buffer``)
 BUFFER_DIR = "replay_buffer"
@@ -192,10 +202,18 @@ class OffPolicyTrainer(Trainer):
         return metrics
 
     # ----------------------------------------------------------- checkpoints
+    #: ``buffer.write_count`` of the copy in ``<run>/replay_buffer/`` that the live buffer
+    #: shares (rows written before it are the same in both); ``None``: a whole copy is due
+    buffer_saved_count: int | None = None
+
     def save(self) -> Path:
-        """The replay buffer (``algo.save_buffer``), then ``checkpoint.pt`` (both atomically)."""
+        """The replay buffer (``algo.save_buffer``: the rows written since the last save), then
+        ``checkpoint.pt`` (atomically). Parameters are checked first: a non-finite step saves nothing."""
         if self.cfg.algo.save_buffer:
-            save_replay_buffer(self.buffer, self.run_dir / BUFFER_DIR)
+            if not self.parameters_finite():
+                return super().save()  # raises NonFiniteLossError, nothing written
+            save_replay_buffer(self.buffer, self.run_dir / BUFFER_DIR, since=self.buffer_saved_count)
+            self.buffer_saved_count = self.buffer.write_count
         return super().save()
 
     def _extra_state(self) -> dict:
@@ -217,7 +235,11 @@ class OffPolicyTrainer(Trainer):
         info = state.get("replay_buffer") or {}
         folder = find_checkpoint(self.cfg.resume).parent / info.get("folder", BUFFER_DIR)
         if info.get("saved") and (folder.is_dir() or _old(folder).is_dir()):
-            self.buffer.loads(str(folder if folder.is_dir() else _old(folder)))
+            folder = folder if folder.is_dir() else _old(folder)
+            shared = load_replay_buffer(self.buffer, folder, write_count=info.get("write_count"))
+            # the live buffer shares the copy's rows only when it continues in that folder
+            same = shared and folder.resolve() == (self.run_dir / BUFFER_DIR).resolve()
+            self.buffer_saved_count = self.buffer.write_count if same else None
 
 
 def noise_sigma(noise, sigma_init: float) -> float:
@@ -243,16 +265,135 @@ def _old(folder: Path) -> Path:
     return folder.with_name(f".{folder.name}-old")
 
 
-def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path) -> Path:
-    """``buffer.dumps`` into ``folder`` atomically: into a temporary folder, then swapped in
-    (a crash leaves the previous copy, as ``.<name>-old`` at worst, which a resume also reads)."""
+#: the saved buffer's counters, beside its memory-mapped storage
+BUFFER_META = "buffer.json"
+
+
+def _counters(buffer) -> dict:
+    writer = buffer._writer
+    return {
+        "format": 1,
+        "capacity": buffer._storage.max_size,
+        "write_count": int(writer._write_count),
+        "cursor": int(writer._cursor),
+        "len": len(buffer),
+    }
+
+
+def _write_meta(folder: Path, meta: dict) -> None:
+    tmp = folder / f".{BUFFER_META}.tmp"
+    tmp.write_text(json.dumps(meta) + "\n")
+    os.replace(tmp, folder / BUFFER_META)
+
+
+def _read_meta(folder: Path) -> dict | None:
+    try:
+        return json.loads((folder / BUFFER_META).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, since: int | None = None) -> Path:
+    """Save ``buffer`` (a round-robin :class:`~torchrl.data.TensorDictReplayBuffer`) into
+    ``folder``: ``storage/`` (TensorDict memmaps of the whole capacity) and ``buffer.json``
+    (capacity, written count, cursor, length).
+
+    ``since``: the ``write_count`` up to which the copy in ``folder`` already holds the buffer's
+    rows: only the rows written after it go to disk (in place), then ``buffer.json`` is replaced
+    atomically. ``None`` (or a copy of another capacity or entries): a whole copy, written into a
+    temporary folder and swapped in (a crash leaves the previous copy, as ``.<name>-old`` at
+    worst, which a resume also reads).
+
+    Example:
+        >>> import tempfile
+        >>> from torchrl.data import LazyTensorStorage
+        >>> buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> _ = buffer.extend(TensorDict({"x": torch.arange(5.0)}, [5]))
+        >>> folder = save_replay_buffer(buffer, Path(tempfile.mkdtemp()) / "rb")
+        >>> _ = buffer.extend(TensorDict({"x": torch.arange(5.0, 9.0)}, [4]))
+        >>> _ = save_replay_buffer(buffer, folder, since=5)  # rows 5, 6, 7 and 0 only
+        >>> copy = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> load_replay_buffer(copy, folder), copy.write_count, copy.storage[:8]["x"].tolist()
+        (True, 9, [8.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    """
     folder = Path(folder)
+    meta = _counters(buffer)
+    storage = buffer._storage
+    live = storage._storage if storage.initialized else None
+    saved = _read_meta(folder)
+    incremental = (
+        since is not None
+        and live is not None
+        and saved is not None
+        and saved.get("format") == 1
+        and saved["capacity"] == meta["capacity"]
+        and since <= meta["write_count"]
+        and (folder / "storage").is_dir()
+    )
+    if incremental:
+        copy = TensorDict.load_memmap(folder / "storage")
+        incremental = set(copy.keys(True, True)) == set(live.keys(True, True))
+    if incremental:
+        new = meta["write_count"] - since
+        if new:
+            capacity = meta["capacity"]
+            if new >= capacity:
+                index = torch.arange(capacity)
+            else:
+                index = (torch.arange(new) + since % capacity) % capacity
+            copy[index] = live[index]
+            _fsync_memmaps(folder / "storage")
+        _write_meta(folder, meta)
+        return folder
     tmp, old = folder.with_name(f".{folder.name}-tmp"), _old(folder)
     shutil.rmtree(tmp, ignore_errors=True)
-    buffer.dumps(str(tmp))
+    tmp.mkdir(parents=True)
+    if live is not None:
+        copy = live.memmap_like(tmp / "storage")
+        if meta["len"]:
+            copy[: meta["len"]] = live[: meta["len"]]
+        _fsync_memmaps(tmp / "storage")
+    _write_meta(tmp, meta)
     if folder.exists():
         shutil.rmtree(old, ignore_errors=True)
         os.replace(folder, old)
     os.replace(tmp, folder)
     shutil.rmtree(old, ignore_errors=True)
     return folder
+
+
+def _fsync_memmaps(folder: Path) -> None:
+    for path in folder.rglob("*.memmap"):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def load_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, write_count: int | None = None) -> bool:
+    """Fill the empty ``buffer`` from a :func:`save_replay_buffer` copy in ``folder`` (or one of
+    TorchRL's ``ReplayBuffer.dumps``, the format of earlier checkpoints). ``write_count``: the
+    checkpoint's, where the copy went on past it (a kill between the two saves). Returns whether
+    the buffer now holds the copy slot for slot (the same capacity: later saves can be
+    incremental); a buffer of another capacity gets the newest rows, oldest first."""
+    folder = Path(folder)
+    meta = _read_meta(folder)
+    if meta is None:  # TorchRL's dumps (storage/, writer/, sampler/)
+        buffer.loads(str(folder))
+        return False
+    count = meta["write_count"] if write_count is None else min(write_count, meta["write_count"])
+    capacity = meta["capacity"]
+    rows = min(count, capacity)
+    if not rows:
+        return buffer._storage.max_size == capacity
+    copy = TensorDict.load_memmap(folder / "storage")
+    if buffer._storage.max_size == capacity:
+        buffer.extend(copy[:rows].clone())  # slot i of the copy into slot i
+        buffer._writer._cursor = count % capacity
+        buffer._writer._write_count = count
+        return True
+    cursor = count % capacity
+    order = torch.arange(rows) if count <= capacity else (torch.arange(capacity) + cursor) % capacity
+    buffer.extend(copy[order].clone())
+    return False

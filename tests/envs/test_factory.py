@@ -17,9 +17,10 @@ CONF = Path(__file__).resolve().parents[2] / "conf" / "env"
 def test_backend_names():
     assert BACKENDS == ("gym", "gym_wrapper", "pong", "atari")
     assert GYM_BACKENDS == ("gym", "gym_wrapper")
-    config = Path(__file__).resolve().parents[2] / "pg_modules" / "config.py"
-    # the config validation checks env.backend against this very tuple
-    assert "from pg_modules.envs.factory import BACKENDS" in config.read_text()
+    from pg_modules.envs.schema import ENV
+
+    # the env schema has one option per backend, this very tuple
+    assert tuple(ENV.options) == BACKENDS
 
 
 def test_minimal_config_and_defaults():

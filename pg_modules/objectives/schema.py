@@ -1,0 +1,149 @@
+"""Schema of the ``algo`` group, one per ``algo.name`` (``reinforce``, ``a2c``, ``online_ac``,
+``qac``, ``ppo``, ``ddpg``); the schema language is :mod:`pg_modules.config`'s.
+
+The cross-field rules pair each algorithm with what it needs elsewhere: REINFORCE whole
+episodes (``collector.mode=episodes``), PPO fixed-size rollouts no smaller than a minibatch,
+DDPG a continuous action space, ``network=mlp`` without a shared trunk, step batches, and a
+replay buffer larger than its warm-up.
+
+Example:
+    >>> from tests.helpers import compose_cfg
+    >>> from pg_modules.config import ConfigError
+    >>> try:
+    ...     ALGO.check(compose_cfg("algo=ddpg", "env=cartpole"))
+    ... except ConfigError as error:
+    ...     print(error)
+    algo.name = 'ddpg': DPG needs a continuous action space; env=cartpole has discrete actions
+"""
+
+from __future__ import annotations
+
+from pg_modules.advantages import BASELINES
+from pg_modules.config import Bool, Choice, Int, Options, Real, Schema, Str, fail
+from pg_modules.modules import NOISES
+from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
+
+__all__ = ["ALGO", "LOSS_TYPES", "BUFFER_STORAGES"]
+
+LOSS_TYPES = ("l2", "l1", "smooth_l1")
+#: ``algo.buffer_storage`` (as :data:`pg_modules.trainers.off_policy.BUFFER_STORAGES`)
+BUFFER_STORAGES = ("memory", "disk")
+
+_GAMMA = Real("gamma", 0.0, 1.0)
+#: the on-policy losses' common keys
+_LOSS = (
+    _GAMMA,
+    Real("entropy_coeff", 0.0),
+    Real("critic_coeff", 0.0),
+    Choice("loss_critic_type", LOSS_TYPES),
+    Bool("separate_losses"),
+)
+#: the advantage actor-critics' estimator keys
+_ESTIMATOR = (
+    Choice("estimator", tuple(ESTIMATORS)),
+    Real("lmbda", 0.0, 1.0),
+    Int("nstep", 1),
+    Choice("critic_target", CRITIC_TARGETS),
+)
+
+
+def _needs_mode(algo, mode, why):
+    def rule(cfg):
+        if cfg.collector.mode != mode:
+            fail("collector.mode", cfg.collector.mode, f"algo={algo} {why}")
+
+    rule.__name__ = f"_{algo}_needs_{mode}"
+    return rule
+
+
+def _minibatch_fits(cfg):
+    batch = cfg.env.num_envs * cfg.collector.steps_per_env
+    if cfg.algo.minibatch_size > batch:
+        fail("algo.minibatch_size", cfg.algo.minibatch_size,
+             f"must be at most the batch, env.num_envs x collector.steps_per_env = {batch}")
+
+
+def _ddpg_pairings(cfg):
+    """algo=ddpg: continuous actions, two vector-input networks, step batches."""
+    if cfg.env.action_space != "continuous":
+        fail("algo.name", cfg.algo.name, f"DPG needs a continuous action space; env={cfg.env.name} has discrete actions")
+    if cfg.network.name != "mlp":
+        fail("network.name", cfg.network.name, "algo=ddpg's Q(s, a) concatenates observation and action: use network=mlp")
+    if cfg.network.shared_trunk is not False:
+        fail("network.shared_trunk", cfg.network.shared_trunk, "algo=ddpg trains separate actor and critic networks: use false")
+    if cfg.collector.mode != "steps":
+        fail("collector.mode", cfg.collector.mode, "algo=ddpg collects env.num_envs x steps_per_env frames per batch: use steps")
+
+
+def _ddpg_buffer_and_noise(cfg):
+    algo = cfg.algo
+    if algo.learning_starts >= algo.buffer_size:
+        fail("algo.learning_starts", algo.learning_starts, f"must be below algo.buffer_size = {algo.buffer_size}")
+    if algo.noise == "ou" and algo.noise_sigma_end is not None and algo.noise_sigma_end > algo.noise_sigma:
+        fail("algo.noise_sigma_end", algo.noise_sigma_end, f"noise=ou anneals down: must be at most algo.noise_sigma = {algo.noise_sigma}")
+
+
+_A2C = Schema("algo", (*_LOSS, *_ESTIMATOR))
+ALGO = Options(
+    "algo", "name",
+    {
+        "reinforce": Schema(
+            "algo",
+            (
+                *_LOSS,
+                Choice("return_type", RETURN_TYPES),
+                Bool("reset_on_reward"),
+                Choice("baseline", BASELINES),
+                Real("running_mean_decay", 0.0, 1.0, high_open=True),
+                Bool("standardize"),
+            ),
+            (_needs_mode("reinforce", "episodes", "needs whole episodes: use collector.mode=episodes"),),
+        ),
+        "a2c": _A2C,
+        "online_ac": _A2C,
+        "qac": Schema("algo", _LOSS),
+        "ppo": Schema(
+            "algo",
+            (
+                *_LOSS,
+                *_ESTIMATOR,
+                Real("clip_epsilon", 0.0, 1.0, low_open=True, high_open=True),
+                Real("clip_value", 0.0, low_open=True, optional=True),
+                Bool("normalize_advantage"),
+                Int("epochs", 1),
+                Int("minibatch_size", 1),
+            ),
+            (
+                _needs_mode("ppo", "steps", "draws minibatches from fixed-size rollouts: use collector.mode=steps"),
+                _minibatch_fits,
+            ),
+        ),
+        "ddpg": Schema(
+            "algo",
+            (
+                _GAMMA,
+                Real("tau", 0.0, 1.0, low_open=True),
+                Choice("loss_function", LOSS_TYPES),
+                Bool("delay_actor"),
+                Bool("delay_value"),
+                Real("actor_lr", 0.0, low_open=True, optional=True),
+                Int("batch_size", 1),
+                Int("buffer_size", 1),
+                Choice("buffer_storage", BUFFER_STORAGES),
+                Str("buffer_dir", optional=True, allowed="must be a folder path or null"),
+                Bool("save_buffer"),
+                Int("init_random_frames", 0),
+                Int("learning_starts", 0),
+                Real("updates_per_frame", 0.0, low_open=True),
+                Choice("noise", NOISES),
+                Real("noise_sigma", 0.0),
+                Real("noise_sigma_end", 0.0, optional=True),
+                Int("noise_annealing_frames", 0),
+                Real("ou_theta", 0.0, low_open=True),
+                Real("ou_dt", 0.0, low_open=True),
+            ),
+            (_ddpg_pairings, _ddpg_buffer_and_noise),
+        ),
+    },
+)
+assert tuple(ALGO.options) == ALGOS
