@@ -25,7 +25,7 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
     from omegaconf import DictConfig, OmegaConf
 
     from pg_modules.config import ConfigError, validate
-    from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, release_job_cores, write_status
+    from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
 except KeyboardInterrupt:
     print("interrupted before training started: nothing saved", file=sys.stderr)
     sys.exit(130)
@@ -62,13 +62,20 @@ def main(cfg: DictConfig) -> float | None:
         sys.exit(error.exit_code)
     except RunFailed as error:
         print(error, file=sys.stderr)
-        if in_sweep or read_status(run_dir) is None:  # never overwrite the record of a run already in this folder
+        refused = error.exit_code == 2 and read_status(run_dir) is not None  # a run already in this folder
+        if refused:  # its record stays its own: .hydra as it was, status.json untouched
+            from pg_modules.trainers.common import restore_hydra_files
+
+            restore_hydra_files(run_dir)
+        else:
             write_status(run_dir, "failed", error=str(error), exit_code=error.exit_code)
+        record_job("failed", error=str(error), exit_code=error.exit_code)  # the sweep summary's row
         if in_sweep:
             return math.nan
         sys.exit(error.exit_code)
     except Exception as error:
         write_status(run_dir, "failed", error=f"{type(error).__name__}: {error}", exit_code=1)
+        record_job("failed", error=f"{type(error).__name__}: {error}", exit_code=1)
         if not in_sweep:
             raise
         log.exception("job failed")  # the traceback goes to the job's own log
@@ -76,11 +83,12 @@ def main(cfg: DictConfig) -> float | None:
     finally:
         release_job_cores()
     write_status(run_dir, "completed", result=result["eval_reward"])
+    record_job("completed", result=result["eval_reward"])
     return result["eval_reward"]
 
 
 class Interrupted(RuntimeError):
-    """SIGINT or SIGTERM ended the run (a checkpoint written, or none yet)."""
+    """SIGINT or SIGTERM ended the run after a checkpoint was written."""
 
     def __init__(self, message: str, exit_code: int):
         super().__init__(message)

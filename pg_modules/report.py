@@ -311,7 +311,10 @@ def load_run(path, status: dict | None = None) -> Run:
     (True, 'no eval rows', 'default')
     """
     path = Path(path)
-    overrides = _yaml(path / ".hydra" / "overrides.yaml")
+    # a run resumed in its folder keeps its first invocation's overrides as overrides.1.yaml
+    # (the later ones only continue it: a budget, a learning rate)
+    first = path / ".hydra" / "overrides.1.yaml"
+    overrides = _yaml(first if first.is_file() else path / ".hydra" / "overrides.yaml")
     overrides = [str(item) for item in overrides] if isinstance(overrides, list) else []
     config = _yaml(path / ".hydra" / "config.yaml")
     seed = config.get("seed") if isinstance(config, dict) else None

@@ -41,7 +41,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from pg_modules.utils import missing_package
 
-__all__ = ["SweepSummary", "write_status", "read_status", "pin_job_cores", "core_share", "release_job_cores", "SUMMARY_FIELDS"]
+__all__ = ["SweepSummary", "write_status", "read_status", "record_job", "pin_job_cores", "core_share", "release_job_cores", "SUMMARY_FIELDS"]
 
 log = logging.getLogger("pg_modules")
 
@@ -69,6 +69,16 @@ def write_status(run_dir: str | Path, status: str, *, result: float | None = Non
     return record
 
 
+_job_outcome: dict | None = None  # what the job that just ran in this process ended with (record_job)
+
+
+def record_job(status: str, *, result: float | None = None, error: str | None = None, exit_code: int = 0) -> None:
+    """The outcome of the job running in this process, for :class:`SweepSummary`'s row (a job
+    refused because its folder holds another run leaves that run's ``status.json`` alone)."""
+    global _job_outcome
+    _job_outcome = {"status": status, "result": _number(result), "error": error, "exit_code": exit_code}
+
+
 def read_status(run_dir: str | Path) -> dict | None:
     """The ``status.json`` of a run folder, or None when it has none (a run still going, or killed)."""
     path = Path(run_dir) / STATUS_FILE
@@ -93,7 +103,15 @@ class SweepSummary(Callback):
     """
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        """A launcher whose plugin is installed but whose own package is not: one line, exit 2."""
+        """A launcher whose plugin is installed but whose own package is not: one line, exit 2.
+        A summary left by an earlier sweep into the same folder moves to ``sweep_summary.<n>.csv``
+        (this sweep's count is its own)."""
+        summary = Path(config.hydra.sweep.dir) / SUMMARY_FILE
+        if summary.exists():
+            n = 1
+            while summary.with_name(f"sweep_summary.{n}.csv").exists():
+                n += 1
+            os.replace(summary, summary.with_name(f"sweep_summary.{n}.csv"))
         target = config.hydra.launcher.get("_target_", "")
         for plugin, module, extra in LAUNCHER_PACKAGES:
             if target.startswith(plugin):
@@ -106,8 +124,11 @@ class SweepSummary(Callback):
         hydra_cfg = config.hydra
         if hydra_cfg.mode is None or str(hydra_cfg.mode) != "RunMode.MULTIRUN":
             return
+        global _job_outcome
         run_dir = hydra_cfg.runtime.output_dir
-        status = read_status(run_dir)
+        status, _job_outcome = _job_outcome, None
+        if status is None:
+            status = read_status(run_dir)
         if status is None:  # the job raised before train.py could record it
             failed = str(getattr(job_return, "status", "")) == "JobStatus.FAILED"
             error = getattr(job_return, "_return_value", None)
@@ -151,7 +172,7 @@ def append_row(path: Path, row: dict) -> None:
         fcntl.flock(file, fcntl.LOCK_EX)
         try:
             writer = csv.DictWriter(file, fieldnames=SUMMARY_FIELDS)
-            if file.tell() == 0:
+            if os.fstat(file.fileno()).st_size == 0:  # under the lock (tell() is the size at open)
                 writer.writeheader()
             writer.writerow(row)
             file.flush()
@@ -235,11 +256,7 @@ def pin_job_cores(hydra_cfg) -> list[int] | None:
             continue
         _held_slot = (file, slot)
         cores = core_share(_usable, slots, slot)
-        for thread in os.listdir("/proc/self/task"):  # torch's pool may predate this job
-            try:
-                os.sched_setaffinity(int(thread), cores)
-            except OSError:
-                pass
+        _pin(cores)
         torch.set_num_threads(len(cores))
         return cores
     return None  # more running jobs than slots (n_jobs changed mid-sweep): leave the job unpinned
@@ -253,4 +270,13 @@ def release_job_cores() -> None:
         fcntl.flock(file, fcntl.LOCK_UN)
         file.close()
         _held_slot = None
+        _pin(_usable)  # a reused worker's next job starts from all its cores
 
+
+def _pin(cores: list[int]) -> None:
+    """Every thread of this process on ``cores`` (torch's pool may predate the job)."""
+    for thread in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(thread), cores)
+        except OSError:
+            pass

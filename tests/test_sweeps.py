@@ -168,11 +168,25 @@ def test_ray_launcher_local(tmp_path):
     assert [row["status"] for row in summary(folder).values()] == ["completed", "completed"]
 
 
-def test_a_launcher_without_its_package_is_one_line(monkeypatch):
-    import pytest as _pytest
-
+def test_a_launcher_without_its_package_is_one_line(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "joblib", None)
-    config = OmegaConf.create({"hydra": {"launcher": {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"}}})
-    with _pytest.raises(SystemExit) as exit_info:
+    config = OmegaConf.create({"hydra": {
+        "sweep": {"dir": str(tmp_path)},
+        "launcher": {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"},
+    }})
+    with pytest.raises(SystemExit) as exit_info:
         SweepSummary().on_multirun_start(config)
     assert exit_info.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "config error: hydra/launcher=JoblibLauncher needs joblib, which does not import "
+        "(import of joblib halted; None in sys.modules): pip install -e \".[sweeps]\""
+    ]
+
+
+def test_a_second_sweep_into_the_same_folder_counts_only_its_own_jobs(tmp_path):
+    append_row(tmp_path / "sweep_summary.csv", {"job": 0, "overrides": "seed=0", "status": "failed", "result": "", "error": "old", "run_dir": "x"})
+    config = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "launcher": {"_target_": "basic"}}})
+    SweepSummary().on_multirun_start(config)
+    assert not (tmp_path / "sweep_summary.csv").exists()
+    assert read_summary(tmp_path / "sweep_summary.1.csv")[0]["error"] == "old"
+    SweepSummary().on_multirun_end(config)  # no rows of its own: nothing failed, no exit

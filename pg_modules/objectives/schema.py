@@ -57,10 +57,13 @@ def _needs_mode(algo, mode, why):
 
 
 def _minibatch_fits(cfg):
-    batch = cfg.env.num_envs * cfg.collector.steps_per_env
+    from pg_modules.trainers.collectors import frames_per_batch
+
+    batch = frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)
     if cfg.algo.minibatch_size > batch:
+        workers = " x collector.workers" if batch != cfg.env.num_envs * cfg.collector.steps_per_env else ""
         fail("algo.minibatch_size", cfg.algo.minibatch_size,
-             f"must be at most the batch, env.num_envs x collector.steps_per_env = {batch}")
+             f"must be at most the batch, env.num_envs x collector.steps_per_env{workers} = {batch}")
 
 
 def _ddpg_pairings(cfg):

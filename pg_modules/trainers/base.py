@@ -61,6 +61,8 @@ from pg_modules.trainers.common import (
     TrainingInterrupted,
     clip_grad_norm,
     cut_logs,
+    find_checkpoint,
+    make_latest,
     evaluate,
     flat_optimizer_state,
     load_checkpoint,
@@ -138,6 +140,7 @@ class Trainer:
             self._restore(saved)
             self.saved_frames = self.frames
             # the rows logged after the checkpoint (up to a kill) are logged again by this run
+            make_latest(find_checkpoint(cfg.resume), self.run_dir)
             cut_logs(self.run_dir, self.frames)
         self._stop_signal: int | None = None  # SIGINT / SIGTERM received: stop after this batch
         self._last_losses = None  # the losses of the last gradient step (named by a non-finite stop)

@@ -12,6 +12,7 @@ import glob
 import math
 import os
 import random
+import shutil
 import tempfile
 import uuid
 from pathlib import Path
@@ -66,18 +67,15 @@ class TrainingInterrupted(RuntimeError):
     ``exit_code``: 128 + the signal's number (130 for SIGINT, 143 for SIGTERM), the shell's
     convention for a process ended by a signal."""
 
-    def __init__(self, signum: int, frames: int, run_dir: str | Path, saved: bool = True):
+    def __init__(self, signum: int, frames: int, run_dir: str | Path):
         import signal
 
-        self.signum, self.frames, self.run_dir, self.saved = signum, frames, Path(run_dir), saved
+        self.signum, self.frames, self.run_dir = signum, frames, Path(run_dir)
         self.exit_code = 128 + signum
-        name = signal.Signals(signum).name
-        if saved:
-            message = (f"{name}: interrupted at frame {frames}: checkpoint saved in {self.run_dir}; "
-                       f"resume={self.run_dir} continues")
-        else:
-            message = f"{name}: interrupted at frame {frames}: nothing saved"
-        super().__init__(message)
+        super().__init__(
+            f"{signal.Signals(signum).name}: interrupted at frame {frames}: checkpoint saved in {self.run_dir}; "
+            f"resume={self.run_dir} continues"
+        )
 
 
 class ResumeError(ValueError):
@@ -587,6 +585,21 @@ def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
     return path
 
 
+def make_latest(checkpoint: str | Path, run_dir: str | Path) -> None:
+    """Make ``run_dir/checkpoint.pt`` the resumed ``checkpoint`` (an older ``checkpoint-<frames>.pt``
+    of that folder), atomically, before its logs are cut back to it: a resume that dies before
+    its first save then resumes from the same point, never past logs it has cut."""
+    checkpoint, latest = Path(checkpoint).resolve(), Path(run_dir).resolve() / CHECKPOINT_NAME
+    if checkpoint.parent != latest.parent or checkpoint == latest or (latest.exists() and os.path.samefile(checkpoint, latest)):
+        return
+    link = latest.with_name(f".checkpoint-{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        os.link(checkpoint, link)
+    except OSError:
+        shutil.copyfile(checkpoint, link)
+    os.replace(link, latest)
+
+
 def cut_logs(run_dir: str | Path, frames: int) -> int:
     """Cut every CSV under ``<run_dir>/logs/scalars`` back to its rows at ``frames`` or before (a
     resume from the checkpoint at ``frames``: the rows logged after it, up to a kill, are
@@ -627,7 +640,7 @@ def cut_logs(run_dir: str | Path, frames: int) -> int:
     return dropped
 
 
-_HYDRA_KEPT: set[str] = set()  # run folders whose .hydra files this process already kept
+_HYDRA_KEPT: dict[str, int] = {}  # run folder -> the number n of the .hydra/*.<n>.yaml copies this process kept
 
 
 def resume_run_dir(resume, default: str) -> str:
@@ -663,13 +676,30 @@ def _keep_hydra_files(folder: Path) -> None:
     key = str(folder.resolve())
     if key in _HYDRA_KEPT or not (hydra_dir / "config.yaml").is_file():
         return
-    _HYDRA_KEPT.add(key)
     taken = [int(p.stem.split(".")[1]) for p in hydra_dir.glob("config.*.yaml") if p.stem.split(".")[1].isdigit()]
     n = max(taken, default=0) + 1
+    _HYDRA_KEPT[key] = n
     for name in ("config", "hydra", "overrides"):
         source = hydra_dir / f"{name}.yaml"
         if source.is_file():
             shutil.copyfile(source, hydra_dir / f"{name}.{n}.yaml")
+
+
+def restore_hydra_files(folder: str | Path) -> bool:
+    """Undo :func:`resume_run_dir`'s keeping for a resume that was refused before it began: the
+    kept ``.hydra/*.<n>.yaml`` go back to ``.hydra/*.yaml`` (the run's record stays the run's own).
+    Whether there was anything to restore."""
+    import os
+
+    folder = Path(folder)
+    n = _HYDRA_KEPT.pop(str(folder.resolve()), None)
+    if n is None:
+        return False
+    for name in ("config", "hydra", "overrides"):
+        kept = folder / ".hydra" / f"{name}.{n}.yaml"
+        if kept.is_file():
+            os.replace(kept, folder / ".hydra" / f"{name}.yaml")
+    return True
 
 
 

@@ -98,3 +98,9 @@ def test_ray_collector_trains(tmp_path):  # a local Ray: ~40 s to start
     cfg = compose("algo=a2c", "collector=ray", "total_frames=400", *TINY)
     result = OnPolicyTrainer(cfg, tmp_path).train()
     assert result["frames"] >= 400 and result["updates"] > 0
+
+
+def test_ppo_minibatches_may_span_every_workers_rollout():
+    validate(compose("algo=ppo", "collector=multi_sync", "env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=256"))
+    with pytest.raises(ConfigError, match=r"x collector.workers = 256"):
+        validate(compose("algo=ppo", "collector=multi_sync", "env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=512"))

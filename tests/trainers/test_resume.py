@@ -143,3 +143,23 @@ def test_checkpoint_keep(tmp_path, keep):
     kept = [f for f, _ in checkpoint_files(tmp_path)]
     assert kept == ([] if keep == 1 else [1200, 1600, 2000])
     assert load_checkpoint(tmp_path)["frames"] == 2000
+
+
+def test_resuming_an_older_checkpoint_makes_it_the_latest_before_cutting_logs(tmp_path):
+    OnPolicyTrainer(compose_cfg(*A2C, "total_frames=2000", "checkpoint.keep=3"), tmp_path).train()
+    older = tmp_path / "checkpoint-1200.pt"
+    OnPolicyTrainer(compose_cfg(*A2C, "total_frames=2000", "checkpoint.keep=3", f"resume={older}"), tmp_path)
+    # killed before its first save, the run resumes from 1200 again, not past the logs it cut
+    assert load_checkpoint(tmp_path)["frames"] == 1200
+    assert rows(tmp_path, "eval/reward_mean")[:, 0].max() <= 1200
+
+
+def test_a_refused_resume_leaves_the_runs_hydra_record(tmp_path):
+    run = tmp_path / "run"
+    done = run_cli(*A2C, "total_frames=400", f"hydra.run.dir={run}")
+    assert done.returncode == 0, done.stderr
+    before = {p.name: p.read_text() for p in (run / ".hydra").iterdir()}
+    refused = run_cli(*A2C, "algo=ppo", f"resume={run}")
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
+    assert {p.name: p.read_text() for p in (run / ".hydra").iterdir()} == before
+    assert json.loads((run / "status.json").read_text())["status"] == "completed"
