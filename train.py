@@ -131,8 +131,9 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
             raise RunFailed(f"training stopped: {error}", 1) from None
         except TrainingInterrupted as error:
             raise Interrupted(str(error), error.exit_code) from None
-    except KeyboardInterrupt:  # Ctrl-C before training started (or a second one): the last checkpoint stays
-        raise Interrupted(f"interrupted at once: nothing saved; the last checkpoint in {run_dir}, if any, stays", 130) from None
+    except KeyboardInterrupt as error:  # Ctrl-C before training started (or a second signal): the last checkpoint stays
+        signum = error.args[0] if error.args and isinstance(error.args[0], int) else 2  # a plain Ctrl-C: SIGINT
+        raise Interrupted(f"interrupted at once: nothing saved; the last checkpoint in {run_dir}, if any, stays", 128 + signum) from None
     log.info(
         "done: %d frames, %d updates, eval reward %s, running reward %s, %.0f frames/s; run folder %s",
         result["frames"],

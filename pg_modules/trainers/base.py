@@ -266,7 +266,7 @@ class Trainer:
 
         def handler(signum, frame):
             if self._stop_signal is not None:
-                raise KeyboardInterrupt
+                raise KeyboardInterrupt(signum)  # the signal's number: train.py exits 128 + it
             self._stop_signal = signum
 
         previous = {}

@@ -161,6 +161,18 @@ def test_sigint_and_sigterm_save_a_checkpoint_and_exit_in_one_line(tmp_path, sig
     check_run_folder(run_dir)
 
 
+def test_a_second_sigterm_stops_at_once_with_sigterms_code(tmp_path):
+    run_dir = tmp_path / "run"
+    process = start(*A2C, "total_frames=1000000", f"hydra.run.dir={run_dir}")
+    assert wait_for_new_checkpoint(process, run_dir)
+    process.send_signal(signal.SIGTERM)
+    process.send_signal(signal.SIGTERM)  # before the batch ends, or during its save
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 143, stderr[-3000:]  # 128 + SIGTERM either way (not Ctrl-C's 130)
+    assert "Traceback" not in stderr
+    assert load_checkpoint(run_dir)["frames"] > 0  # a checkpoint stays loadable
+
+
 # ------------------------------------------------------------------ non-finite steps
 def test_an_update_that_overflows_the_weights_stops_the_run_and_saves_nothing(tmp_path):
     """optim.lr=3e38: finite losses and gradients, then an RMSprop step to infinite weights."""
