@@ -5,6 +5,8 @@
 # tau 0.005, gamma 0.99, Gaussian noise 0.1 (x the action half-range), buffer 1e6, 25k uniform
 # random steps before learning, one update per env step, ReLU 256-256 networks, target actor and
 # critic. Each env's recipe is in conf/tuned/ddpg_<env>.yaml (one env, and rl-zoo's Pendulum).
+defaults:
+  - override /optim: adam       # CleanRL's; optim=<other> on the command line wins
 algo:
   name: ddpg
   gamma: 0.99                # discount of the TD(0) target r + gamma (1 - terminated) Q'(s', mu'(s'))
@@ -35,7 +37,6 @@ network:
   activation: relu
   shared_trunk: false        # DDPG trains two networks
 optim:
-  name: adam
   lr: 0.0003
 eval:
   interval_frames: 10000
