@@ -87,14 +87,6 @@ def main(cfg: DictConfig) -> float | None:
     return result["eval_reward"]
 
 
-class Interrupted(RuntimeError):
-    """SIGINT or SIGTERM ended the run after a checkpoint was written."""
-
-    def __init__(self, message: str, exit_code: int):
-        super().__init__(message)
-        self.exit_code = exit_code
-
-
 class RunFailed(RuntimeError):
     """A run that ended with one clear line (a bad config, a resume that cannot go on, a
     non-finite loss) and the exit code of a single run: 2 for bad input, 1 for training."""
@@ -102,6 +94,10 @@ class RunFailed(RuntimeError):
     def __init__(self, message: str, exit_code: int):
         super().__init__(message)
         self.exit_code = exit_code
+
+
+class Interrupted(RunFailed):
+    """SIGINT or SIGTERM ended the run after a checkpoint was written (exit 128 + the signal)."""
 
 
 def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:

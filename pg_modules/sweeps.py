@@ -39,7 +39,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from pg_modules.utils import missing_package
+from pg_modules.utils import atomic_write_text, missing_package
 
 __all__ = ["SweepSummary", "write_status", "read_status", "record_job", "pin_job_cores", "core_share", "release_job_cores", "SUMMARY_FIELDS"]
 
@@ -63,9 +63,7 @@ def write_status(run_dir: str | Path, status: str, *, result: float | None = Non
     record = {"status": status, "result": _number(result), "error": error, "exit_code": exit_code}
     path = Path(run_dir) / STATUS_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(record) + "\n")
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(record) + "\n")
     return record
 
 

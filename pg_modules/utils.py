@@ -17,7 +17,7 @@ from contextlib import nullcontext
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
-__all__ = ["with_params", "params_installed", "tensor_module", "missing_package"]
+__all__ = ["with_params", "params_installed", "tensor_module", "missing_package", "atomic_write_text", "fsync_path"]
 
 
 def missing_package(what: str, *modules: str, install: str) -> str | None:
@@ -108,3 +108,42 @@ def tensor_module(module: nn.Module, out_key) -> nn.Module | None:
     if module._forward_hooks or module._forward_pre_hooks or getattr(module, "_kwargs", None) is not None:
         return None
     return module.module
+
+
+def atomic_write_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` through a hidden temporary file beside it, fsynced, then
+    renamed over ``path``: a kill leaves the old file or the new one, never half of either.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "status.json"
+        >>> atomic_write_text(path, "{}"); path.read_text()
+        '{}'
+    """
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as file:
+        file.write(text)
+        file.flush()
+        os.fsync(file.fileno())
+    os.replace(tmp, path)
+
+
+def fsync_path(path) -> None:
+    """``fsync`` a file, or a folder (its entries: a rename in it is on disk); a file system
+    that cannot (some refuse folders) is left as it is."""
+    import os
+
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

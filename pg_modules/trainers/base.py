@@ -302,9 +302,8 @@ class Trainer:
         losses = self.loss(batch)
         loss = total_loss(losses)
         if not torch.isfinite(loss):
-            parts = ", ".join(f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items())
             raise NonFiniteLossError(
-                f"non-finite loss at frame {self.frames}, update {self.updates + 1} ({parts}); "
+                f"non-finite loss at frame {self.frames}, update {self.updates + 1} ({self._loss_terms(losses)}); "
                 f"nothing was stepped and {self._kept()}"
             )
         if self.flat_parameters is not None:  # gradients are views into its .grad: zeroed in place

@@ -24,7 +24,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
-from pg_modules.utils import missing_package
+from pg_modules.utils import atomic_write_text, fsync_path, missing_package
 
 __all__ = [
     "OPTIMIZERS",
@@ -521,19 +521,6 @@ def checkpoint_files(run_dir: str | Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
     """Write ``state`` to ``<run_dir>/checkpoint.pt`` atomically (temp file, fsync, rename).
 
@@ -551,7 +538,6 @@ def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
     path = run_dir / CHECKPOINT_NAME
     frames = int(state.get("frames", 0))
     fd, tmp = tempfile.mkstemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp")
-    link = None
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(state, f)
@@ -560,21 +546,13 @@ def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
         if keep > 1:
             numbered = run_dir / f"checkpoint-{frames}.pt"
             os.replace(tmp, numbered)
-            link = run_dir / f".checkpoint-{uuid.uuid4().hex[:8]}.tmp"
-            try:
-                os.link(numbered, link)
-            except OSError:  # no hard links on this file system: a copy
-                import shutil
-
-                shutil.copyfile(numbered, link)
-            os.replace(link, path)
+            _link_over(numbered, path)
         else:
             os.replace(tmp, path)
-        _fsync_dir(run_dir)
+        fsync_path(run_dir)
     finally:
-        for name in (tmp, link):
-            if name is not None and os.path.exists(name):
-                os.remove(name)
+        if os.path.exists(tmp):
+            os.remove(tmp)
     numbered = checkpoint_files(run_dir)
     older = [p for f, p in numbered if f < frames]
     stale = [p for f, p in numbered if f > frames] + (older[: max(0, len(older) - (keep - 1))] if keep > 1 else older)
@@ -592,12 +570,23 @@ def make_latest(checkpoint: str | Path, run_dir: str | Path) -> None:
     checkpoint, latest = Path(checkpoint).resolve(), Path(run_dir).resolve() / CHECKPOINT_NAME
     if checkpoint.parent != latest.parent or checkpoint == latest or (latest.exists() and os.path.samefile(checkpoint, latest)):
         return
-    link = latest.with_name(f".checkpoint-{uuid.uuid4().hex[:8]}.tmp")
+    _link_over(checkpoint, latest)
+
+
+def _link_over(source: Path, target: Path) -> None:
+    """``target`` becomes, atomically, a hard link to ``source`` (a copy where the file system
+    has no hard links), through a ``.checkpoint-*.tmp`` name that a killed call leaves for the
+    next save to remove."""
+    link = target.with_name(f".checkpoint-{uuid.uuid4().hex[:8]}.tmp")
     try:
-        os.link(checkpoint, link)
-    except OSError:
-        shutil.copyfile(checkpoint, link)
-    os.replace(link, latest)
+        try:
+            os.link(source, link)
+        except OSError:
+            shutil.copyfile(source, link)
+        os.replace(link, target)
+    finally:
+        if os.path.exists(link):
+            os.remove(link)
 
 
 def cut_logs(run_dir: str | Path, frames: int) -> int:
@@ -609,7 +598,7 @@ def cut_logs(run_dir: str | Path, frames: int) -> int:
     run_dir = Path(run_dir)
     dropped = 0
     scalars = run_dir / LOG_NAME / "scalars"
-    for leftover in scalars.rglob(".*.cut-tmp") if scalars.is_dir() else ():
+    for leftover in scalars.rglob(".*.tmp") if scalars.is_dir() else ():  # a cut killed midway (atomic_write_text)
         leftover.unlink(missing_ok=True)
     for path in sorted(scalars.rglob("*.csv")) if scalars.is_dir() else ():
         text = path.read_text()
@@ -627,12 +616,7 @@ def cut_logs(run_dir: str | Path, frames: int) -> int:
         if len(kept) == len(lines):
             continue
         dropped += len(lines) - len(kept)
-        tmp = path.with_name(f".{path.name}.cut-tmp")
-        with open(tmp, "w") as f:
-            f.write("".join(kept))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        atomic_write_text(path, "".join(kept))
     for video in (run_dir / "videos").glob("eval_*.mp4"):
         number = video.stem.removeprefix("eval_")
         if number.isdigit() and int(number) > frames:

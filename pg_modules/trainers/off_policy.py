@@ -57,6 +57,7 @@ from pg_modules.objectives import SoftUpdate
 from pg_modules.objectives.factory import build_loss, build_model
 from pg_modules.trainers import collectors
 from pg_modules.trainers.base import Trainer
+from pg_modules.utils import atomic_write_text, fsync_path
 from pg_modules.trainers.common import find_checkpoint, make_optimizer
 from pg_modules.trainers.on_policy import _device_less_env
 
@@ -281,9 +282,7 @@ def _counters(buffer) -> dict:
 
 
 def _write_meta(folder: Path, meta: dict) -> None:
-    tmp = folder / f".{BUFFER_META}.tmp"
-    tmp.write_text(json.dumps(meta) + "\n")
-    os.replace(tmp, folder / BUFFER_META)
+    atomic_write_text(folder / BUFFER_META, json.dumps(meta) + "\n")
 
 
 def _read_meta(folder: Path) -> dict | None:
@@ -364,11 +363,7 @@ def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, since
 
 def _fsync_memmaps(folder: Path) -> None:
     for path in folder.rglob("*.memmap"):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        fsync_path(path)
 
 
 def load_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, write_count: int | None = None) -> bool:

@@ -104,7 +104,7 @@ def test_kill_9_at_random_moments_then_resume_completes_without_duplicated_rows(
     assert states[-1]["frames"] >= 24000 and states[-1]["frames"] >= frames_seen[-1]
     assert [s["frames"] for s in states] == sorted(s["frames"] for s in states)
     assert json.loads((run_dir / "status.json").read_text())["status"] == "completed"
-    assert not list(run_dir.glob(".checkpoint-*")) and not list(run_dir.rglob(".*.cut-tmp"))
+    assert not list(run_dir.glob(".checkpoint-*")) and not list((run_dir / "logs").rglob(".*.tmp"))
     # each invocation's config kept (the one killed during its start-up may have been killed before Hydra wrote it)
     assert kills - 1 <= len(list((run_dir / ".hydra").glob("config.*.yaml"))) <= kills
     # the curve is whole: a training row every logger.interval_frames from the start to the end
