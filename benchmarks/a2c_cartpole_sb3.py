@@ -23,21 +23,30 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch  # noqa: E402
-
 from hydra import compose, initialize_config_dir  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float]:
-    from pg_modules.trainers import OnPolicyTrainer, evaluate
+    from pg_modules.trainers import OnPolicyTrainer
 
     with initialize_config_dir(config_dir=os.path.join(ROOT, "conf"), version_base=None):
-        cfg = compose("config", overrides=[
-            "algo=a2c", "env=cartpole", f"seed={seed}", f"total_frames={frames}", "eval.interval_frames=0",
-            "eval.episodes=10", "eval.stop_when_solved=false", "checkpoint.interval_frames=0",
-            "logger.progress_bar=false", *overrides,
-        ])
+        cfg = compose(
+            "config",
+            overrides=[
+                "algo=a2c",
+                "env=cartpole",
+                f"seed={seed}",
+                f"total_frames={frames}",
+                "eval.interval_frames=0",
+                "eval.episodes=10",
+                "eval.stop_when_solved=false",
+                "checkpoint.interval_frames=0",
+                "logger.progress_bar=false",
+                *overrides,
+            ],
+        )
     trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="a2c_bench_"))
     result = trainer.train()  # its fps covers collection and updates, not the final evaluation
     return result["fps"], result["eval_reward"]
@@ -79,8 +88,11 @@ def main() -> None:
     for seed in args.seeds:
         sb3.append(run_sb3(seed, args.frames))
         ours.append(run_ours(seed, args.frames, args.overrides))
-        print(f"seed {seed}: ours {ours[-1][0]:,.0f} steps/s, eval {ours[-1][1]:.1f} | "
-              f"SB3 {sb3[-1][0]:,.0f} steps/s, eval {sb3[-1][1]:.1f}", flush=True)
+        print(
+            f"seed {seed}: ours {ours[-1][0]:,.0f} steps/s, eval {ours[-1][1]:.1f} | "
+            f"SB3 {sb3[-1][0]:,.0f} steps/s, eval {sb3[-1][1]:.1f}",
+            flush=True,
+        )
     ours_fps, sb3_fps = statistics.median(o[0] for o in ours), statistics.median(s[0] for s in sb3)
     solved = sum(o[1] >= 475 for o in ours)
     print(f"median steps/s: ours {ours_fps:,.0f}, SB3 {sb3_fps:,.0f}, ratio {ours_fps / sb3_fps:.2f} (goal >= 1.2)")

@@ -128,7 +128,10 @@ def make_cases(mode: str, num_envs: int, game: str = "Pong") -> dict:
     }
     if mode == "raw":
         subset = torch.from_numpy(rng.integers(0, 2, size=(4096, num_envs)))
-        for name, backend in (("make_pong_env/AleVectorEnv", "ale_vector"), ("make_pong_env/GymWrapper", "ale_vector_gym_wrapper")):
+        for name, backend in (
+            ("make_pong_env/AleVectorEnv", "ale_vector"),
+            ("make_pong_env/GymWrapper", "ale_vector_gym_wrapper"),
+        ):
             cases[name] = lambda backend=backend: _TorchRL(
                 make_pong_env(num_envs=num_envs, backend=backend, env_id=f"ALE/{game}-v5", **COMMON), subset
             )
@@ -219,7 +222,12 @@ def main(argv=None) -> None:
     if status:
         print(status)
     for n in args.raw_envs:
-        print(report(f"\nraw Karpathy mode (Pong, RGB 210x160, stack 1), {n} envs", measure(make_cases("raw", n), seconds=args.seconds, repeats=args.repeats)))
+        print(
+            report(
+                f"\nraw Karpathy mode (Pong, RGB 210x160, stack 1), {n} envs",
+                measure(make_cases("raw", n), seconds=args.seconds, repeats=args.repeats),
+            )
+        )
     for n in args.standard_envs:
         title = f"\nstandard mode ({args.game}, 84x84 gray, stack 4, max-pool, no-op/FIRE reset, episodic life), {n} envs"
         print(report(title, measure(make_cases("standard", n, args.game), seconds=args.seconds, repeats=args.repeats)))

@@ -67,9 +67,19 @@ def sb3_rate(frames: int, threads: int) -> float:
 def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
-            sys.executable, str(ROOT / "train.py"), f"algo={algo}", "env=pong", f"total_frames={frames}", f"threads={threads}",
-            "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=1", "checkpoint.interval_frames=0",
-            "logger.progress_bar=false", f"hydra.run.dir={tmp}/run", *overrides,
+            sys.executable,
+            str(ROOT / "train.py"),
+            f"algo={algo}",
+            "env=pong",
+            f"total_frames={frames}",
+            f"threads={threads}",
+            "eval.interval_frames=0",
+            "eval.episodes=1",
+            "eval.max_steps=1",
+            "checkpoint.interval_frames=0",
+            "logger.progress_bar=false",
+            f"hydra.run.dir={tmp}/run",
+            *overrides,
         ]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         fps = np.loadtxt(Path(tmp) / "run" / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)

@@ -60,10 +60,20 @@ def ours(steps: int, warmup: int, seed: int, overrides=()) -> tuple[float, float
     from tests.helpers import compose_cfg
 
     cfg = compose_cfg(
-        "algo=ddpg", "env=halfcheetah", f"seed={seed}", f"total_frames={warmup + steps}",
-        f"algo.init_random_frames={warmup}", f"algo.learning_starts={warmup}", "algo.save_buffer=false",
-        "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=1",
-        "checkpoint.interval_frames=0", "logger.progress_bar=false", "threads=1", *overrides,
+        "algo=ddpg",
+        "env=halfcheetah",
+        f"seed={seed}",
+        f"total_frames={warmup + steps}",
+        f"algo.init_random_frames={warmup}",
+        f"algo.learning_starts={warmup}",
+        "algo.save_buffer=false",
+        "eval.interval_frames=0",
+        "eval.episodes=1",
+        "eval.max_steps=1",
+        "checkpoint.interval_frames=0",
+        "logger.progress_bar=false",
+        "threads=1",
+        *overrides,
     )
     mark = warmup + min(1000, steps // 4)  # past the first updates (oneDNN warm-up)
     with tempfile.TemporaryDirectory() as run_dir:
@@ -95,10 +105,15 @@ def bare(steps: int, warmup: int, seed: int, adam: str) -> float:
     actor, critic = mlp(obs_dim, act_dim), mlp(obs_dim + act_dim, 1)
     target_actor, target_critic = copy.deepcopy(actor), copy.deepcopy(critic)
     kwargs = {"fused": True} if adam == "fused" else {}
-    actor_optim, critic_optim = torch.optim.Adam(actor.parameters(), LR, **kwargs), torch.optim.Adam(critic.parameters(), LR, **kwargs)
+    actor_optim, critic_optim = (
+        torch.optim.Adam(actor.parameters(), LR, **kwargs),
+        torch.optim.Adam(critic.parameters(), LR, **kwargs),
+    )
     size = warmup + steps
     buf = {k: torch.zeros(size, d) for k, d in (("s", obs_dim), ("a", act_dim), ("r", 1), ("s2", obs_dim), ("d", 1))}
-    pairs = list(zip([*actor.parameters(), *critic.parameters()], [*target_actor.parameters(), *target_critic.parameters()]))
+    pairs = list(
+        zip([*actor.parameters(), *critic.parameters()], [*target_actor.parameters(), *target_critic.parameters()], strict=True)
+    )
 
     def mu(net, s):
         return loc + scale * torch.tanh(net(s))
@@ -170,8 +185,18 @@ def sb3(steps: int, warmup: int, seed: int) -> float:
             return True
 
     model = DDPG(
-        "MlpPolicy", env, learning_rate=LR, buffer_size=warmup + steps, learning_starts=warmup, batch_size=BATCH,
-        tau=TAU, gamma=GAMMA, train_freq=1, gradient_steps=1, seed=seed, device="cpu",
+        "MlpPolicy",
+        env,
+        learning_rate=LR,
+        buffer_size=warmup + steps,
+        learning_starts=warmup,
+        batch_size=BATCH,
+        tau=TAU,
+        gamma=GAMMA,
+        train_freq=1,
+        gradient_steps=1,
+        seed=seed,
+        device="cpu",
         action_noise=NormalActionNoise(np.zeros(act_dim), NOISE * np.ones(act_dim)),
         policy_kwargs={"net_arch": [HIDDEN, HIDDEN]},
     )
@@ -187,8 +212,13 @@ def main() -> None:
     parser.add_argument("--bare-adam", choices=["default", "fused"], default="default")
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("--skip-bare", action="store_true")
-    parser.add_argument("--also-steps-per-env", type=int, default=None, metavar="K",
-                        help="also time ours collecting K steps per batch (then K updates): collector.steps_per_env=K")
+    parser.add_argument(
+        "--also-steps-per-env",
+        type=int,
+        default=None,
+        metavar="K",
+        help="also time ours collecting K steps per batch (then K updates): collector.steps_per_env=K",
+    )
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of our run, e.g. collector.steps_per_env=8")
     args = parser.parse_intermixed_args()
     if not args.skip_sb3:
@@ -215,12 +245,16 @@ def main() -> None:
     best = {}
     for name, values in rates.items():
         best[name] = (max(v[0] for v in values), max(v[1] for v in values))
-        print(f"  {name:7s} wall {best[name][0]:7.1f}   CPU {best[name][1]:7.1f}   (rounds: {', '.join(f'{w:.0f}/{c:.0f}' for w, c in values)})")
+        print(
+            f"  {name:7s} wall {best[name][0]:7.1f}   CPU {best[name][1]:7.1f}   (rounds: {', '.join(f'{w:.0f}/{c:.0f}' for w, c in values)})"
+        )
     for mine in [name for name in best if name.startswith("ours")]:
         for other, goal in (("bare", 0.9), ("sb3", 1.5)):
             if other in best:
-                print(f"  {mine} / {other:4s} = {best[mine][0] / best[other][0]:.2f} wall, "
-                      f"{best[mine][1] / best[other][1]:.2f} CPU   (goal >= {goal})")
+                print(
+                    f"  {mine} / {other:4s} = {best[mine][0] / best[other][0]:.2f} wall, "
+                    f"{best[mine][1] / best[other][1]:.2f} CPU   (goal >= {goal})"
+                )
 
 
 if __name__ == "__main__":

@@ -32,9 +32,9 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 from tensordict.nn import InteractionType, TensorDictModule
 from torch import nn
-from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 from torchrl.modules import MLP, ProbabilisticActor
 
@@ -118,9 +118,7 @@ def raw_vector(num_envs: int, mode: str):
     if mode == "vector_entry_point":
         venv = gym.make_vec(ENV_ID, num_envs, vectorization_mode="vector_entry_point")
     else:
-        venv = gym.vector.SyncVectorEnv(
-            [lambda: gym.make(ENV_ID)] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
-        )
+        venv = gym.vector.SyncVectorEnv([lambda: gym.make(ENV_ID)] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     venv.reset(seed=0)
     actions = np.random.default_rng(0).integers(0, 2, size=(4096, num_envs))
 
@@ -211,12 +209,14 @@ def main():
 
     add("Collector: GymWrapper, probabilistic, default", "collector", coll(lambda: gym_wrapper_env(n), probabilistic_policy))
     add("Collector: GymVectorEnv, probabilistic, default", "collector", coll(lambda: lean_env(n), probabilistic_policy))
-    add("Collector: GymVectorEnv, probabilistic, lean", "collector",
-        coll(lambda: lean_env(n, device=None), probabilistic_policy, **LEAN))
+    add(
+        "Collector: GymVectorEnv, probabilistic, lean",
+        "collector",
+        coll(lambda: lean_env(n, device=None), probabilistic_policy, **LEAN),
+    )
     add("Collector: GymWrapper, sampler, default", "collector", coll(lambda: gym_wrapper_env(n), sampler_policy))
     add("Collector: GymVectorEnv, sampler, default", "collector", coll(lambda: lean_env(n), sampler_policy))
-    add("Collector: GymVectorEnv, sampler, lean", "collector",
-        coll(lambda: lean_env(n, device=None), sampler_policy, **LEAN))
+    add("Collector: GymVectorEnv, sampler, lean", "collector", coll(lambda: lean_env(n, device=None), sampler_policy, **LEAN))
 
     results = {name: [] for name in cases}
     for rep in range(args.repeats):

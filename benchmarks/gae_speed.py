@@ -39,6 +39,7 @@ def median_seconds(candidates: dict, repeats: dict, rounds: int, device: str) ->
     ``timeit`` does), and the candidates take turns over ``rounds`` rounds so that a
     load change on the (shared) machine hits all of them alike.
     """
+
     def timed(fn):
         if device.startswith("cuda"):
             torch.cuda.synchronize()
@@ -76,7 +77,9 @@ def main(argv=None):
     g, lm = args.gamma, args.lmbda
     candidates = {
         "ours (doubling scan)": lambda: ours.generalized_advantage_estimate(g, lm, *batch),
-        "torchrl vec_generalized_advantage_estimate": lambda: torchrl_functional.vec_generalized_advantage_estimate(g, lm, *batch),
+        "torchrl vec_generalized_advantage_estimate": lambda: torchrl_functional.vec_generalized_advantage_estimate(
+            g, lm, *batch
+        ),
         "torchrl generalized_advantage_estimate (loop)": lambda: torchrl_functional.generalized_advantage_estimate(g, lm, *batch),
     }
     with torch.no_grad():
@@ -97,8 +100,10 @@ def main(argv=None):
         print(f"  {name:<48s} {secs * 1e3:9.3f} ms   max |diff| vs loop {diff:.2e}")
     ours_name = "ours (doubling scan)"
     best_name = min((n for n in seconds if n != ours_name), key=seconds.get)
-    print(f"  max |advantage| {scale:.2f}; all allclose(atol=1e-4 * max|A|): "
-          f"{all(torch.allclose(r, reference, rtol=0, atol=1e-4 * scale) for r in results.values())}")
+    print(
+        f"  max |advantage| {scale:.2f}; all allclose(atol=1e-4 * max|A|): "
+        f"{all(torch.allclose(r, reference, rtol=0, atol=1e-4 * scale) for r in results.values())}"
+    )
     print(f"ratio ours / best TorchRL ({best_name}): {seconds[ours_name] / seconds[best_name]:.4f}")
 
 

@@ -42,20 +42,35 @@ def run_seed(seed: int, preset: str, out: Path, overrides: list[str]) -> dict:
     preset_overrides, threshold, _, budget = PRESETS[preset]
     run_dir = out / preset / f"seed{seed}"
     cmd = [
-        sys.executable, str(ROOT / "train.py"), *preset_overrides, f"seed={seed}", f"total_frames={budget}",
+        sys.executable,
+        str(ROOT / "train.py"),
+        *preset_overrides,
+        f"seed={seed}",
+        f"total_frames={budget}",
         # stop at the preset's threshold, not the env's solved_reward (CartPole's 475 would stop a
         # 500 preset before it ever reaches 500)
-        "eval.episodes=10", "eval.stop_when_solved=true", f"env.solved_reward={threshold:g}", "logger.progress_bar=false",
-        f"hydra.run.dir={run_dir}", *overrides,
+        "eval.episodes=10",
+        "eval.stop_when_solved=true",
+        f"env.solved_reward={threshold:g}",
+        "logger.progress_bar=false",
+        f"hydra.run.dir={run_dir}",
+        *overrides,
     ]
     # TorchRL's CSVLogger appends: a previous run's rows in the same folder would count as this run's
     shutil.rmtree(run_dir, ignore_errors=True)
     start = time.perf_counter()
-    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={"OMP_NUM_THREADS": "1", **os.environ})
+    proc = subprocess.run(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env={"OMP_NUM_THREADS": "1", **os.environ}
+    )
     wall = time.perf_counter() - start
     if proc.returncode != 0:  # e.g. a non-finite loss: the seed counts as not reached, with train.py's last line
         lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
-        return {"seed": seed, "solved_at": None, "error": f"train.py exit {proc.returncode}: {lines[-1] if lines else ''}", "wall_s": wall}
+        return {
+            "seed": seed,
+            "solved_at": None,
+            "error": f"train.py exit {proc.returncode}: {lines[-1] if lines else ''}",
+            "wall_s": wall,
+        }
     evals = np.loadtxt(run_dir / "logs" / "scalars" / "eval" / "reward_mean.csv", delimiter=",", ndmin=2)
     solved = evals[evals[:, 1] >= threshold]
     frames = np.loadtxt(run_dir / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
@@ -83,11 +98,15 @@ def main() -> None:
         if "error" in r:
             print(f"seed {r['seed']}: failed after {r['wall_s']:.0f} s ({r['error']})")
             continue
-        print(f"seed {r['seed']}: reached {threshold:g} at {r['solved_at']} steps (best eval {r['best_eval']:.1f}, "
-              f"{r['frames']} frames in {r['wall_s']:.0f} s, {r['frames'] / r['wall_s']:.0f} frames/s wall)")
+        print(
+            f"seed {r['seed']}: reached {threshold:g} at {r['solved_at']} steps (best eval {r['best_eval']:.1f}, "
+            f"{r['frames']} frames in {r['wall_s']:.0f} s, {r['frames'] / r['wall_s']:.0f} frames/s wall)"
+        )
     steps = [r["solved_at"] if r["solved_at"] is not None else float("inf") for r in results]
     median, worst = statistics.median(steps), max(steps)
-    print(f"{args.preset}: median steps to {threshold:g}: {median:.0f} (goal <= {goal}: {'met' if median <= goal else 'NOT met'})")
+    print(
+        f"{args.preset}: median steps to {threshold:g}: {median:.0f} (goal <= {goal}: {'met' if median <= goal else 'NOT met'})"
+    )
     print(f"worst seed: {worst:.0f} (budget {budget}: {'all reached' if worst <= budget else 'NOT all reached'})")
 
 

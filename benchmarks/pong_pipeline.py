@@ -114,8 +114,12 @@ PIPELINES = {
 VARIANTS = ("before", "after")
 #: settings that keep evaluation and checkpoints out of the way
 QUIET = [
-    "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=1", "eval.stop_when_solved=false",
-    "checkpoint.interval_frames=0", "logger.progress_bar=false",
+    "eval.interval_frames=0",
+    "eval.episodes=1",
+    "eval.max_steps=1",
+    "eval.stop_when_solved=false",
+    "checkpoint.interval_frames=0",
+    "logger.progress_bar=false",
 ]
 _NO_REUSE = 1 << 62  # REUSE_NEXT_STATE_FEATURES out of reach: the critic on every next state
 
@@ -123,9 +127,16 @@ _NO_REUSE = 1 << 62  # REUSE_NEXT_STATE_FEATURES out of reach: the critic on eve
 def compose_config(pipeline: str, variant: str, threads: int, overrides=()):
     precision = "float32" if variant == "before" else "auto"
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-        return compose("config", overrides=[
-            *PIPELINES[pipeline]["overrides"], f"precision={precision}", f"threads={threads}", *QUIET, *overrides,
-        ])
+        return compose(
+            "config",
+            overrides=[
+                *PIPELINES[pipeline]["overrides"],
+                f"precision={precision}",
+                f"threads={threads}",
+                *QUIET,
+                *overrides,
+            ],
+        )
 
 
 def _native_atari_kwargs(env_cfg) -> dict:
@@ -140,9 +151,14 @@ def before_env(env_cfg, *, seed: int = 0, **_):
     over the same native vector env, on the CPU device (the old trainer's)."""
     if env_cfg.backend == "pong":
         return make_pong_env(
-            env_id=env_cfg.id, num_envs=env_cfg.num_envs, seed=seed, frameskip=env_cfg.frameskip,
+            env_id=env_cfg.id,
+            num_envs=env_cfg.num_envs,
+            seed=seed,
+            frameskip=env_cfg.frameskip,
             repeat_action_probability=env_cfg.repeat_action_probability,
-            action_subset=tuple(env_cfg.action_subset), backend="ale_vector_gym_wrapper", device="cpu",
+            action_subset=tuple(env_cfg.action_subset),
+            backend="ale_vector_gym_wrapper",
+            device="cpu",
         )
     venv = make_native_vector_env(atari_game(env_cfg), env_cfg.num_envs, **_native_atari_kwargs(env_cfg))
     return _ale_gym_wrapper_env(venv, seed=seed, device="cpu")
@@ -153,7 +169,9 @@ def raw_env(env_cfg):
     rng = np.random.default_rng(0)
     if env_cfg.backend == "pong":
         venv = make_ale_vector_env(
-            env_id=env_cfg.id, num_envs=env_cfg.num_envs, frameskip=env_cfg.frameskip,
+            env_id=env_cfg.id,
+            num_envs=env_cfg.num_envs,
+            frameskip=env_cfg.frameskip,
             repeat_action_probability=env_cfg.repeat_action_probability,
         )
         subset = np.asarray(env_cfg.action_subset, dtype=np.int64)
@@ -445,7 +463,13 @@ def measure_pipeline(pipeline: str, args) -> dict:
     real = None
     log(f"{pipeline}: components measured")
     if args.real:
-        real = dict(zip(("wall", "cpu", "frames", "updates"), real_rate(pipeline, args.threads, args.real_frames or PIPELINES[pipeline]["real_frames"])))
+        real = dict(
+            zip(
+                ("wall", "cpu", "frames", "updates"),
+                real_rate(pipeline, args.threads, args.real_frames or PIPELINES[pipeline]["real_frames"]),
+                strict=True,
+            )
+        )
     return {"us": us, "info": info, "real": real}
 
 
@@ -469,9 +493,11 @@ def report(pipeline: str, result: dict) -> str:
     ppo = pipeline == "ppo"
     lines = [
         PIPELINES[pipeline]["title"],
-        f"  before: {b['env']} path, {b['precision']}" + (", trunk twice per loss step, critic on every next state" if ppo else "")
+        f"  before: {b['env']} path, {b['precision']}"
+        + (", trunk twice per loss step, critic on every next state" if ppo else "")
         + f"; collector policy {b['policy']}; update batch {b['batch']} steps",
-        f"  after:  {a['env']}, {a['precision']}" + (", trunk once per loss step, next states reused" if ppo else "")
+        f"  after:  {a['env']}, {a['precision']}"
+        + (", trunk once per loss step, next states reused" if ppo else "")
         + f"; collector policy {a['policy']}; update batch {a['batch']} steps",
         f"  {'':<46} {'CPU time, us per agent step':>35}   {'wall clock':>17}",
         f"  {'':<46} {'before':>10} {'after':>10} {'after/before':>13}   {'before':>8} {'after':>8}",
@@ -514,9 +540,15 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--pipelines", nargs="+", choices=tuple(PIPELINES), default=list(PIPELINES))
     parser.add_argument("--seconds", type=float, default=4.0, help="seconds per measurement (the env's: 1.5x)")
-    parser.add_argument("--rounds", type=int, default=5, help="rounds of the interleaved env, policy and collector-loop measurements (median)")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default); ALE threads: the native env's auto")
-    parser.add_argument("--real-frames", type=int, default=0, help="agent steps of the real trainer run (0: per pipeline, see PIPELINES)")
+    parser.add_argument(
+        "--rounds", type=int, default=5, help="rounds of the interleaved env, policy and collector-loop measurements (median)"
+    )
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (0: torch's default); ALE threads: the native env's auto"
+    )
+    parser.add_argument(
+        "--real-frames", type=int, default=0, help="agent steps of the real trainer run (0: per pipeline, see PIPELINES)"
+    )
     parser.add_argument("--no-real", dest="real", action="store_false", help="skip the real OnPolicyTrainer run")
     args = parser.parse_args(argv)
     global _START
@@ -536,7 +568,9 @@ def main(argv=None) -> None:
         result = measure_pipeline(pipeline, args)
         wall, cpu = clock.elapsed()
         # a CPU share well below 1 per usable core: other processes ran on these cores meanwhile
-        print("\n" + report(pipeline, result) + f"\n  ({wall:.0f} s wall, {cpu:.0f} s CPU: {cpu / wall:.2f} of a core)", flush=True)
+        print(
+            "\n" + report(pipeline, result) + f"\n  ({wall:.0f} s wall, {cpu:.0f} s CPU: {cpu / wall:.2f} of a core)", flush=True
+        )
 
 
 if __name__ == "__main__":

@@ -185,16 +185,12 @@ def collector_rate(
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num-envs", type=int, default=16)
-    parser.add_argument(
-        "--steps", type=int, default=16384, help="agent steps timed per measurement"
-    )
+    parser.add_argument("--steps", type=int, default=16384, help="agent steps timed per measurement")
     parser.add_argument("--frameskip", type=int, default=4)
     parser.add_argument("--repeat-action-probability", type=float, default=0.25)
     parser.add_argument("--num-threads", type=int, default=0, help="0 = auto")
     parser.add_argument("--frames-per-batch", type=int, default=None)
-    parser.add_argument(
-        "--backend", default="ale_vector", choices=["ale_vector", "gymnasium"]
-    )
+    parser.add_argument("--backend", default="ale_vector", choices=["ale_vector", "gymnasium"])
     parser.add_argument(
         "--repeats",
         type=int,

@@ -67,7 +67,9 @@ def updater(actor, critic, optim: str, data: TensorDict):
     loss = A2CLoss(actor, critic, entropy_coeff=0.01, critic_coeff=0.5)
     params = list(loss.parameters())
     optimizer = (
-        torch.optim.Adam(params, lr=2.5e-4, eps=1e-5) if optim == "adam" else torch.optim.RMSprop(params, lr=7e-4, alpha=0.99, eps=1e-5)
+        torch.optim.Adam(params, lr=2.5e-4, eps=1e-5)
+        if optim == "adam"
+        else torch.optim.RMSprop(params, lr=7e-4, alpha=0.99, eps=1e-5)
     )
 
     def step():
@@ -136,6 +138,7 @@ def main(argv=None):
         for p32, p16 in zip(
             [*models["fp32"][0].parameters(), *models["fp32"][1].parameters()],
             [*models["bf16"][0].parameters(), *models["bf16"][1].parameters()],
+            strict=True,
         ):
             assert torch.equal(p32, p16)
     batch = make_batch(args.batch, args.device)
@@ -148,15 +151,21 @@ def main(argv=None):
         torch.set_num_threads(threads)
         update = compare(
             {name: updater(*copy.deepcopy(model), args.optim, batch) for name, model in models.items()},
-            args.updates, args.rounds, args.device,
+            args.updates,
+            args.rounds,
+            args.device,
         )
-        infer = compare({name: inferrer(model[0], small) for name, model in models.items()}, args.inferences, args.rounds, args.device)
+        infer = compare(
+            {name: inferrer(model[0], small) for name, model in models.items()}, args.inferences, args.rounds, args.device
+        )
         for what, times, n in (
             (f"A2C update ({args.optim}), batch {args.batch}", update, args.batch),
             (f"policy inference, batch {args.inference_batch}", infer, args.inference_batch),
         ):
             fp32, bf16 = n / times["fp32"], n / times["bf16"]
-            print(f"threads {threads}: {what}: fp32 {fp32:,.0f} samples/s, bf16 {bf16:,.0f} samples/s, bf16/fp32 {bf16 / fp32:.2f}x")
+            print(
+                f"threads {threads}: {what}: fp32 {fp32:,.0f} samples/s, bf16 {bf16:,.0f} samples/s, bf16/fp32 {bf16 / fp32:.2f}x"
+            )
 
 
 if __name__ == "__main__":

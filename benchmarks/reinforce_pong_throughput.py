@@ -31,9 +31,18 @@ from benchmarks.pong_raw_rate import raw_ale_rate  # noqa: E402
 def training_rate(num_envs: int, frames: int, out: Path, overrides: list[str]) -> tuple[float, float, float]:
     """(agent steps/s of the training loop, wall seconds, peak RSS in GB) of one train.py run."""
     cmd = [
-        sys.executable, str(ROOT / "train.py"), "env=pong", f"env.num_envs={num_envs}", f"total_frames={frames}",
-        "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=1", "checkpoint.interval_frames=0",
-        "logger.progress_bar=false", f"hydra.run.dir={out}", *overrides,
+        sys.executable,
+        str(ROOT / "train.py"),
+        "env=pong",
+        f"env.num_envs={num_envs}",
+        f"total_frames={frames}",
+        "eval.interval_frames=0",
+        "eval.episodes=1",
+        "eval.max_steps=1",
+        "checkpoint.interval_frames=0",
+        "logger.progress_bar=false",
+        f"hydra.run.dir={out}",
+        *overrides,
     ]
     start = time.perf_counter()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -56,8 +65,12 @@ def main() -> None:
         train, wall, peak_gb = training_rate(args.num_envs, args.frames, Path(tmp) / "run", args.overrides)
     raw_after = raw_ale_rate(args.num_envs, 4, 0.25, args.raw_seconds)
     raw = (raw_before + raw_after) / 2
-    print(f"raw ALE vector env, {args.num_envs} envs, random actions: {raw_before:.0f} / {raw_after:.0f} agent steps/s (before / after)")
-    print(f"REINFORCE training, {args.num_envs} envs: {train:.0f} agent steps/s ({args.frames} steps, {wall:.0f} s with start-up)")
+    print(
+        f"raw ALE vector env, {args.num_envs} envs, random actions: {raw_before:.0f} / {raw_after:.0f} agent steps/s (before / after)"
+    )
+    print(
+        f"REINFORCE training, {args.num_envs} envs: {train:.0f} agent steps/s ({args.frames} steps, {wall:.0f} s with start-up)"
+    )
     print(f"ratio training / raw: {train / raw:.2f} (goal >= 0.60)")
     print(f"peak memory of the training process: {peak_gb:.2f} GB (goal < 3 GB)")
     print(f"training overrides: {' '.join(args.overrides) or 'none'}")

@@ -162,7 +162,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ours", type=Path, default=ROOT / "benchmarks/runs/reinforce_pong_2016cmp/ours", help="our run folder")
     parser.add_argument(
-        "--numpy", type=Path, default=ROOT / "benchmarks/runs/reinforce_pong_2016cmp/karpathy_2016/log.csv",
+        "--numpy",
+        type=Path,
+        default=ROOT / "benchmarks/runs/reinforce_pong_2016cmp/karpathy_2016/log.csv",
         help="log of benchmarks/karpathy_pg_pong.py",
     )
     parser.add_argument("--png", type=Path, default=ROOT / "docs/reinforce_pong_vs_2016.png")

@@ -27,8 +27,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_sweep(folder: Path, launcher: list[str], common: list[str]) -> tuple[float, list[float]]:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     start = time.perf_counter()
-    subprocess.run([sys.executable, "train.py", "-m", *launcher, *common, f"hydra.sweep.dir={folder}"],
-                   cwd=ROOT, check=True, env=env, capture_output=True)
+    subprocess.run(
+        [sys.executable, "train.py", "-m", *launcher, *common, f"hydra.sweep.dir={folder}"],
+        cwd=ROOT,
+        check=True,
+        env=env,
+        capture_output=True,
+    )
     wall = time.perf_counter() - start
     rates = []
     for job in sorted(folder.glob("[0-9]*_*")):
@@ -46,8 +51,16 @@ def main() -> None:
     cores = len(os.sched_getaffinity(0))
     if cores < 2:
         sys.exit(f"sweep_parallel: needs 2 usable cores, this process has {cores}")
-    common = [f"algo={args.algo}", f"env={args.env}", "seed=0,1", f"total_frames={args.frames}", "eval.interval_frames=0",
-              "eval.stop_when_solved=false", "logger.progress_bar=false", "checkpoint.interval_frames=0"]
+    common = [
+        f"algo={args.algo}",
+        f"env={args.env}",
+        "seed=0,1",
+        f"total_frames={args.frames}",
+        "eval.interval_frames=0",
+        "eval.stop_when_solved=false",
+        "logger.progress_bar=false",
+        "checkpoint.interval_frames=0",
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         in_turn = run_sweep(Path(tmp) / "basic", [], common)
         side_by_side = run_sweep(Path(tmp) / "joblib", ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], common)

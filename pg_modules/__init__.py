@@ -29,7 +29,17 @@ SUBPACKAGES = ("advantages", "objectives", "modules", "envs", "trainers")
 _EXPORTS = {
     # losses: drop-ins for torchrl.objectives' classes of the same names (QActorCriticLoss is ours)
     **dict.fromkeys(
-        ("ReinforceLoss", "A2CLoss", "PPOLoss", "ClipPPOLoss", "QActorCriticLoss", "DPGLoss", "DDPGLoss", "SoftUpdate", "total_loss"),
+        (
+            "ReinforceLoss",
+            "A2CLoss",
+            "PPOLoss",
+            "ClipPPOLoss",
+            "QActorCriticLoss",
+            "DPGLoss",
+            "DDPGLoss",
+            "SoftUpdate",
+            "total_loss",
+        ),
         "objectives",
     ),
     # returns and advantages: TorchRL's estimators of the same names, plus NStep and MonteCarloReturn

@@ -36,14 +36,17 @@ Example:
 
 from __future__ import annotations
 
+import importlib.resources
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Real as _RealNumber
-from typing import Callable
+from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 __all__ = [
+    "CONF_DIR",
     "ConfigError",
     "validate",
     "check_range",
@@ -69,6 +72,9 @@ __all__ = [
 
 #: numpy's seeds (``np.random.seed``) are below 2**32
 MAX_SEED = 2**32 - 1
+#: the Hydra configs: ``conf/`` of the checkout, which the wheel ships as the package
+#: ``pg_modules.conf`` (an editable install maps that package onto ``conf/`` itself)
+CONF_DIR = Path(str(importlib.resources.files("pg_modules.conf")))
 
 
 class ConfigError(ValueError):
@@ -220,8 +226,10 @@ class Field:
             value = _get(cfg, path)
             if value is None and self.optional:
                 return
-            if not isinstance(value, ListConfig) or len(value) < self.min_len or not all(
-                _is_int(item) and self.low <= item <= self.high for item in value
+            if (
+                not isinstance(value, ListConfig)
+                or len(value) < self.min_len
+                or not all(_is_int(item) and self.low <= item <= self.high for item in value)
             ):
                 _fail(path, value, f"must be a list of at least {self.min_len} integers in [{self.low}, {self.high}]")
         else:
@@ -354,7 +362,8 @@ class Options:
                 close = difflib.get_close_matches(str(key), declared, n=1)
                 hint = f"; did you mean {self.group}.{close[0]}?" if close else f"; its keys: {', '.join(declared)}"
                 _fail(
-                    f"{self.group}.{key}", node[key],
+                    f"{self.group}.{key}",
+                    node[key],
                     f"is not a key of {self.group} with {self.group}.{self.key}={self.choice(cfg)} (it would be ignored){hint}",
                 )
 
@@ -492,7 +501,11 @@ def hydra_error_line(error: BaseException) -> str:
         value = re.search(r"use \+" + re.escape(key.group(1)) + r"=(.*)", text)
         shown = f" = {value.group(1).strip()}" if value else ""
         return f"{key.group(1)}{shown}: is not a key of this config ({reason})"
-    return "; ".join(line for line in lines if not line.startswith(("full_key:", "object_type=", "Set the environment", "See https://hydra.cc")))
+    return "; ".join(
+        line
+        for line in lines
+        if not line.startswith(("full_key:", "object_type=", "Set the environment", "See https://hydra.cc"))
+    )
 
 
 def override_error(argv, config_dir, config_name: str = "config") -> str | None:

@@ -63,7 +63,7 @@ from pg_modules.advantages.functional import (
     nstep_advantage_estimate,
     td0_advantage_estimate,
 )
-from pg_modules.config import ConfigError, check_bool, check_choice, check_int, check_range, validate
+from pg_modules.config import CONF_DIR, ConfigError, check_bool, check_choice, check_int, check_range, validate
 from pg_modules.objectives.factory import OFF_POLICY_ALGOS
 
 __all__ = [
@@ -87,7 +87,6 @@ __all__ = [
     "main",
 ]
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 CRITIC_SOURCES = ("fit", "checkpoint")
 OUT_NAME = "gradient_variance"
 
@@ -349,12 +348,12 @@ def collect_episodes(env, actor, episodes: int) -> Episodes:
             )
             finished += done.long()
             td = next_td
-    obs, next_obs, action, reward, done, terminated = (torch.stack(x, 1) for x in zip(*steps))  # [N, S, ...]
+    obs, next_obs, action, reward, done, terminated = (torch.stack(x, 1) for x in zip(*steps, strict=True))  # [N, S, ...]
     # every env's first per_env episodes, kept round-robin
     bounds = []
     for e in range(n_envs):
         ends = torch.nonzero(done[e]).flatten()[:per_env].tolist()
-        bounds.append(list(zip([0] + [end + 1 for end in ends[:-1]], ends)))
+        bounds.append(list(zip([0] + [end + 1 for end in ends[:-1]], ends, strict=True)))
     order = [(e, *bounds[e][k]) for k in range(per_env) for e in range(n_envs)][:episodes]
     flat = [torch.arange(e * done.shape[1] + s, e * done.shape[1] + end + 1) for e, s, end in order]
     index = torch.cat(flat)
@@ -765,15 +764,33 @@ def _write_csv(path: Path, results: dict) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(
-            ["snapshot", "choice", "label", "total_variance", "relative_variance", "noise_to_signal", "cosine", "mean_norm",
-             "unbiased"]
+            [
+                "snapshot",
+                "choice",
+                "label",
+                "total_variance",
+                "relative_variance",
+                "noise_to_signal",
+                "cosine",
+                "mean_norm",
+                "unbiased",
+            ]
         )
         for name, result in results.items():
             for s in result["rows"]:
                 c = s["choice"]
                 writer.writerow(
-                    [name, c.key, c.label, s["total_variance"], s["relative_variance"], s["noise_to_signal"], s["cosine"],
-                     s["mean_norm"], c.unbiased]
+                    [
+                        name,
+                        c.key,
+                        c.label,
+                        s["total_variance"],
+                        s["relative_variance"],
+                        s["noise_to_signal"],
+                        s["cosine"],
+                        s["mean_norm"],
+                        c.unbiased,
+                    ]
                 )
 
 
@@ -788,9 +805,10 @@ def _plot(path: Path, results: dict, title: str) -> None:
     from matplotlib.patches import Patch
     from matplotlib.ticker import MaxNLocator
 
-    fig, axes = plt.subplots(len(results), 2, figsize=(12, 0.45 * len(next(iter(results.values()))["rows"]) * len(results) + 1.5),
-                             squeeze=False)
-    for (name, result), (ax_var, ax_cos) in zip(results.items(), axes):
+    fig, axes = plt.subplots(
+        len(results), 2, figsize=(12, 0.45 * len(next(iter(results.values()))["rows"]) * len(results) + 1.5), squeeze=False
+    )
+    for (name, result), (ax_var, ax_cos) in zip(results.items(), axes, strict=True):
         rows = result["rows"]
         labels = [s["choice"].label for s in rows]
         colors = [FAMILY_COLORS[s["choice"].family] for s in rows]
@@ -824,9 +842,14 @@ def _plot(path: Path, results: dict, title: str) -> None:
             ax_cos.text(max(s["cosine"], left), i, f" {s['cosine']:.3f}", va="center", fontsize=8)
         for ax in (ax_var, ax_cos):
             ax.grid(axis="x", alpha=0.3)
-    handles = [Patch(color=c, label=f) for f, c in
-               (("Monte-Carlo return", FAMILY_COLORS["mc"]), ("return - baseline", FAMILY_COLORS["baseline"]),
-                ("bootstrapped from V", FAMILY_COLORS["bootstrap"]))]
+    handles = [
+        Patch(color=c, label=f)
+        for f, c in (
+            ("Monte-Carlo return", FAMILY_COLORS["mc"]),
+            ("return - baseline", FAMILY_COLORS["baseline"]),
+            ("bootstrapped from V", FAMILY_COLORS["bootstrap"]),
+        )
+    ]
     fig.legend(handles=handles, loc="lower center", ncol=3, frameon=False)
     fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
@@ -869,7 +892,7 @@ def load_snapshot(saved: dict, env, *, where: str = "checkpoint"):
         >>> from pg_modules.envs import make_env
         >>> from pg_modules.objectives.factory import build_loss, build_model
         >>> from hydra import compose, initialize_config_dir
-        >>> with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         ...     cfg = compose("config", overrides=["algo=a2c"])
         >>> env = make_env(cfg.env, num_envs=2)
         >>> actor, critic = build_model(cfg, env)
@@ -909,7 +932,9 @@ def run(cfg: DictConfig, out_dir: str | Path, log=print) -> dict:
         try:
             saved = load_checkpoint(checkpoint_file(d.checkpoint), map_location="cpu")
         except Exception as error:  # noqa: BLE001 - any unreadable file is a config error here
-            raise ConfigError(f"diagnostics.checkpoint = {d.checkpoint!r}: cannot be read: {str(error).splitlines()[0]}") from None
+            raise ConfigError(
+                f"diagnostics.checkpoint = {d.checkpoint!r}: cannot be read: {str(error).splitlines()[0]}"
+            ) from None
         _check_snapshot_config(cfg, saved)
 
     from pg_modules.trainers.base import resolve_device_and_threads
@@ -921,7 +946,7 @@ def run(cfg: DictConfig, out_dir: str | Path, log=print) -> dict:
     snapshots = []  # (name, actor, critic, env)
     if d.fresh:
         actor, env = fresh_snapshot(cfg)
-        snapshots.append(("fresh policy (seed %d)" % cfg.seed, actor, None, env))
+        snapshots.append((f"fresh policy (seed {cfg.seed:d})", actor, None, env))
     if saved is not None:
         env = _snapshot_env(cfg, cfg.seed, saved.get("normalization"))
         actor, critic = load_snapshot(saved, env, where=f"diagnostics.checkpoint = {d.checkpoint!r}")
@@ -954,7 +979,7 @@ def main() -> None:
     import hydra
     from hydra.core.hydra_config import HydraConfig
 
-    @hydra.main(config_path=str(CONF), config_name="diagnostics", version_base=None)
+    @hydra.main(config_path=str(CONF_DIR), config_name="diagnostics", version_base=None)
     def _main(cfg: DictConfig) -> None:
         import logging
 

@@ -428,8 +428,12 @@ def load_runs(*folders) -> list[Run]:
             name = (row.get("run_dir") or "").strip() or f"job {row.get('job', '?')}"
             error = f" ({row['error']})" if row.get("error") else ""
             missing.append(
-                Run(path=sweep / name, overrides=_parse_overrides(row.get("overrides", "")), failed=True,
-                    reason=f"sweep_summary.csv: failed{error}; no run folder")
+                Run(
+                    path=sweep / name,
+                    overrides=_parse_overrides(row.get("overrides", "")),
+                    failed=True,
+                    reason=f"sweep_summary.csv: failed{error}; no run folder",
+                )
             )
     return [load_run(path, statuses.get(path)) for path in paths] + missing
 
@@ -483,9 +487,11 @@ def aggregate(runs, reps: int = REPS, seed: int = SEED) -> list[dict]:
                 "failed": len(members) - len(good),
                 "seeds": ";".join(str(run.seed) for run in good),
                 "reward_mean": float(finals.mean()) if len(good) else nan,
-                **dict(zip(("reward_mean_ci_low", "reward_mean_ci_high"), bootstrap_ci(finals, _mean, reps, seed=seed))),
+                **dict(
+                    zip(("reward_mean_ci_low", "reward_mean_ci_high"), bootstrap_ci(finals, _mean, reps, seed=seed), strict=True)
+                ),
                 "reward_iqm": iqm(finals) if len(good) else nan,
-                **dict(zip(("reward_iqm_ci_low", "reward_iqm_ci_high"), bootstrap_ci(finals, iqm, reps, seed=seed))),
+                **dict(zip(("reward_iqm_ci_low", "reward_iqm_ci_high"), bootstrap_ci(finals, iqm, reps, seed=seed), strict=True)),
                 "frames_mean": float(np.mean([run.final_frames for run in good])) if len(good) else nan,
                 "wall_time_min_mean": float(walls.mean() / 60) if len(walls) else nan,
             }
@@ -564,7 +570,7 @@ def plot_curves(runs, path=None, reps: int = REPS, seed: int = SEED, title: str 
     axes = fig.subplots(1, 2)
     colors = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     color_of = {key: colors[index % len(colors)] for index, key in enumerate(labels)}
-    for ax, axis, xlabel in zip(axes, ("frames", "wall_time"), ("env frames", "training wall time (minutes)")):
+    for ax, axis, xlabel in zip(axes, ("frames", "wall_time"), ("env frames", "training wall time (minutes)"), strict=True):
         for key, curve in group_curves(runs, axis, reps=reps, seed=seed).items():
             color = color_of[key]
             ax.plot(curve["x"], curve["mean"], color=color, label=f"{labels[key]} (n={curve['runs']})")

@@ -41,7 +41,16 @@ from omegaconf import DictConfig, OmegaConf
 
 from pg_modules.utils import atomic_write_text, missing_package
 
-__all__ = ["SweepSummary", "write_status", "read_status", "record_job", "pin_job_cores", "core_share", "release_job_cores", "SUMMARY_FIELDS"]
+__all__ = [
+    "SweepSummary",
+    "write_status",
+    "read_status",
+    "record_job",
+    "pin_job_cores",
+    "core_share",
+    "release_job_cores",
+    "SUMMARY_FIELDS",
+]
 
 log = logging.getLogger("pg_modules")
 
@@ -58,7 +67,9 @@ LAUNCHER_PACKAGES = (
 PARALLEL_LAUNCHERS = {"hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher": "n_jobs"}
 
 
-def write_status(run_dir: str | Path, status: str, *, result: float | None = None, error: str | None = None, exit_code: int = 0) -> dict:
+def write_status(
+    run_dir: str | Path, status: str, *, result: float | None = None, error: str | None = None, exit_code: int = 0
+) -> dict:
     """Write ``<run_dir>/status.json`` (atomically) and return what it holds."""
     record = {"status": status, "result": _number(result), "error": error, "exit_code": exit_code}
     path = Path(run_dir) / STATUS_FILE
@@ -113,7 +124,9 @@ class SweepSummary(Callback):
         target = config.hydra.launcher.get("_target_", "")
         for plugin, module, extra in LAUNCHER_PACKAGES:
             if target.startswith(plugin):
-                hint = missing_package(f"hydra/launcher={target.rsplit('.', 1)[-1]}", module, install=f'pip install -e ".[{extra}]"')
+                hint = missing_package(
+                    f"hydra/launcher={target.rsplit('.', 1)[-1]}", module, install=f'pip install -e ".[{extra}]"'
+                )
                 if hint is not None:
                     print(f"config error: {hint}", file=sys.stderr)
                     sys.exit(2)

@@ -15,13 +15,19 @@ import pytest
 import torch
 from hydra.errors import HydraException
 
-import train
+from pg_modules import train
 from pg_modules.config import hydra_error_line, override_error
 from tests.helpers import CONF, compose_cfg, run_cli
 
 TINY = [
-    "total_frames=300", "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=20",
-    "collector.episodes_per_batch=2", "collector.frames_per_batch=64", "env.num_envs=2", "logger.progress_bar=false",
+    "total_frames=300",
+    "eval.interval_frames=0",
+    "eval.episodes=1",
+    "eval.max_steps=20",
+    "collector.episodes_per_batch=2",
+    "collector.frames_per_batch=64",
+    "env.num_envs=2",
+    "logger.progress_bar=false",
 ]
 
 #: (overrides, the field the one line must name, a fragment it must hold)
@@ -53,8 +59,11 @@ CASES = [
     (["collector=multi_sync", "collector.workers=0"], "collector.workers", ">= 1"),
     (["collector.frames_per_batch=null"], "collector.frames_per_batch", "integer"),
     (["collector.kind=threads"], "collector.kind", "single, multi_sync, multi_async, ray"),
-    (["collector=multi_sync", "algo=a2c", "env=inverted_pendulum", "env.normalize_observations=true"],
-     "env.normalize_observations", "collector=single"),
+    (
+        ["collector=multi_sync", "algo=a2c", "env=inverted_pendulum", "env.normalize_observations=true"],
+        "env.normalize_observations",
+        "collector=single",
+    ),
     # env, every backend
     (["env.id=CartPol-v1"], "env.id", "close matches: CartPole-v1"),  # an id gymnasium does not know
     (["env.id=NoSuchEnv-v0"], "env.id", "not a registered gymnasium env id"),
@@ -165,8 +174,15 @@ def files(tmp_path_factory):
     OnPolicyTrainer(compose_cfg(*TINY), run).train()
     checkpoint = run / "checkpoint.pt"
     data = checkpoint.read_bytes()
-    paths = {"run": run, "checkpoint": checkpoint, "no_checkpoint": root / "empty_folder", "text": root / "notes.txt",
-             "truncated": root / "truncated.pt", "empty": root / "empty.pt", "not_ours": root / "weights.pt"}
+    paths = {
+        "run": run,
+        "checkpoint": checkpoint,
+        "no_checkpoint": root / "empty_folder",
+        "text": root / "notes.txt",
+        "truncated": root / "truncated.pt",
+        "empty": root / "empty.pt",
+        "not_ours": root / "weights.pt",
+    }
     paths["no_checkpoint"].mkdir()
     paths["text"].write_text("not a checkpoint\n")
     paths["truncated"].write_bytes(data[: len(data) // 2])

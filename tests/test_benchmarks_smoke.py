@@ -16,8 +16,8 @@ def test_prepro_matches_karpathy_code_and_transform():
     rng = np.random.default_rng(0)
     frame = rng.choice(np.array([0, 144, 109, 236, 92, 17], dtype=np.uint8), size=(210, 160, 3))
     # the 2016 code, verbatim (it edits a view of the frame in place)
-    I = frame.copy()[35:195]
-    I = I[::2, ::2, 0]
+    I = frame.copy()[35:195]  # noqa: E741
+    I = I[::2, ::2, 0]  # noqa: E741
     I[I == 144] = 0
     I[I == 109] = 0
     I[I != 0] = 1

@@ -88,15 +88,18 @@ def test_every_cited_name_exists():
 
 def test_table_rows_cover_the_losses_and_estimators():
     """Each loss and estimator class of the two subpackages has its row in section 5."""
-    import pg_modules.advantages as advantages
-    import pg_modules.objectives as objectives
     from torchrl.objectives import LossModule
     from torchrl.objectives.value import ValueEstimatorBase
+
+    import pg_modules.advantages as advantages
+    import pg_modules.objectives as objectives
 
     table = GUIDE.read_text().split("## 5.")[1].split("## 6.")[0]
     rows = set(re.findall(r"^\| `pg_modules\.\w+\.(\w+)`", table, re.M))
     losses = {n for n in objectives.__all__ if isinstance(v := getattr(objectives, n), type) and issubclass(v, LossModule)}
-    estimators = {n for n in advantages.__all__ if isinstance(v := getattr(advantages, n), type) and issubclass(v, ValueEstimatorBase)}
+    estimators = {
+        n for n in advantages.__all__ if isinstance(v := getattr(advantages, n), type) and issubclass(v, ValueEstimatorBase)
+    }
     assert (losses - {"PolicyGradientLoss", "DDPGLoss"}) | estimators <= rows  # DDPGLoss: DPGLoss's row
 
 

@@ -27,18 +27,36 @@ pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 WALL_CLOCK = frozenset({"train/fps.csv", "train/wall_time.csv", "eval/wall_time.csv"})
 
 COMMON = (
-    "logger.progress_bar=false", "logger.interval_frames=200", "eval.episodes=2", "eval.max_steps=200",
-    "checkpoint.interval_frames=0", "eval.stop_when_solved=false",
+    "logger.progress_bar=false",
+    "logger.interval_frames=200",
+    "eval.episodes=2",
+    "eval.max_steps=200",
+    "checkpoint.interval_frames=0",
+    "eval.stop_when_solved=false",
 )
 CASES = {
     "reinforce": ("algo=reinforce", "total_frames=3000", "eval.interval_frames=1500"),
     "a2c": ("algo=a2c", "total_frames=3000", "eval.interval_frames=1500"),
-    "ppo": ("algo=ppo", "total_frames=2048", "collector.steps_per_env=64", "algo.epochs=2",
-            "algo.minibatch_size=128", "eval.interval_frames=1024"),
+    "ppo": (
+        "algo=ppo",
+        "total_frames=2048",
+        "collector.steps_per_env=64",
+        "algo.epochs=2",
+        "algo.minibatch_size=128",
+        "eval.interval_frames=1024",
+    ),
     # updates from frame 200 on (400 of them), noisy actions after the uniform random start
-    "ddpg": ("algo=ddpg", "env=pendulum", "total_frames=600", "algo.init_random_frames=200",
-             "algo.learning_starts=200", "algo.batch_size=32", "network.hidden=[32]",
-             "eval.interval_frames=300", "algo.save_buffer=false"),
+    "ddpg": (
+        "algo=ddpg",
+        "env=pendulum",
+        "total_frames=600",
+        "algo.init_random_frames=200",
+        "algo.learning_starts=200",
+        "algo.batch_size=32",
+        "network.hidden=[32]",
+        "eval.interval_frames=300",
+        "algo.save_buffer=false",
+    ),
 }
 
 

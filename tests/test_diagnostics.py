@@ -34,7 +34,7 @@ TINY = [
 
 
 def diagnostics_cfg(*overrides: str):
-    with initialize_config_dir(config_dir=str(D.CONF), version_base=None):
+    with initialize_config_dir(config_dir=str(D.CONF_DIR), version_base=None):
         return compose("diagnostics", overrides=list(overrides))
 
 
@@ -42,7 +42,11 @@ def run_diagnostics(*overrides: str, timeout: float = 300) -> subprocess.Complet
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     return subprocess.run(
         [sys.executable, "-m", "pg_modules.diagnostics", *overrides],
-        cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
     )
 
 
@@ -50,8 +54,9 @@ def run_diagnostics(*overrides: str, timeout: float = 300) -> subprocess.Complet
 def checkpoint_dir(tmp_path_factory):
     """A real (tiny) train.py run's folder: REINFORCE with its V baseline on CartPole."""
     run_dir = tmp_path_factory.mktemp("reinforce_run")
-    cfg = compose_cfg("total_frames=600", "env.num_envs=2", "eval.episodes=1", "collector.episodes_per_batch=2",
-                      "logger.progress_bar=false")
+    cfg = compose_cfg(
+        "total_frames=600", "env.num_envs=2", "eval.episodes=1", "collector.episodes_per_batch=2", "logger.progress_bar=false"
+    )
     OnPolicyTrainer(cfg, run_dir).train()
     assert (run_dir / "checkpoint.pt").is_file()
     return run_dir
@@ -76,8 +81,15 @@ def _pool(lengths, obs_dim=3, seed=0):
     done = torch.zeros(T, dtype=torch.bool)
     done[torch.tensor(lengths).cumsum(0) - 1] = True
     obs = torch.randn(T, obs_dim, generator=gen)
-    return D.Episodes(obs, torch.randn(T, obs_dim, generator=gen), torch.randint(2, (T,), generator=gen),
-                      torch.rand(T, generator=gen), done, done.clone(), torch.tensor(lengths))
+    return D.Episodes(
+        obs,
+        torch.randn(T, obs_dim, generator=gen),
+        torch.randint(2, (T,), generator=gen),
+        torch.rand(T, generator=gen),
+        done,
+        done.clone(),
+        torch.tensor(lengths),
+    )
 
 
 def test_batch_gradients_are_the_mean_of_per_episode_score_gradients():
@@ -106,14 +118,16 @@ def test_weights_are_our_estimators():
     rows = D.choices(lambdas=[1.0, 0.5], nstep=2)
     keys = [row.key for row in rows]
     zero = D.choice_weights(pool, rows, gamma=0.9, lambdas=[1.0, 0.5], nstep=2, value=None, batch_episodes=2)
-    w = dict(zip(keys, zero))
+    w = dict(zip(keys, zero, strict=True))
     # with V = 0: the V baseline and GAE(1) are the discounted reward-to-go, TD(0) the reward
     torch.testing.assert_close(w["value_baseline"], w["discounted_rtg"])
     torch.testing.assert_close(w["gae_1"], w["discounted_rtg"])
     torch.testing.assert_close(w["td0"], pool.reward)
     # the batch-mean baseline centres each batch (episodes {0, 1}, then {2}) over its steps
     assert abs(float(w["batch_mean_baseline"][:10].mean())) < 1e-5 and abs(float(w["batch_mean_baseline"][10:].mean())) < 1e-5
-    torch.testing.assert_close(w["discounted_rtg"][:10] - w["batch_mean_baseline"][:10], w["discounted_rtg"][:10].mean().expand(10))
+    torch.testing.assert_close(
+        w["discounted_rtg"][:10] - w["batch_mean_baseline"][:10], w["discounted_rtg"][:10].mean().expand(10)
+    )
     # the total return is every step's episode return; the reward-to-go sums the rest of the episode
     assert torch.allclose(w["total_return"][:4], pool.reward[:4].sum().expand(4))
     assert torch.allclose(w["reward_to_go"][4:10], pool.reward[4:10].flip(0).cumsum(0).flip(0))
@@ -121,8 +135,9 @@ def test_weights_are_our_estimators():
     value = lambda obs: obs[:, 0]  # noqa: E731
     v = D.choice_weights(pool, rows, gamma=0.9, lambdas=[1.0, 0.5], nstep=2, value=value)
     tm = D._time_major
-    expected, _ = generalized_advantage_estimate(0.9, 0.5, tm(pool.observation[:, 0]), tm(pool.next_observation[:, 0]),
-                                                 tm(pool.reward), tm(pool.done), tm(pool.terminated))
+    expected, _ = generalized_advantage_estimate(
+        0.9, 0.5, tm(pool.observation[:, 0]), tm(pool.next_observation[:, 0]), tm(pool.reward), tm(pool.done), tm(pool.terminated)
+    )
     torch.testing.assert_close(v[keys.index("gae_0.5")], expected.reshape(-1))
     disc = discounted_return(tm(pool.reward), tm(pool.done), 0.9).reshape(-1)
     torch.testing.assert_close(v[keys.index("value_baseline")], disc - pool.observation[:, 0])
@@ -150,7 +165,7 @@ def test_episodes_are_whole_and_in_order():
 def test_cartpole_fresh_policy(tmp_path):
     cfg = diagnostics_cfg("env=cartpole", *TINY)
     results = D.run(cfg, tmp_path, log=lambda *_: None)
-    (name, result), = results.items()
+    ((name, result),) = results.items()
     rows = {s["choice"].key: s for s in result["rows"]}
     assert list(rows) == [c.key for c in D.CHOICES]
     # causality: dropping the rewards before each step removes variance, keeps the direction (both unbiased)
@@ -169,10 +184,19 @@ def test_cartpole_fresh_policy(tmp_path):
 def test_checkpoint_snapshot_through_the_entry_point(checkpoint_dir, tmp_path):
     """`python -m pg_modules.diagnostics` with a real run's checkpoint: both snapshots, the checkpoint's weights."""
     out = tmp_path / "out"
-    proc = run_diagnostics("env=cartpole", f"diagnostics.checkpoint={checkpoint_dir}", f"hydra.run.dir={out}",
-                           "diagnostics.critic=checkpoint", "diagnostics.batches=5", "diagnostics.episodes_per_batch=2",
-                           "diagnostics.reference_episodes=20", "diagnostics.reference_chunks=4", "diagnostics.critic_episodes=10",
-                           "diagnostics.critic_steps=5", "diagnostics.num_envs=4")
+    proc = run_diagnostics(
+        "env=cartpole",
+        f"diagnostics.checkpoint={checkpoint_dir}",
+        f"hydra.run.dir={out}",
+        "diagnostics.critic=checkpoint",
+        "diagnostics.batches=5",
+        "diagnostics.episodes_per_batch=2",
+        "diagnostics.reference_episodes=20",
+        "diagnostics.reference_chunks=4",
+        "diagnostics.critic_episodes=10",
+        "diagnostics.critic_steps=5",
+        "diagnostics.num_envs=4",
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     table = (out / "gradient_variance.md").read_text()
     assert "## fresh policy (seed 0)" in table and "## checkpoint (" in table and "the checkpoint's critic" in table
@@ -198,7 +222,7 @@ def test_the_checkpoint_snapshot_has_the_trained_weights(checkpoint_dir):
 def test_the_fresh_snapshot_is_train_pys_initial_policy(tmp_path):
     trainer = OnPolicyTrainer(compose_cfg("seed=3", "logger.progress_bar=false"), tmp_path)
     actor, env = D.fresh_snapshot(diagnostics_cfg("seed=3"))
-    assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), trainer.actor.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(actor.parameters(), trainer.actor.parameters(), strict=True))
     assert env.batch_size == (32,)  # diagnostics.num_envs
     trainer.collector.shutdown()
 
@@ -236,8 +260,12 @@ def test_a_checkpoint_of_another_action_space_is_refused(checkpoint_dir, tmp_pat
 
 
 def test_a_missing_checkpoint_exits_2_with_one_line(tmp_path):
-    proc = run_diagnostics("env=cartpole", f"diagnostics.checkpoint={tmp_path / 'missing'}", f"diagnostics.out={tmp_path / 'out'}",
-                           f"hydra.run.dir={tmp_path / 'hydra'}")
+    proc = run_diagnostics(
+        "env=cartpole",
+        f"diagnostics.checkpoint={tmp_path / 'missing'}",
+        f"diagnostics.out={tmp_path / 'out'}",
+        f"hydra.run.dir={tmp_path / 'hydra'}",
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("config error: diagnostics.checkpoint = "), proc.stderr

@@ -51,10 +51,24 @@ def sweep(tmp_path_factory) -> Path:
     """A real sweep: REINFORCE and A2C on CartPole, seeds 0 and 1, 2,000 frames, two evaluations."""
     folder = tmp_path_factory.mktemp("report") / "sweep"
     done = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), "-m", f"algo={','.join(ALGOS)}", "env=cartpole",
-         f"seed={','.join(map(str, SEEDS))}", "total_frames=2000", "eval.interval_frames=1000", "eval.episodes=2",
-         "logger.progress_bar=false", f"hydra.sweep.dir={folder}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, env=ENV,
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            "-m",
+            f"algo={','.join(ALGOS)}",
+            "env=cartpole",
+            f"seed={','.join(map(str, SEEDS))}",
+            "total_frames=2000",
+            "eval.interval_frames=1000",
+            "eval.episodes=2",
+            "logger.progress_bar=false",
+            f"hydra.sweep.dir={folder}",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=ENV,
     )
     assert done.returncode == 0, done.stderr[-3000:]
     return folder
@@ -72,7 +86,11 @@ def clean_report(sweep, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("report_out")
     done = subprocess.run(
         [sys.executable, "-m", "pg_modules.report", str(sweep), "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120, env=ENV,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
     )
     assert done.returncode == 0, done.stderr
     return out
@@ -108,7 +126,7 @@ def _expected_curve(xs, ys):
     grid = np.unique(np.concatenate(xs))
     means = []
     for point in grid:
-        covering = [np.interp(point, x, y) for x, y in zip(xs, ys) if x[0] <= point <= x[-1]]
+        covering = [np.interp(point, x, y) for x, y in zip(xs, ys, strict=True) if x[0] <= point <= x[-1]]
         means.append(np.mean(covering))
     return grid, np.array(means)
 
@@ -129,9 +147,9 @@ def test_curves_png_holds_the_group_means(sweep, clean_report):
     for ax, name, scale in ((frames_ax, None, 1), (wall_ax, "eval/wall_time", 60)):
         lines = ax.get_lines()
         assert [line.get_label().split(" (")[0] for line in lines] == [f"algo={algo}" for algo in ALGOS]
-        for line, (algo, paths) in zip(lines, _runs_by_algo(sweep).items()):
+        for line, (_algo, paths) in zip(lines, _runs_by_algo(sweep).items(), strict=True):
             rewards = [_scalar(path, "eval/reward_mean") for path in paths]
-            xs = [r[:, 0] if name is None else _scalar(path, name)[:, 1] / scale for r, path in zip(rewards, paths)]
+            xs = [r[:, 0] if name is None else _scalar(path, name)[:, 1] / scale for r, path in zip(rewards, paths, strict=True)]
             grid, mean = _expected_curve(xs, [r[:, 1] for r in rewards])
             np.testing.assert_allclose(line.get_xdata(), grid)
             np.testing.assert_allclose(line.get_ydata(), mean)
@@ -186,7 +204,12 @@ def test_cli_errors_are_one_line(tmp_path):
     empty.mkdir()
     for folder, message in ((tmp_path / "missing", "no such folder"), (empty, "no runs found")):
         done = subprocess.run(
-            [sys.executable, "-m", "pg_modules.report", str(folder)], cwd=ROOT, capture_output=True, text=True, timeout=60, env=ENV
+            [sys.executable, "-m", "pg_modules.report", str(folder)],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=ENV,
         )
         assert done.returncode == 2
         lines = done.stderr.strip().splitlines()
@@ -229,7 +252,7 @@ def test_bootstrap_is_deterministic_for_a_seed():
     np.testing.assert_allclose(mean, values.mean(axis=0))
     assert (low[0], high[0]) == pytest.approx(report.bootstrap_ci(x, seed=5))
     again = report.curve_band(values, seed=5)
-    for first, second in zip((mean, low, high), again):
+    for first, second in zip((mean, low, high), again, strict=True):
         np.testing.assert_array_equal(first, second)
 
 
@@ -241,8 +264,19 @@ def test_stratified_bootstrap_resamples_within_tasks():
 
 
 def test_grouping_ignores_seed_and_bookkeeping():
-    key = report.group_key(["seed=3", "env=cartpole", "algo=a2c", "logger.progress_bar=False", "device=cpu",
-                            "threads=1", "checkpoint.interval_frames=0", "resume=x", "+hydra.job.name=y"])
+    key = report.group_key(
+        [
+            "seed=3",
+            "env=cartpole",
+            "algo=a2c",
+            "logger.progress_bar=False",
+            "device=cpu",
+            "threads=1",
+            "checkpoint.interval_frames=0",
+            "resume=x",
+            "+hydra.job.name=y",
+        ]
+    )
     assert key == ("algo=a2c", "env=cartpole")
     assert report.group_key(["algo=a2c", "env=cartpole"]) == report.group_key(["env=cartpole", "algo=a2c"])
     assert report.Run(Path("r"), ["seed=1"]).label == "default"

@@ -22,8 +22,16 @@ from omegaconf import OmegaConf
 from pg_modules.sweeps import SUMMARY_FIELDS, SweepSummary, append_row, core_share, read_status, read_summary, write_status
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["total_frames=300", "collector.frames_per_batch=100", "collector.episodes_per_batch=2", "eval.interval_frames=0",
-        "eval.episodes=1", "eval.max_steps=50", "logger.progress_bar=false", "checkpoint.interval_frames=0"]
+TINY = [
+    "total_frames=300",
+    "collector.frames_per_batch=100",
+    "collector.episodes_per_batch=2",
+    "eval.interval_frames=0",
+    "eval.episodes=1",
+    "eval.max_steps=50",
+    "logger.progress_bar=false",
+    "checkpoint.interval_frames=0",
+]
 
 
 def sweep(tmp_path: Path, *overrides: str, timeout: int = 300) -> tuple[subprocess.CompletedProcess, Path]:
@@ -31,7 +39,11 @@ def sweep(tmp_path: Path, *overrides: str, timeout: int = 300) -> tuple[subproce
     env = {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "0"}
     done = subprocess.run(
         [sys.executable, "train.py", "-m", *overrides, *TINY, f"hydra.sweep.dir={folder}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
     )
     return done, folder
 
@@ -78,10 +90,17 @@ def test_append_row_from_parallel_writers_keeps_every_row(tmp_path):
 
 
 def test_summary_records_a_job_that_raised(tmp_path):
-    config = OmegaConf.create({"hydra": {
-        "mode": "RunMode.MULTIRUN", "runtime": {"output_dir": str(tmp_path / "0_x")},
-        "job": {"num": 0}, "overrides": {"task": ["seed=3"]}, "sweep": {"dir": str(tmp_path)},
-    }})
+    config = OmegaConf.create(
+        {
+            "hydra": {
+                "mode": "RunMode.MULTIRUN",
+                "runtime": {"output_dir": str(tmp_path / "0_x")},
+                "job": {"num": 0},
+                "overrides": {"task": ["seed=3"]},
+                "sweep": {"dir": str(tmp_path)},
+            }
+        }
+    )
     job_return = SimpleNamespace(status="JobStatus.FAILED", _return_value=KeyError("boom"))
     SweepSummary().on_job_end(config, job_return)
     (row,) = read_summary(tmp_path / "sweep_summary.csv")
@@ -106,8 +125,14 @@ def test_failed_job_is_recorded_and_the_others_finish(tmp_path):
 
 def test_single_run_keeps_its_exit_code_and_one_line(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "train.py", "optim.lr=inf", f"hydra.run.dir={tmp_path}/run", *TINY],
-                          cwd=ROOT, capture_output=True, text=True, env=env, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "train.py", "optim.lr=inf", f"hydra.run.dir={tmp_path}/run", *TINY],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == ["config error: optim.lr = inf: must be a finite number > 0.0"]
     assert read_status(tmp_path / "run")["status"] == "failed"
@@ -141,8 +166,13 @@ def test_submitit_local_sweep(tmp_path):
 
 @needs("hydra_plugins.hydra_submitit_launcher")
 def test_slurm_launcher_config_composes():
-    done = subprocess.run([sys.executable, "train.py", "hydra/launcher=slurm", "--cfg", "hydra", "--package", "hydra.launcher"],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "train.py", "hydra/launcher=slurm", "--cfg", "hydra", "--package", "hydra.launcher"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     launcher = yaml.safe_load(done.stdout)  # the node itself, under its "# @package hydra.launcher" line
     assert launcher["_target_"].endswith("submitit_launcher.SlurmLauncher")
@@ -151,8 +181,16 @@ def test_slurm_launcher_config_composes():
 
 @needs("hydra_plugins.hydra_optuna_sweeper")
 def test_optuna_example_maximises_the_final_evaluation(tmp_path):
-    done, folder = sweep(tmp_path, "+experiment=ppo_optuna", "hydra.sweeper.n_trials=2", "env.num_envs=2",
-                         "collector.steps_per_env=64", "algo.minibatch_size=64", "algo.epochs=1", "total_frames=128")
+    done, folder = sweep(
+        tmp_path,
+        "+experiment=ppo_optuna",
+        "hydra.sweeper.n_trials=2",
+        "env.num_envs=2",
+        "collector.steps_per_env=64",
+        "algo.minibatch_size=64",
+        "algo.epochs=1",
+        "total_frames=128",
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     results = yaml.safe_load((folder / "optimization_results.yaml").read_text())
     rows = read_summary(folder / "sweep_summary.csv")
@@ -161,6 +199,7 @@ def test_optuna_example_maximises_the_final_evaluation(tmp_path):
     assert set(results["best_params"]) == {"optim.lr", "algo.entropy_coeff"}
 
 
+@pytest.mark.ray  # .ci/run runs these in a venv with the ray extra
 @needs("hydra_plugins.hydra_ray_launcher")
 def test_ray_launcher_local(tmp_path):
     done, folder = sweep(tmp_path, "hydra/launcher=ray", "+hydra.launcher.ray.init.num_cpus=1", "seed=0,1")
@@ -170,21 +209,28 @@ def test_ray_launcher_local(tmp_path):
 
 def test_a_launcher_without_its_package_is_one_line(monkeypatch, tmp_path, capsys):
     monkeypatch.setitem(sys.modules, "joblib", None)
-    config = OmegaConf.create({"hydra": {
-        "sweep": {"dir": str(tmp_path)},
-        "launcher": {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"},
-    }})
+    config = OmegaConf.create(
+        {
+            "hydra": {
+                "sweep": {"dir": str(tmp_path)},
+                "launcher": {"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"},
+            }
+        }
+    )
     with pytest.raises(SystemExit) as exit_info:
         SweepSummary().on_multirun_start(config)
     assert exit_info.value.code == 2
     assert capsys.readouterr().err.strip().splitlines() == [
         "config error: hydra/launcher=JoblibLauncher needs joblib, which does not import "
-        "(import of joblib halted; None in sys.modules): pip install -e \".[sweeps]\""
+        '(import of joblib halted; None in sys.modules): pip install -e ".[sweeps]"'
     ]
 
 
 def test_a_second_sweep_into_the_same_folder_counts_only_its_own_jobs(tmp_path):
-    append_row(tmp_path / "sweep_summary.csv", {"job": 0, "overrides": "seed=0", "status": "failed", "result": "", "error": "old", "run_dir": "x"})
+    append_row(
+        tmp_path / "sweep_summary.csv",
+        {"job": 0, "overrides": "seed=0", "status": "failed", "result": "", "error": "old", "run_dir": "x"},
+    )
     config = OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "launcher": {"_target_": "basic"}}})
     SweepSummary().on_multirun_start(config)
     assert not (tmp_path / "sweep_summary.csv").exists()

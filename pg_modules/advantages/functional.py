@@ -317,6 +317,7 @@ def _scan(decay: Tensor, value: Tensor, dim: int) -> Tensor:
     T = value.shape[dim]
     if T == 1:
         return value.clone()
+
     def buffer():
         return torch.empty_like(value, memory_format=torch.contiguous_format)
 
@@ -497,7 +498,7 @@ def td0_return_estimate(
     if terminated is None:
         if done is None:
             raise TypeError("td0_return_estimate needs terminated")
-        warnings.warn("done for td0_return_estimate is deprecated. Pass ``terminated`` instead.")
+        warnings.warn("done for td0_return_estimate is deprecated. Pass ``terminated`` instead.", stacklevel=2)
         terminated = done
     _check_shapes(next_state_value, reward, terminated)
     return reward + torch.where(terminated.bool(), 0, gamma * next_state_value)

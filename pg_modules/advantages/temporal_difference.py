@@ -44,8 +44,6 @@ from torchrl.objectives.value.advantages import (
     _standardize_by_group,
 )
 
-from pg_modules.advantages.monte_carlo import MonteCarloReturn
-from pg_modules.utils import tensor_module, with_params
 from pg_modules.advantages.functional import (
     generalized_advantage_estimate,
     nstep_return_estimate,
@@ -54,6 +52,8 @@ from pg_modules.advantages.functional import (
     td1_return_estimate,
     td_lambda_return_estimate,
 )
+from pg_modules.advantages.monte_carlo import MonteCarloReturn
+from pg_modules.utils import tensor_module, with_params
 
 __all__ = ["TD0", "TD1", "TDLambda", "GAE", "NStep", "CRITIC_TARGETS"]
 
@@ -104,7 +104,12 @@ class _Estimator:
             # (under no_grad, the non-differentiable default, detached or not computes the same
             # values and no graph; keeping the loss's own tensors lets _values_one_pass skip the swap)
             params = params.detach()
-        if _same_parameters(params, target_params) and not self.shifted and self.value_chunk_size is None and self.num_chunks is None:
+        if (
+            _same_parameters(params, target_params)
+            and not self.shifted
+            and self.value_chunk_size is None
+            and self.num_chunks is None
+        ):
             return self._values_one_pass(tensordict, params)
         if params is not None and target_params is None:
             target_params = params.clone(False)
@@ -134,10 +139,16 @@ class _Estimator:
             state, next_state = tensordict.get(key), tensordict.get("next").get(key)
             if state[(0,) * tensordict.ndim].numel() >= REUSE_NEXT_STATE_FEATURES:
                 if plain is None:  # e.g. a shared trunk and its value head: run it on tensordicts
+
                     def plain(states, _net=net, _key=key):
-                        return _net(TensorDict({_key: states}, states.shape[: states.ndim - state.ndim + tensordict.ndim])).get(keys.value)
+                        return _net(TensorDict({_key: states}, states.shape[: states.ndim - state.ndim + tensordict.ndim])).get(
+                            keys.value
+                        )
+
                 with with_params(net, params) if params is not None else hold_out_net(net):
-                    value, next_value = _values_reusing_next_states(plain, state, next_state, self._get_time_dim(None, tensordict))
+                    value, next_value = _values_reusing_next_states(
+                        plain, state, next_state, self._get_time_dim(None, tensordict)
+                    )
                 tensordict.set(keys.value, value)
                 tensordict.set(("next", keys.value), next_value)
                 return value, next_value, None
@@ -517,9 +528,7 @@ class GAE(_Estimator, TorchRLGAE):
         time_dim: int | None = None,
     ) -> TensorDictBase:
         """Writes ``advantage`` (standardized with ``average_gae``) and ``value_target``."""
-        advantage, value_target, valid, shifted_valid = self._advantage_and_target(
-            tensordict, params, target_params, time_dim
-        )
+        advantage, value_target, valid, shifted_valid = self._advantage_and_target(tensordict, params, target_params, time_dim)
         if self.average_gae:
             advantage = self._normalize_advantage(advantage, valid, groups=self._group_ids(tensordict))
         tensordict.set(self.tensor_keys.advantage, advantage)

@@ -111,7 +111,7 @@ RAW_FRAMES = {
 #: what to say about an unknown game name (:func:`game_hint` adds the closest names)
 GAME_HINT = (
     "is not an ALE game: use its CamelCase name (Breakout, MontezumaRevenge, ALE/Breakout-v5) or ROM id "
-    "(breakout, montezuma_revenge); the ROM ids: python -c \"import ale_py.roms; print(ale_py.roms.get_all_rom_ids())\""
+    '(breakout, montezuma_revenge); the ROM ids: python -c "import ale_py.roms; print(ale_py.roms.get_all_rom_ids())"'
 )
 
 
@@ -328,9 +328,16 @@ class AleVectorEnv(EnvBase):
         seed: int | None = None,
         device: str | torch.device | None = "cpu",
     ):
-        for name, value, low in (("frameskip", frameskip, 1), ("stack", stack, 1), ("noop_max", noop_max, 0),
-                                 ("height", height, 1), ("width", width, 1), ("num_envs", num_envs, 1),
-                                 ("max_episode_frames", max_episode_frames, 1), ("num_threads", num_threads, 0)):
+        for name, value, low in (
+            ("frameskip", frameskip, 1),
+            ("stack", stack, 1),
+            ("noop_max", noop_max, 0),
+            ("height", height, 1),
+            ("width", width, 1),
+            ("num_envs", num_envs, 1),
+            ("max_episode_frames", max_episode_frames, 1),
+            ("num_threads", num_threads, 0),
+        ):
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"AleVectorEnv: {name} must be an integer >= {low}, got {value!r}")
         if not 0.0 <= repeat_action_probability <= 1.0:

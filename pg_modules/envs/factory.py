@@ -109,7 +109,11 @@ def make_env(
             env = _gym_wrapper_env(cfg.id, num_envs, max_steps, device, render=render)
         transforms = normalization_transforms(cfg, evaluation=evaluation)
         if transforms:
-            env = env.append_transform(Compose(*transforms)) if isinstance(env, TransformedEnv) else TransformedEnv(env, Compose(*transforms))
+            env = (
+                env.append_transform(Compose(*transforms))
+                if isinstance(env, TransformedEnv)
+                else TransformedEnv(env, Compose(*transforms))
+            )
         env.set_seed(seed)
         return env
     if cfg.backend == "pong":

@@ -167,7 +167,11 @@ def _space_spec(space: gym.Space, shape, *, what: str):
             raise NotImplementedError(f"{what}: Discrete spaces with start != 0 are not supported")
         return Categorical(int(space.n), shape=torch.Size(shape), dtype=torch.int64)
     if isinstance(space, gym.spaces.Box):
-        dtype = torch.float32 if space.dtype in (np.float64, np.float32, np.float16) else torch.from_numpy(np.zeros((), space.dtype)).dtype
+        dtype = (
+            torch.float32
+            if space.dtype in (np.float64, np.float32, np.float16)
+            else torch.from_numpy(np.zeros((), space.dtype)).dtype
+        )
         full = torch.Size([*shape, *space.shape])
         low = torch.as_tensor(np.asarray(space.low), dtype=dtype).expand(full).clone()
         high = torch.as_tensor(np.asarray(space.high), dtype=dtype).expand(full).clone()
@@ -175,8 +179,7 @@ def _space_spec(space: gym.Space, shape, *, what: str):
             return Unbounded(shape=full, dtype=dtype)  # as GymWrapper (MuJoCo observations)
         return Bounded(low=low, high=high, shape=full, dtype=dtype)
     raise NotImplementedError(
-        f"{what}: gymnasium space {space} is not supported by GymVectorEnv (Box and Discrete are); "
-        "use env.backend=gym_wrapper"
+        f"{what}: gymnasium space {space} is not supported by GymVectorEnv (Box and Discrete are); use env.backend=gym_wrapper"
     )
 
 
@@ -246,9 +249,7 @@ class GymVectorEnv(EnvBase):
         action_spec = _space_spec(vector_env.single_action_space, n, what="action")
         episode_reward = Unbounded(shape=(num_envs, 1), dtype=torch.float32)
         step_count = Bounded(low=0, high=_INT64_MAX, shape=(num_envs, 1), dtype=torch.int64)
-        self.observation_spec = Composite(
-            observation=obs_spec, episode_reward=episode_reward, step_count=step_count, shape=n
-        )
+        self.observation_spec = Composite(observation=obs_spec, episode_reward=episode_reward, step_count=step_count, shape=n)
         self.state_spec = Composite(episode_reward=episode_reward.clone(), step_count=step_count.clone(), shape=n)
         self.action_spec = action_spec
         self.reward_spec = Unbounded(shape=(num_envs, 1), dtype=torch.float32)

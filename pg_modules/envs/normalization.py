@@ -133,7 +133,7 @@ class ObservationRunningNorm(Transform):
         parent = self.parent
         if parent is not None and not self._sized:
             spec = parent.full_observation_spec[self.in_keys[0]]
-            _stat_buffers(self, "", spec.shape[len(parent.batch_size):])
+            _stat_buffers(self, "", spec.shape[len(parent.batch_size) :])
             self._sized = True
 
     @torch.no_grad()

@@ -141,10 +141,7 @@ class KarpathyPreprocess(Transform):
 
     def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
         if tuple(obs.shape[-3:]) != PONG_FRAME_SHAPE:
-            raise ValueError(
-                f"{type(self).__name__} expects frames of shape [..., 210, 160, 3], "
-                f"got {tuple(obs.shape)}."
-            )
+            raise ValueError(f"{type(self).__name__} expects frames of shape [..., 210, 160, 3], got {tuple(obs.shape)}.")
         lo, hi = self.CROP
         s = self.STRIDE
         x = obs[..., lo:hi:s, ::s, 0]
@@ -169,17 +166,12 @@ class KarpathyPreprocess(Transform):
             self._resolve_in_key(next_tensordict.keys())
         return super()._call(next_tensordict)
 
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict_reset)
 
     def _out_shape(self, in_shape: torch.Size) -> torch.Size:
         if tuple(in_shape[-3:]) != PONG_FRAME_SHAPE:
-            raise ValueError(
-                f"{type(self).__name__} expects a spec of shape [..., 210, 160, 3], "
-                f"got {tuple(in_shape)}."
-            )
+            raise ValueError(f"{type(self).__name__} expects a spec of shape [..., 210, 160, 3], got {tuple(in_shape)}.")
         h = len(range(self.CROP[0], self.CROP[1], self.STRIDE))
         w = len(range(0, PONG_FRAME_SHAPE[1], self.STRIDE))
         if self.stacked:
@@ -270,9 +262,7 @@ class FrameDifference(Transform):
                 return reset_keys[0]
         return "_reset"
 
-    def _step(
-        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
-    ) -> TensorDictBase:
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         x = next_tensordict.get(self.in_keys[0])
         if self._prev is None or self._prev.shape != x.shape:
             # stepping without a reset: treat as an episode start
@@ -285,20 +275,13 @@ class FrameDifference(Transform):
         next_tensordict.set(self.out_keys[0], diff)
         return next_tensordict
 
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         x = tensordict_reset.get(self.in_keys[0])
         if tensordict is None:
             reset = None
         else:
             reset = _get_reset(self._reset_key, tensordict)
-        if (
-            reset is None
-            or bool(reset.all())
-            or self._prev is None
-            or self._prev.shape != x.shape
-        ):
+        if reset is None or bool(reset.all()) or self._prev is None or self._prev.shape != x.shape:
             self._prev = x.clone()
             self._last = torch.zeros_like(x)
             tensordict_reset.set(self.out_keys[0], self._last.clone())
@@ -310,9 +293,7 @@ class FrameDifference(Transform):
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        raise NotImplementedError(
-            "FrameDifference is stateful and only works inside a TransformedEnv."
-        )
+        raise NotImplementedError("FrameDifference is stateful and only works inside a TransformedEnv.")
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         in_spec = observation_spec[self.in_keys[0]]
@@ -355,9 +336,7 @@ class ActionSubset(Transform):
         tensor([3, 2, 2])
     """
 
-    def __init__(
-        self, action_subset: Sequence[int] = (3, 2), action_key="action"
-    ):
+    def __init__(self, action_subset: Sequence[int] = (3, 2), action_key="action"):
         action_subset = tuple(int(a) for a in action_subset)
         if len(action_subset) == 0:
             raise ValueError("action_subset must not be empty.")
@@ -368,9 +347,7 @@ class ActionSubset(Transform):
             out_keys_inv=[action_key],
         )
         self.action_subset = action_subset
-        self.register_buffer(
-            "_table", torch.as_tensor(action_subset, dtype=torch.long)
-        )
+        self.register_buffer("_table", torch.as_tensor(action_subset, dtype=torch.long))
 
     def _inv_apply_transform(self, action: torch.Tensor) -> torch.Tensor:
         table = self._table
@@ -383,14 +360,10 @@ class ActionSubset(Transform):
         key = ("full_action_spec", self.in_keys_inv[0])
         spec = input_spec[key]
         if not isinstance(spec, Categorical):
-            raise TypeError(
-                f"{type(self).__name__} needs a Categorical base action spec, got {type(spec)}."
-            )
+            raise TypeError(f"{type(self).__name__} needs a Categorical base action spec, got {type(spec)}.")
         n = int(spec.space.n)
         if any(a < 0 or a >= n for a in self.action_subset):
-            raise ValueError(
-                f"action_subset={self.action_subset} out of range for {n} base actions."
-            )
+            raise ValueError(f"action_subset={self.action_subset} out of range for {n} base actions.")
         input_spec[key] = Categorical(
             len(self.action_subset),
             shape=spec.shape,
@@ -524,9 +497,7 @@ def make_pong_base_env(
                 max_num_frames_per_episode=max_episode_frames,
             )
 
-        venv = gym.vector.SyncVectorEnv(
-            [_make] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
-        )
+        venv = gym.vector.SyncVectorEnv([_make] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
     else:
         raise ValueError(f"Unknown backend {backend!r}: use one of {PONG_BACKENDS}.")
     return _ale_gym_wrapper_env(venv, seed=seed, device=device, episode_stats=False)

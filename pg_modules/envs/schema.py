@@ -106,7 +106,11 @@ def _atari_game(cfg):
 def _atari_no_subset(cfg):
     subset = cfg.env.get("action_subset")
     if subset is not None:
-        fail("env.action_subset", subset, "env.backend=atari plays the game's minimal action set: use null (or env=pong's own backend)")
+        fail(
+            "env.action_subset",
+            subset,
+            "env.backend=atari plays the game's minimal action set: use null (or env=pong's own backend)",
+        )
 
 
 _GYM = Schema(
@@ -124,9 +128,16 @@ _GYM = Schema(
 _PONG = Schema(
     "env",
     (
-        Str("id"), Int("frameskip", 1), Real("repeat_action_probability", 0.0, 1.0),
-        IntList("action_subset", 0, PONG_ACTIONS - 1, min_len=2,
-                allowed=f"must list at least two of Pong's ALE actions 0..{PONG_ACTIONS - 1}"),
+        Str("id"),
+        Int("frameskip", 1),
+        Real("repeat_action_probability", 0.0, 1.0),
+        IntList(
+            "action_subset",
+            0,
+            PONG_ACTIONS - 1,
+            min_len=2,
+            allowed=f"must list at least two of Pong's ALE actions 0..{PONG_ACTIONS - 1}",
+        ),
     ),
     (check_gym_id, _no_normalisation),
 )
@@ -134,20 +145,37 @@ _PONG = Schema(
 _ATARI = Schema(
     "env",
     (
-        *(Int(key, low, if_present=True) for key, low in (
-            ("frameskip", 1), ("noop_max", 0), ("stack", 1), ("height", 1), ("width", 1),
-            ("max_episode_frames", 1), ("num_threads", 0),
-        )),
+        *(
+            Int(key, low, if_present=True)
+            for key, low in (
+                ("frameskip", 1),
+                ("noop_max", 0),
+                ("stack", 1),
+                ("height", 1),
+                ("width", 1),
+                ("max_episode_frames", 1),
+                ("num_threads", 0),
+            )
+        ),
         Real("repeat_action_probability", 0.0, 1.0, if_present=True),
-        *(Bool(flag, if_present=True) for flag in (
-            "grayscale", "maxpool", "fire_reset", "episodic_life", "full_action_space", "reward_clipping",
-        )),
+        *(
+            Bool(flag, if_present=True)
+            for flag in (
+                "grayscale",
+                "maxpool",
+                "fire_reset",
+                "episodic_life",
+                "full_action_space",
+                "reward_clipping",
+            )
+        ),
     ),
     (_atari_game, _atari_no_subset, _no_normalisation),
     also=("game", "id", "action_subset"),  # env.game (else env.id) names the ROM; env=pong's action_subset must be null
 )
 ENV = Options(
-    "env", "backend",
+    "env",
+    "backend",
     {"gym": _GYM, "gym_wrapper": _GYM, "pong": _PONG, "atari": _ATARI},
     common=Schema(
         "env",

@@ -239,7 +239,9 @@ def _render_env(cfg, train_env, seed):
             raise RuntimeError(f"{cfg.id} cannot render: {str(error).strip()}") from error
         except Exception as error:  # noqa: BLE001 - the GL backends fail in many ways
             env.close()
-            errors.append(f"MUJOCO_GL={backend}: {type(error).__name__}: {str(error).strip().splitlines()[0] if str(error).strip() else ''}")
+            errors.append(
+                f"MUJOCO_GL={backend}: {type(error).__name__}: {str(error).strip().splitlines()[0] if str(error).strip() else ''}"
+            )
             if backend is not None:
                 del os.environ["MUJOCO_GL"]
     raise RuntimeError(

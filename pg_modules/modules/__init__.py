@@ -11,9 +11,9 @@ Example:
 from pg_modules.modules.actors import (
     CONTINUOUS_HEADS,
     DISCRETE_HEADS,
+    HEAD_BUILDERS,
     HEADS,
     SIGMA_MODES,
-    HEAD_BUILDERS,
     BernoulliAction,
     CategoricalSampler,
     ClippedNormal,

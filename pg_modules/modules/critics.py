@@ -88,4 +88,3 @@ def state_action_value_critic(
         torch.Size([5, 1])
     """
     return ValueOperator(ConcatInputs(net), in_keys=list(in_keys), out_keys=[out_key])
-

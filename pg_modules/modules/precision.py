@@ -18,14 +18,21 @@ runs its forward under ``torch.autocast`` and returns float32 outputs. So:
 
 float32 adds nothing: no wrapper is built (:func:`autocast` returns the network itself).
 
-bfloat16 autocast works on any CPU; AMX (or a GPU) only makes it fast. Without AMX it is
-usually *slower* than float32 on CPU, hence ``auto``'s choice.
+bfloat16 autocast works on any CPU; bf16 instructions (or a GPU) only make it fast.
+:func:`cpu_bf16_support` tells which this CPU has: AMX tiles, AVX-512 bf16 dot products
+without AMX, or neither (bf16 emulated, slower than float32). ``auto`` keys on AMX alone
+today; where a figure below came from is said beside it (:func:`machine_line` prints the line
+the benchmarks print).
 
-Measured on one core of an AMX Xeon (torch 2.13, ``benchmarks/precision_speed.py`` and
-ad-hoc timings of the networks alone): Nature CNN A2C update on 256 frames 3.3x faster,
-its batch-16 inference 1.2x; karpathy / atari_cnn updates on 1000 frames 2.4x / 1.4x
-(inference at batch 16-32 on a par); but a 64-64 tanh MLP 2-4x *slower* (CartPole batches:
-per-call weight casts and autocast's dispatch cost more than its tiny matmuls save).
+Measured (torch 2.13, ``benchmarks/precision_speed.py`` and timings of the networks alone):
+
+* one core of an Intel Xeon with AMX: Nature CNN A2C update on 256 frames 3.3x faster, its
+  batch-16 inference 1.2x; karpathy / atari_cnn updates on 1000 frames 2.4x / 1.4x
+  (inference at batch 16-32 on a par); a 64-64 tanh MLP 2-4x *slower* (CartPole batches:
+  per-call weight casts and autocast's dispatch cost more than its tiny matmuls save);
+* one core of an AMD EPYC with AVX-512 bf16 and no AMX (``../shared/bench/cnn_bf16_speed.py``):
+  Nature CNN training at batch 256 2.1x faster (1,508 against 711 samples/s), which ``auto``
+  leaves unused there (choosing by measurement is the speed issue's).
 
 Example:
     >>> import torch
@@ -51,7 +58,19 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-__all__ = ["PRECISIONS", "AUTO_NETWORKS", "cpu_has_amx", "cuda_has_bf16", "resolve_precision", "autocast", "is_autocast", "Autocast"]
+__all__ = [
+    "PRECISIONS",
+    "AUTO_NETWORKS",
+    "BF16_SUPPORT",
+    "cpu_has_amx",
+    "cpu_bf16_support",
+    "cuda_has_bf16",
+    "machine_line",
+    "resolve_precision",
+    "autocast",
+    "is_autocast",
+    "Autocast",
+]
 
 #: values of the ``precision`` config key
 PRECISIONS = ("auto", "float32", "bfloat16")
@@ -86,6 +105,67 @@ def cpu_has_amx() -> bool:
     return bool(init_amx()) if init_amx is not None else True
 
 
+#: :func:`cpu_bf16_support`'s answers, best first, and how :func:`machine_line` names them
+BF16_SUPPORT = {"amx": "AMX bf16", "avx512_bf16": "AVX-512 bf16 (no AMX)", "none": "no bf16 instructions"}
+
+
+def cpu_bf16_support() -> str:
+    """What this CPU has for bfloat16 matrix work: ``"amx"`` (AMX tiles, Intel Sapphire Rapids
+    and later), ``"avx512_bf16"`` (AVX-512 bf16 dot products without AMX: AMD Zen 4 and later,
+    Intel Cooper Lake) or ``"none"`` (bf16 is emulated in float32).
+
+    Read from :func:`torch.cpu.get_capabilities` (``"none"`` where it is missing) and
+    :func:`cpu_has_amx`.
+
+    Example:
+        >>> cpu_bf16_support() in BF16_SUPPORT
+        True
+    """
+    if cpu_has_amx():
+        return "amx"
+    get_capabilities = getattr(torch.cpu, "get_capabilities", None)
+    try:
+        capabilities = get_capabilities() if get_capabilities is not None else {}
+    except RuntimeError:
+        capabilities = {}
+    return "avx512_bf16" if capabilities.get("avx512_bf16", False) else "none"
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            for line in cpuinfo:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def machine_line(device: torch.device | str = "cpu") -> str:
+    """One line naming the hardware a figure came from: the CPU model, its bf16 support
+    (:func:`cpu_bf16_support`), the cores this process may use, torch's threads and, for a
+    CUDA ``device``, the GPU. Benchmarks print it beside every ratio; runs log it.
+
+    Example:
+        >>> machine_line().startswith("machine: ")
+        True
+    """
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    line = (
+        f"machine: {_cpu_model()}, {BF16_SUPPORT[cpu_bf16_support()]}, {cores} cores available, "
+        f"torch {torch.__version__}, torch threads: {torch.get_num_threads()}"
+    )
+    device = torch.device(device)
+    if device.type == "cuda" and torch.cuda.is_available():
+        line += f", GPU {torch.cuda.get_device_name(device)}"
+    return line
+
+
 def cuda_has_bf16(device: torch.device) -> bool:
     """Whether CUDA ``device`` runs bfloat16 natively (Ampere and later).
 
@@ -103,8 +183,8 @@ def resolve_precision(name: str, device: torch.device | str, network: str | None
     """The dtype the networks compute in for ``precision=name`` on ``device``.
 
     * ``"float32"``: ``torch.float32`` (no autocast);
-    * ``"bfloat16"``: ``torch.bfloat16`` on any device and network (on a CPU without AMX
-      it works, slowly);
+    * ``"bfloat16"``: ``torch.bfloat16`` on any device and network (on a CPU without bf16
+      instructions it works, slowly);
     * ``"auto"``: ``torch.bfloat16`` on a CPU with AMX (:func:`cpu_has_amx`) or a CUDA GPU
       with bfloat16 (:func:`cuda_has_bf16`), else ``torch.float32``. With ``network`` (the
       ``network.name``), only for those in :data:`AUTO_NETWORKS`: an ``mlp`` stays float32.

@@ -49,7 +49,8 @@ def _trunk_has_a_layer(cfg):
 
 _IMAGE = Schema("network", (Int("hidden", 1), Bool("shared_trunk")), (_reads_frames,))
 NETWORK = Options(
-    "network", "name",
+    "network",
+    "name",
     {
         "mlp": Schema(
             "network",
@@ -69,9 +70,17 @@ assert set(NETWORK.options) == set(NETWORKS)
 def _suits_the_actions(cfg):
     head, space = cfg.head.name, cfg.env.action_space
     if space == "discrete" and head not in DISCRETE_HEADS:
-        fail("head.name", head, f"is for continuous actions; env={cfg.env.name} has discrete actions: use one of {', '.join(DISCRETE_HEADS)}")
+        fail(
+            "head.name",
+            head,
+            f"is for continuous actions; env={cfg.env.name} has discrete actions: use one of {', '.join(DISCRETE_HEADS)}",
+        )
     if space == "continuous" and head not in CONTINUOUS_HEADS:
-        fail("head.name", head, f"is for discrete actions; env={cfg.env.name} has continuous actions: use one of {', '.join(CONTINUOUS_HEADS)}")
+        fail(
+            "head.name",
+            head,
+            f"is for discrete actions; env={cfg.env.name} has continuous actions: use one of {', '.join(CONTINUOUS_HEADS)}",
+        )
 
 
 def _two_actions(cfg):
@@ -81,7 +90,8 @@ def _two_actions(cfg):
 
 
 HEAD = Options(
-    "head", "name",
+    "head",
+    "name",
     {
         "categorical": Schema("head"),
         "bernoulli": Schema("head", (), (_two_actions,)),

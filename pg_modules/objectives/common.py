@@ -245,9 +245,7 @@ class PolicyGradientLoss(LossModule):
         kwargs = dict(kwargs or {})
         for removed in ("entropy_coef", "critic_coef"):
             if removed in kwargs:
-                raise TypeError(
-                    f"'{removed}' has been removed in torchrl v0.11. Please use '{removed}f' instead."
-                )
+                raise TypeError(f"'{removed}' has been removed in torchrl v0.11. Please use '{removed}f' instead.")
         if kwargs:  # TorchRL ignores them silently
             warnings.warn(f"ignored unknown keyword arguments {sorted(kwargs)}", UserWarning, stacklevel=3)
         return (actor if actor is not None else actor_network, critic if critic is not None else critic_network)
@@ -666,16 +664,16 @@ class PolicyGradientLoss(LossModule):
         """Reduce each ``loss_*`` entry with ``self.reduction`` (honouring TorchRL's loss masks);
         the trailing singleton goes, so ``"none"`` gives the batch shape."""
         self.__dict__.pop("_trunk_output", None)  # the end of a forward: a trunk output never outlives it
-        if not out.is_locked and all(isinstance(name, str) and not isinstance(value, TensorDictBase) for name, value in out.items()):
+        if not out.is_locked and all(
+            isinstance(name, str) and not isinstance(value, TensorDictBase) for name, value in out.items()
+        ):
             # flat output (every loss here): reduce in place, as named_apply would into a new
             # tensordict (~-50 us per A2C update on CartPole)
             for name in [name for name in out.keys() if name.startswith(LOSS_PREFIX)]:
                 out.set(name, self._reduce_loss(out.get(name), tensordict).squeeze(-1))
             return out
         return out.named_apply(
-            lambda name, value: self._reduce_loss(value, tensordict).squeeze(-1)
-            if name.startswith(LOSS_PREFIX)
-            else value
+            lambda name, value: self._reduce_loss(value, tensordict).squeeze(-1) if name.startswith(LOSS_PREFIX) else value
         )
 
 
@@ -690,4 +688,3 @@ def check_entropy_coeff(entropy_coeff):
             "distributions, which pg_modules losses do not support: pass one number"
         )
     return entropy_coeff
-

@@ -224,9 +224,7 @@ class DPGLoss(PolicyGradientLoss):
         # parameters {"module": {"0": actor, "1": critic}})
         self.__dict__["actor_critic"] = ActorCriticWrapper(self.actor_network, self.value_network)
         self.actor_in_keys = list(actor_network.in_keys)
-        self.value_exclusive_keys = set(self.value_network.in_keys) - (
-            set(self.actor_in_keys) | set(self.actor_network.out_keys)
-        )
+        self.value_exclusive_keys = set(self.value_network.in_keys) - (set(self.actor_in_keys) | set(self.actor_network.out_keys))
         # the lean path (module(*tensors), no tensordicts; the critic frozen instead of swapped
         # for detached parameters in the actor loss) needs plain modules and no shared weights
         actor_storage = {p.data_ptr() for p in self.actor_network_params.values(True, True)}

@@ -17,7 +17,15 @@ from __future__ import annotations
 
 import torch
 
-from pg_modules.advantages import CRITIC_TARGETS, GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda  # CRITIC_TARGETS: algo.critic_target
+from pg_modules.advantages import (
+    CRITIC_TARGETS,
+    GAE,
+    TD0,
+    TD1,
+    MonteCarloReturn,
+    NStep,
+    TDLambda,
+)  # CRITIC_TARGETS: algo.critic_target
 from pg_modules.modules import build_actor, build_actor_critic, build_critic, build_deterministic_actor
 from pg_modules.modules.precision import resolve_precision
 from pg_modules.objectives.a2c import A2CLoss
@@ -75,9 +83,7 @@ def build_model(cfg, env, device: torch.device | str = "cpu", precision: torch.d
         return actor, critic
     if kind is None:
         return build_actor(cfg.network, cfg.head, env.observation_spec, env.action_spec, precision=precision), None
-    return build_actor_critic(
-        cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind, precision=precision
-    )
+    return build_actor_critic(cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind, precision=precision)
 
 
 def model_precision(cfg, device: torch.device | str = "cpu") -> torch.dtype:
@@ -91,9 +97,7 @@ def build_loss(cfg, actor, critic=None):
     if cfg.name not in ALGOS:
         raise ValueError(f"algo.name must be one of {ALGOS}, got {cfg.name!r}")
     if cfg.name == "ddpg":
-        loss = DPGLoss(
-            actor, critic, loss_function=cfg.loss_function, delay_actor=cfg.delay_actor, delay_value=cfg.delay_value
-        )
+        loss = DPGLoss(actor, critic, loss_function=cfg.loss_function, delay_actor=cfg.delay_actor, delay_value=cfg.delay_value)
         return loss.make_value_estimator(gamma=cfg.gamma)  # TD(0): r + gamma (1 - terminated) Q'(s', mu'(s'))
     if cfg.name == "reinforce":
         loss = ReinforceLoss(
@@ -124,8 +128,12 @@ def build_loss(cfg, actor, critic=None):
         return QActorCriticLoss(actor, critic, gamma=cfg.gamma, **common)
     if cfg.name == "ppo":
         loss = ClipPPOLoss(
-            actor, critic, clip_epsilon=cfg.clip_epsilon, clip_value=cfg.clip_value,
-            normalize_advantage=cfg.normalize_advantage, **common,
+            actor,
+            critic,
+            clip_epsilon=cfg.clip_epsilon,
+            clip_value=cfg.clip_value,
+            normalize_advantage=cfg.normalize_advantage,
+            **common,
         )
     else:
         loss = A2CLoss(actor, critic, **common)

@@ -174,7 +174,7 @@ class PPOLoss(PolicyGradientLoss):
         excluded = {d % advantage.ndim for d in self.normalize_advantage_exclude_dims}
         dims = [d for d in range(advantage.ndim) if d not in excluded]
         if not dims:
-            warnings.warn("advantage normalization excludes every dim: the advantage is left as it is")
+            warnings.warn("advantage normalization excludes every dim: the advantage is left as it is", stacklevel=2)
             return advantage
         mask = tensordict.get("shifted_valid", None)
         if mask is None:
@@ -197,7 +197,8 @@ class PPOLoss(PolicyGradientLoss):
                 warnings.warn(
                     "You requested advantage normalization and the advantage key has more dimensions than the "
                     "tensordict batch. Make sure to pass `normalize_advantage_exclude_dims` if you want to keep "
-                    "any dimension independent while computing normalization statistics."
+                    "any dimension independent while computing normalization statistics.",
+                    stacklevel=2,
                 )
             advantage = self._standardize_advantage(advantage, tensordict)
         return advantage
@@ -391,9 +392,7 @@ class ClipPPOLoss(PPOLoss):
 
     @property
     def _clip_bounds(self):
-        low, high = (
-            (self.clip_epsilon_low, self.clip_epsilon_high) if self._asymmetric_clip else (self.clip_epsilon,) * 2
-        )
+        low, high = (self.clip_epsilon_low, self.clip_epsilon_high) if self._asymmetric_clip else (self.clip_epsilon,) * 2
         return (-low).log1p(), high.log1p()
 
     def _objective_stats(self) -> list:

@@ -288,8 +288,7 @@ class QActorCriticLoss(PolicyGradientLoss):
     default_value_estimator = SarsaTarget
     SUPPORTED_VALUE_ESTIMATORS = ()  # TorchRL's estimators bootstrap from V(s), not Q(s', a')
     ESTIMATOR_KEYS = {
-        key: key
-        for key in ("value_target", "reward", "done", "terminated", "action", "action_value", "state_action_value")
+        key: key for key in ("value_target", "reward", "done", "terminated", "action", "action_value", "state_action_value")
     }
     loss_names = LOSS_NAMES["QActorCriticLoss"]
     critic_name = "qvalue_network"

@@ -112,8 +112,7 @@ class ReinforceLoss(PolicyGradientLoss):
     def _check_enum_estimator(self, value_type) -> None:
         if self.critic_network is None:
             raise NotImplementedError(
-                f"{value_type.name} bootstraps from V(s): build the ReinforceLoss with a critic_network, "
-                "or use MonteCarloReturn"
+                f"{value_type.name} bootstraps from V(s): build the ReinforceLoss with a critic_network, or use MonteCarloReturn"
             )
 
     def _default_out_keys(self) -> list:

@@ -62,8 +62,11 @@ def _minibatch_fits(cfg):
     batch = frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)
     if cfg.algo.minibatch_size > batch:
         workers = " x collector.workers" if batch != cfg.env.num_envs * cfg.collector.steps_per_env else ""
-        fail("algo.minibatch_size", cfg.algo.minibatch_size,
-             f"must be at most the batch, env.num_envs x collector.steps_per_env{workers} = {batch}")
+        fail(
+            "algo.minibatch_size",
+            cfg.algo.minibatch_size,
+            f"must be at most the batch, env.num_envs x collector.steps_per_env{workers} = {batch}",
+        )
 
 
 def _ddpg_pairings(cfg):
@@ -83,12 +86,17 @@ def _ddpg_buffer_and_noise(cfg):
     if algo.learning_starts >= algo.buffer_size:
         fail("algo.learning_starts", algo.learning_starts, f"must be below algo.buffer_size = {algo.buffer_size}")
     if algo.noise == "ou" and algo.noise_sigma_end is not None and algo.noise_sigma_end > algo.noise_sigma:
-        fail("algo.noise_sigma_end", algo.noise_sigma_end, f"noise=ou anneals down: must be at most algo.noise_sigma = {algo.noise_sigma}")
+        fail(
+            "algo.noise_sigma_end",
+            algo.noise_sigma_end,
+            f"noise=ou anneals down: must be at most algo.noise_sigma = {algo.noise_sigma}",
+        )
 
 
 _A2C = Schema("algo", (*_LOSS, *_ESTIMATOR))
 ALGO = Options(
-    "algo", "name",
+    "algo",
+    "name",
     {
         "reinforce": Schema(
             "algo",

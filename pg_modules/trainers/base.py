@@ -36,6 +36,7 @@ may override :meth:`Trainer._make_env`.
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 import signal
@@ -50,6 +51,7 @@ from tensordict import TensorDictBase
 
 from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
+from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import model_precision
 from pg_modules.trainers.collectors import frames_collected
@@ -61,11 +63,11 @@ from pg_modules.trainers.common import (
     TrainingInterrupted,
     clip_grad_norm,
     cut_logs,
-    find_checkpoint,
-    make_latest,
     evaluate,
+    find_checkpoint,
     flat_optimizer_state,
     load_checkpoint,
+    make_latest,
     rng_state,
     save_checkpoint,
     set_rng_state,
@@ -115,6 +117,7 @@ class Trainer:
         # parameter names depend on it; auto may resolve otherwise on another machine)
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
         self.precision = run_precision(cfg, self.device, saved)
+        logging.getLogger("pg_modules").info("%s; precision %s", machine_line(self.device), self.precision)
         self._build()
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.total_frames = cfg.total_frames  # read once: an OmegaConf lookup costs tens of us
@@ -328,9 +331,12 @@ class Trainer:
     def _loss_terms(self, losses) -> str:
         if losses is None:
             return "no loss computed"
-        return ", ".join(
-            f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items() if key.startswith("loss")
-        ) or "no loss terms"
+        return (
+            ", ".join(
+                f"{key}={float(value.detach().float().mean()):.4g}" for key, value in losses.items() if key.startswith("loss")
+            )
+            or "no loss terms"
+        )
 
     def _kept(self) -> str:
         where = "no checkpoint yet" if self.saved_frames is None else f"frame {self.saved_frames}"
@@ -374,7 +380,7 @@ class Trainer:
         ``total_frames`` (CleanRL's rule: the first batch is trained with the full rate)."""
         if self.anneal_lr:
             remaining = max(0.0, 1.0 - frames_before_batch / self.cfg.total_frames)
-            for group, lr in zip(self.optimizer.param_groups, self._configured_lrs()):
+            for group, lr in zip(self.optimizer.param_groups, self._configured_lrs(), strict=True):
                 group["lr"] = lr * remaining
 
     def _track_episodes(self, batch: TensorDictBase, raw_reward: torch.Tensor) -> None:
@@ -442,14 +448,14 @@ class Trainer:
         self.actor.train()
         self.last_eval, spread = float(rewards.mean()), float(rewards.std(correction=0))
         self.last_eval_frames = self.frames
-        logger.log(
-            {"eval/reward_mean": self.last_eval, "eval/reward_std": spread, "eval/wall_time": self.wall_time}, self.frames
-        )
+        logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": spread, "eval/wall_time": self.wall_time}, self.frames)
         logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
         if cfg.eval.get("video", False):  # eval.video_episodes more episodes on one rendering env
             from pg_modules.envs.video import VIDEO_DIR, make_video_env, record_video
 
-            video_env = make_video_env(cfg.env, self.env, seed=cfg.seed + 2_000_003)  # built, used, closed: no env held between evaluations
+            video_env = make_video_env(
+                cfg.env, self.env, seed=cfg.seed + 2_000_003
+            )  # built, used, closed: no env held between evaluations
             try:
                 self.actor.eval()
                 video = record_video(
@@ -520,9 +526,7 @@ class Trainer:
         # the run's config is authoritative for hyperparameters the loss and optimizer also
         # keep in their state (resume=... algo.entropy_coeff=0.01 optim.lr=1e-4 means what it says)
         configured = {
-            key: value.clone()
-            for key, value in self.loss.state_dict().items()
-            if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS
+            key: value.clone() for key, value in self.loss.state_dict().items() if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS
         }
         try:
             self.loss.load_state_dict(state["loss"])
@@ -534,7 +538,7 @@ class Trainer:
                 f"(changed network, head, baseline or optimizer?): {first_line}"
             ) from error
         self.loss.load_state_dict(configured, strict=False)
-        for group, lr in zip(self.optimizer.param_groups, self._configured_lrs()):
+        for group, lr in zip(self.optimizer.param_groups, self._configured_lrs(), strict=True):
             group["lr"] = lr
         try:
             load_normalization_state_dict(self.env, state.get("normalization", {}))

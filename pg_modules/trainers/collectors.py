@@ -32,7 +32,6 @@ from __future__ import annotations
 import functools
 
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
-
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from pg_modules.envs import make_env

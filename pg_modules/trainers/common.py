@@ -198,7 +198,7 @@ def flat_optimizer_state(state: dict, sizes: list[int]) -> dict | None:
         values = [entry.get(key) for entry in entries]
         if any(not isinstance(value, torch.Tensor) for value in values):
             return None
-        if all(value.numel() == size for value, size in zip(values, sizes)):
+        if all(value.numel() == size for value, size in zip(values, sizes, strict=True)):
             flat_entry[key] = torch.cat([value.reshape(-1) for value in values])
         elif all(value.numel() == 1 and torch.equal(value, values[0]) for value in values):
             flat_entry[key] = values[0]
@@ -334,7 +334,12 @@ class RunLogger:
         elif backend == "wandb":
             self.extra = _wandb_logger(self.run_dir, run_name, project, wandb_mode, config)
         self.bar = tqdm(
-            total=total_frames, initial=initial_frames, unit="frames", unit_scale=True, dynamic_ncols=True, disable=not progress_bar
+            total=total_frames,
+            initial=initial_frames,
+            unit="frames",
+            unit_scale=True,
+            dynamic_ncols=True,
+            disable=not progress_bar,
         )
         self.postfix: dict[str, str] = {}
 
@@ -686,7 +691,6 @@ def restore_hydra_files(folder: str | Path) -> bool:
     return True
 
 
-
 def find_checkpoint(path: str | Path) -> Path:
     """The checkpoint file for ``resume=``: a checkpoint file, or a run folder holding one."""
     path = Path(path).expanduser()
@@ -695,8 +699,10 @@ def find_checkpoint(path: str | Path) -> Path:
         path = path / CHECKPOINT_NAME
     if not path.is_file():
         # a sweep's folder, say: the run folders one or two levels down that hold one
-        found = [] if folder is None else sorted(
-            glob.glob(str(folder / "*" / CHECKPOINT_NAME)) + glob.glob(str(folder / "*" / "*" / CHECKPOINT_NAME))
+        found = (
+            []
+            if folder is None
+            else sorted(glob.glob(str(folder / "*" / CHECKPOINT_NAME)) + glob.glob(str(folder / "*" / "*" / CHECKPOINT_NAME)))
         )
         hint = f" (found: {', '.join(found[:3])})" if found else ""
         raise FileNotFoundError(f"resume: no checkpoint at {path}{hint}")

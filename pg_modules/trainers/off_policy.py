@@ -57,12 +57,19 @@ from pg_modules.objectives import SoftUpdate
 from pg_modules.objectives.factory import build_loss, build_model
 from pg_modules.trainers import collectors
 from pg_modules.trainers.base import Trainer
-from pg_modules.utils import atomic_write_text, fsync_path
 from pg_modules.trainers.common import find_checkpoint, make_optimizer
 from pg_modules.trainers.on_policy import _device_less_env
+from pg_modules.utils import atomic_write_text, fsync_path
 
-__all__ = ["OffPolicyTrainer", "BUFFER_DIR", "BUFFER_STORAGES", "make_replay_buffer", "save_replay_buffer",
-           "load_replay_buffer", "noise_sigma"]
+__all__ = [
+    "OffPolicyTrainer",
+    "BUFFER_DIR",
+    "BUFFER_STORAGES",
+    "make_replay_buffer",
+    "save_replay_buffer",
+    "load_replay_buffer",
+    "noise_sigma",
+]
 
 #: the replay buffer's folder in a run folder (``algo.save_buffer``)
 BUFFER_DIR = "replay_buffer"
@@ -75,10 +82,9 @@ class OffPolicyTrainer(Trainer):
 
     Example:
         >>> import tempfile
-        >>> from pathlib import Path
         >>> from hydra import compose, initialize_config_dir
-        >>> conf = str(Path(__file__).resolve().parents[2] / "conf")
-        >>> with initialize_config_dir(config_dir=conf, version_base=None):
+        >>> from pg_modules.config import CONF_DIR
+        >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         ...     cfg = compose("config", overrides=["algo=ddpg", "env=pendulum", "total_frames=300",
         ...                   "algo.init_random_frames=100", "algo.learning_starts=100", "algo.batch_size=32",
         ...                   "network.hidden=[32]", "eval.episodes=1", "eval.max_steps=50", "logger.progress_bar=false"])

@@ -54,10 +54,9 @@ class OnPolicyTrainer(Trainer):
 
     Example:
         >>> import tempfile
-        >>> from pathlib import Path
         >>> from hydra import compose, initialize_config_dir
-        >>> conf = str(Path(__file__).resolve().parents[2] / "conf")
-        >>> with initialize_config_dir(config_dir=conf, version_base=None):
+        >>> from pg_modules.config import CONF_DIR
+        >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         ...     cfg = compose("config", overrides=["total_frames=600", "env.num_envs=2", "eval.episodes=1",
         ...                                        "collector.episodes_per_batch=2", "logger.progress_bar=false"])
         >>> result = OnPolicyTrainer(cfg, tempfile.mkdtemp()).train()  # doctest: +ELLIPSIS
@@ -164,11 +163,7 @@ def make_collector(cfg, env, policy, device, store_next_observation: bool, seed:
 
     A device-less ``env`` (``env.device is None``, CPU tensors) gets a collector without
     devices: no per-step casts (see :func:`_device_less_env`)."""
-    devices = (
-        dict(policy_device=device, storing_device=device, env_device="cpu")
-        if env.device is not None
-        else {}
-    )
+    devices = dict(policy_device=device, storing_device=device, env_device="cpu") if env.device is not None else {}
     options = dict(
         total_frames=-1,
         **devices,

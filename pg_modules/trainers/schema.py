@@ -29,14 +29,25 @@ import torch
 from pg_modules.config import MAX_SEED, Bool, Choice, ConfigError, Int, Options, Real, Schema, Str, _get, fail
 from pg_modules.envs.factory import GYM_BACKENDS
 from pg_modules.modules import PRECISIONS
-from pg_modules.trainers.collectors import COLLECTOR_KINDS
 from pg_modules.objectives.schema import BUFFER_STORAGES as _ALGO_BUFFER_STORAGES
+from pg_modules.trainers.collectors import COLLECTOR_KINDS
 from pg_modules.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
 from pg_modules.trainers.off_policy import BUFFER_STORAGES
 from pg_modules.utils import missing_package
 
-__all__ = ["RUN", "EVAL", "VIDEO", "CHECKPOINT", "COLLECTOR", "COLLECTOR_MODES", "LOGGER", "OPTIM", "RESUME",
-           "RESUME_GROUPS", "read_checkpoint"]
+__all__ = [
+    "RUN",
+    "EVAL",
+    "VIDEO",
+    "CHECKPOINT",
+    "COLLECTOR",
+    "COLLECTOR_MODES",
+    "LOGGER",
+    "OPTIM",
+    "RESUME",
+    "RESUME_GROUPS",
+    "read_checkpoint",
+]
 
 #: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
 COLLECTOR_MODES = ("episodes", "steps")
@@ -94,7 +105,8 @@ def _workers_keep_no_normalisation(cfg):
     for key in ("normalize_observations", "normalize_rewards"):
         if cfg.env.get(key, False):
             fail(
-                f"env.{key}", True,
+                f"env.{key}",
+                True,
                 f"collector={kind} runs the envs in worker processes, where the normalisation statistics "
                 "would stay (evaluation and checkpoints need them): use collector=single",
             )
@@ -114,7 +126,8 @@ _BATCH = (
 )
 _MULTI = Schema("collector", (Int("workers", 1),), (_workers_keep_no_normalisation,))
 COLLECTOR = Options(
-    "collector", "kind",
+    "collector",
+    "kind",
     {
         "single": Schema("collector"),
         "multi_sync": _MULTI,
@@ -142,7 +155,8 @@ def _wandb_project(cfg):
 
 
 LOGGER = Options(
-    "logger", "name",
+    "logger",
+    "name",
     {
         "csv": Schema("logger"),
         "tensorboard": Schema("logger", (), (_logger_installed,)),
@@ -152,6 +166,7 @@ LOGGER = Options(
     default="csv",
 )
 assert tuple(LOGGER.options) == LOGGER_BACKENDS
+
 
 def _no_alpha(cfg):
     """``optim.alpha`` is RMSprop's; another optimizer's config may carry it only as null (the
@@ -165,7 +180,8 @@ _LR = Real("lr", 0.0, low_open=True)
 _EPS = Real("eps", 0.0, low_open=True)
 _COMMON_OPTIM = (Real("max_grad_norm", 0.0, low_open=True, optional=True), Bool("anneal_lr"))
 OPTIM = Options(
-    "optim", "name",
+    "optim",
+    "name",
     {
         "adam": Schema("optim", (_LR, _EPS, *_COMMON_OPTIM), (_no_alpha,), also=("alpha",)),
         "rmsprop": Schema("optim", (_LR, _EPS, Real("alpha", 0.0, 1.0, high_open=True), *_COMMON_OPTIM)),
@@ -225,13 +241,15 @@ def _resume(cfg):
         trained = (saved.get(group) or {}).get("name")
         if trained != cfg[group]["name"]:
             fail(
-                "resume", resume,
+                "resume",
+                resume,
                 f"the checkpoint was trained with {group}={trained}, this run asks for {group}={cfg[group]['name']}",
             )
     trained = state.get("precision")  # precision=auto takes the checkpoint's (pg_modules.trainers.base.run_precision)
     if cfg.precision != "auto" and trained is not None and trained != cfg.precision:
         fail(
-            "resume", resume,
+            "resume",
+            resume,
             f"the checkpoint's networks computed in {trained}, this run asks for precision={cfg.precision}: "
             f"resume with precision={trained} or precision=auto",
         )

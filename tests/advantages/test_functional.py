@@ -15,7 +15,13 @@ def _reference(reward, done, terminated, gamma, next_value=None, **kw):
     flat = lambda a: None if a is None else a.reshape(-1, a.shape[-1])  # noqa: E731
     rows = [
         mc_return_row(r, d, te, gamma, next_value=None if next_value is None else nv, **kw)
-        for r, d, te, nv in zip(flat(reward), flat(done), flat(terminated), flat(next_value) if next_value is not None else [None] * flat(reward).shape[0])
+        for r, d, te, nv in zip(
+            flat(reward),
+            flat(done),
+            flat(terminated),
+            flat(next_value) if next_value is not None else [None] * flat(reward).shape[0],
+            strict=True,
+        )
     ]
     return np.stack(rows).reshape(reward.shape)
 
@@ -29,8 +35,12 @@ def test_matches_numpy_reference(shape, reward_to_go, bootstrap, gamma):
     nv = next_value if bootstrap else None
     expected = _reference(reward, done, terminated, gamma, nv, reward_to_go=reward_to_go)
     got = discounted_return(
-        _t(reward), _t(done, torch.bool), gamma, terminated=_t(terminated, torch.bool),
-        next_value=None if nv is None else _t(nv), reward_to_go=reward_to_go,
+        _t(reward),
+        _t(done, torch.bool),
+        gamma,
+        terminated=_t(terminated, torch.bool),
+        next_value=None if nv is None else _t(nv),
+        reward_to_go=reward_to_go,
     )
     np.testing.assert_allclose(got.squeeze(-1).numpy(), expected, rtol=1e-10, atol=1e-10)
 
@@ -63,7 +73,9 @@ def test_bootstrapped_return_equals_torchrl_td1_return():
     reward, done, terminated, next_value = random_batch((4, 80), seed=5)
     args = dict(terminated=_t(terminated, torch.bool), next_value=_t(next_value))
     ours = discounted_return(_t(reward), _t(done, torch.bool), 0.97, **args)
-    theirs = vec_td1_return_estimate(0.97, _t(next_value), _t(reward), _t(done, torch.bool), terminated=_t(terminated, torch.bool))
+    theirs = vec_td1_return_estimate(
+        0.97, _t(next_value), _t(reward), _t(done, torch.bool), terminated=_t(terminated, torch.bool)
+    )
     torch.testing.assert_close(ours, theirs.to(ours.dtype), rtol=1e-4, atol=1e-5)  # TorchRL computes in float32
 
 
@@ -81,8 +93,11 @@ def test_time_dim_layouts_agree():
     reward, done, terminated, _ = random_batch((3, 25), seed=7)
     a = discounted_return(_t(reward), _t(done, torch.bool), 0.9, terminated=_t(terminated, torch.bool))
     b = discounted_return(
-        _t(reward).transpose(0, 1), _t(done, torch.bool).transpose(0, 1), 0.9,
-        terminated=_t(terminated, torch.bool).transpose(0, 1), time_dim=0,
+        _t(reward).transpose(0, 1),
+        _t(done, torch.bool).transpose(0, 1),
+        0.9,
+        terminated=_t(terminated, torch.bool).transpose(0, 1),
+        time_dim=0,
     )
     torch.testing.assert_close(a, b.transpose(0, 1))
 

@@ -41,7 +41,7 @@ def test_writes_advantage_and_value_target_matching_reference():
     td = make_batch()
     MonteCarloReturn(gamma=0.9)(td)
     r, d, te = (td["next", k].squeeze(-1).numpy() for k in ("reward", "done", "terminated"))
-    expected = np.stack([mc_return_row(*row, 0.9) for row in zip(r, d, te)])
+    expected = np.stack([mc_return_row(*row, 0.9) for row in zip(r, d, te, strict=True)])
     np.testing.assert_allclose(td["value_target"].squeeze(-1).numpy(), expected, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(td["advantage"], td["value_target"])
 
@@ -137,15 +137,21 @@ def test_set_keys_like_torchrl():
 def test_kwargs_call_like_torchrl():
     td = make_batch()
     est = MonteCarloReturn(gamma=0.9)
-    advantage, target = est(next_reward=td["next", "reward"], next_done=td["next", "done"], next_terminated=td["next", "terminated"])
+    advantage, target = est(
+        next_reward=td["next", "reward"], next_done=td["next", "done"], next_terminated=td["next", "terminated"]
+    )
     est(td)
     torch.testing.assert_close(advantage, td["advantage"])
 
 
 @pytest.mark.parametrize(
     "kwargs, match",
-    [({"gamma": 1.5}, "gamma"), ({"baseline": "median"}, "baseline"), ({"baseline": "value"}, "value_network"),
-     ({"running_mean_decay": 1.0}, "running_mean_decay")],
+    [
+        ({"gamma": 1.5}, "gamma"),
+        ({"baseline": "median"}, "baseline"),
+        ({"baseline": "value"}, "value_network"),
+        ({"running_mean_decay": 1.0}, "running_mean_decay"),
+    ],
 )
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):

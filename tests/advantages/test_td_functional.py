@@ -18,9 +18,7 @@ def batch(shape, seed=0, dtype=torch.float32):
     reward, done, terminated, next_value = random_batch(shape, seed=seed)
     value = np.random.default_rng(seed + 100).normal(size=shape)
     arrays = dict(value=value, next_value=next_value, reward=reward, done=done, terminated=terminated)
-    tensors = {
-        k: torch.as_tensor(v, dtype=torch.bool if v.dtype == bool else dtype).unsqueeze(-1) for k, v in arrays.items()
-    }
+    tensors = {k: torch.as_tensor(v, dtype=torch.bool if v.dtype == bool else dtype).unsqueeze(-1) for k, v in arrays.items()}
     assert tensors["done"].any() and (tensors["done"] & ~tensors["terminated"]).any()
     assert not tensors["done"][..., -1, :].all()  # some rows end unfinished
     return tensors, arrays
@@ -28,7 +26,7 @@ def batch(shape, seed=0, dtype=torch.float32):
 
 def rows(*arrays):
     """Iterate the [T] rows of [*B, T] arrays together."""
-    return zip(*(a.reshape(-1, a.shape[-1]) for a in arrays))
+    return zip(*(a.reshape(-1, a.shape[-1]) for a in arrays), strict=True)
 
 
 def close(a, b, atol=1e-5):
@@ -49,8 +47,15 @@ def test_gae_equals_torchrl(shape, torchrl_fn):
 @pytest.mark.parametrize("shape", SHAPES)
 def test_gae_matches_numpy_definition(shape):
     t, a = batch(shape, seed=1, dtype=torch.float64)
-    advantage, _ = ours.generalized_advantage_estimate(0.97, 0.9, t["value"], t["next_value"], t["reward"], t["done"], t["terminated"])
-    expected = np.stack([gae_row(r, d, te, v, nv, 0.97, 0.9) for r, d, te, v, nv in rows(a["reward"], a["done"], a["terminated"], a["value"], a["next_value"])])
+    advantage, _ = ours.generalized_advantage_estimate(
+        0.97, 0.9, t["value"], t["next_value"], t["reward"], t["done"], t["terminated"]
+    )
+    expected = np.stack(
+        [
+            gae_row(r, d, te, v, nv, 0.97, 0.9)
+            for r, d, te, v, nv in rows(a["reward"], a["done"], a["terminated"], a["value"], a["next_value"])
+        ]
+    )
     np.testing.assert_allclose(advantage.squeeze(-1).reshape(expected.shape).numpy(), expected, rtol=1e-10, atol=1e-10)
 
 
@@ -103,11 +108,19 @@ def test_td0_equals_torchrl(shape):
 def test_td1_is_the_bootstrapped_monte_carlo_return():
     t, a = batch((4, 50), seed=5, dtype=torch.float64)
     got = ours.td1_return_estimate(0.9, t["next_value"], t["reward"], t["done"], t["terminated"]).squeeze(-1)
-    expected = np.stack([mc_return_row(r, d, te, 0.9, next_value=nv) for r, d, te, nv in rows(a["reward"], a["done"], a["terminated"], a["next_value"])])
+    expected = np.stack(
+        [
+            mc_return_row(r, d, te, 0.9, next_value=nv)
+            for r, d, te, nv in rows(a["reward"], a["done"], a["terminated"], a["next_value"])
+        ]
+    )
     np.testing.assert_allclose(got.numpy(), expected, rtol=1e-10, atol=1e-10)
 
 
-@pytest.mark.parametrize("fn, extra", [("generalized_advantage_estimate", (0.9,)), ("td_lambda_advantage_estimate", (0.9,)), ("td1_advantage_estimate", ())])
+@pytest.mark.parametrize(
+    "fn, extra",
+    [("generalized_advantage_estimate", (0.9,)), ("td_lambda_advantage_estimate", (0.9,)), ("td1_advantage_estimate", ())],
+)
 def test_per_step_gamma_and_lambda_equal_torchrl(fn, extra):
     t, _ = batch((3, 40), seed=6)
     generator = torch.Generator().manual_seed(0)
@@ -125,7 +138,11 @@ def test_per_step_gamma_and_lambda_equal_torchrl(fn, extra):
 def test_scalar_tensor_gamma_and_rolling_gamma_rules():
     t, _ = batch((2, 30), seed=7)
     args = (t["next_value"], t["reward"], t["done"], t["terminated"])
-    close(ours.td_lambda_return_estimate(torch.tensor(0.9), torch.tensor(0.8), *args), ours.td_lambda_return_estimate(0.9, 0.8, *args), atol=1e-6)
+    close(
+        ours.td_lambda_return_estimate(torch.tensor(0.9), torch.tensor(0.8), *args),
+        ours.td_lambda_return_estimate(0.9, 0.8, *args),
+        atol=1e-6,
+    )
     with pytest.raises(RuntimeError, match="rolling_gamma=False"):
         ours.td1_return_estimate(0.9, *args, rolling_gamma=False)
     with pytest.raises(RuntimeError, match="rolling_gamma=False"):
@@ -136,7 +153,11 @@ def test_scalar_tensor_gamma_and_rolling_gamma_rules():
 def test_time_dim(fn):
     t, _ = batch((3, 35), seed=8)
     coefs = (0.9, 0.8) if fn != "td1_return_estimate" else (0.9,)
-    names = ["value", "next_value", "reward", "done", "terminated"] if fn.startswith("generalized") else ["next_value", "reward", "done", "terminated"]
+    names = (
+        ["value", "next_value", "reward", "done", "terminated"]
+        if fn.startswith("generalized")
+        else ["next_value", "reward", "done", "terminated"]
+    )
     time_first = [t[k].transpose(0, 1) for k in names]  # [T, B, 1], time_dim=0
     got = getattr(ours, fn)(*coefs, *time_first, time_dim=0)
     theirs = getattr(torchrl_functional, fn)(*coefs, *time_first, time_dim=0)
@@ -159,7 +180,9 @@ def test_signatures_match_torchrl():
     ]:
         mine = inspect.signature(getattr(ours, name)).parameters
         theirs = inspect.signature(getattr(torchrl_functional, name)).parameters
-        assert [(p.name, p.kind, p.default) for p in mine.values()] == [(p.name, p.kind, p.default) for p in theirs.values()], name
+        assert [(p.name, p.kind, p.default) for p in mine.values()] == [(p.name, p.kind, p.default) for p in theirs.values()], (
+            name
+        )
 
 
 def test_shape_mismatch_raises_like_torchrl():
@@ -176,7 +199,12 @@ def test_shape_mismatch_raises_like_torchrl():
 def test_nstep_matches_numpy_reference(shape, n):
     t, a = batch(shape, seed=9, dtype=torch.float64)
     got = ours.nstep_return_estimate(0.9, n, t["next_value"], t["reward"], t["done"], t["terminated"]).squeeze(-1)
-    expected = np.stack([nstep_return_row(r, d, te, nv, 0.9, n) for r, d, te, nv in rows(a["reward"], a["done"], a["terminated"], a["next_value"])])
+    expected = np.stack(
+        [
+            nstep_return_row(r, d, te, nv, 0.9, n)
+            for r, d, te, nv in rows(a["reward"], a["done"], a["terminated"], a["next_value"])
+        ]
+    )
     np.testing.assert_allclose(got.reshape(expected.shape).numpy(), expected, rtol=1e-10, atol=1e-10)
     advantage = ours.nstep_advantage_estimate(0.9, n, t["value"], t["next_value"], t["reward"], t["done"], t["terminated"])
     torch.testing.assert_close(advantage, got.unsqueeze(-1) - t["value"])
@@ -185,7 +213,11 @@ def test_nstep_matches_numpy_reference(shape, n):
 def test_nstep_one_is_td0_and_long_is_td1():
     t, _ = batch((3, 40), seed=10)
     args = (t["next_value"], t["reward"], t["done"], t["terminated"])
-    close(ours.nstep_return_estimate(0.9, 1, *args), torchrl_functional.td0_return_estimate(0.9, t["next_value"], t["reward"], t["terminated"]), atol=0)
+    close(
+        ours.nstep_return_estimate(0.9, 1, *args),
+        torchrl_functional.td0_return_estimate(0.9, t["next_value"], t["reward"], t["terminated"]),
+        atol=0,
+    )
     td1 = torchrl_functional.td1_return_estimate(0.9, *args)
     for n in (40, 41, 64, 1000):
         close(ours.nstep_return_estimate(0.9, n, *args), td1)
@@ -246,7 +278,7 @@ def test_gae_gradient_equals_torchrl():
     for fn in (ours.generalized_advantage_estimate, torchrl_functional.generalized_advantage_estimate):
         advantage, _ = fn(0.95, 0.9, value, next_value, t["reward"], t["done"], t["terminated"])
         grads.append(torch.autograd.grad((advantage * weights).sum(), (value, next_value)))
-    for mine, theirs in zip(*grads):
+    for mine, theirs in zip(*grads, strict=True):
         close(mine, theirs)
 
 
@@ -265,7 +297,9 @@ def test_terminated_steps_ignore_their_next_value_even_nan(fn):
     t, _ = batch((2, 40), seed=12)
     nan_next = t["next_value"].masked_fill(t["terminated"], float("nan"))
     calls = {
-        "gae": lambda nv: ours.generalized_advantage_estimate(0.9, 0.8, t["value"], nv, t["reward"], t["done"], t["terminated"])[0],
+        "gae": lambda nv: ours.generalized_advantage_estimate(0.9, 0.8, t["value"], nv, t["reward"], t["done"], t["terminated"])[
+            0
+        ],
         "td0": lambda nv: ours.td0_return_estimate(0.9, nv, t["reward"], t["terminated"]),
         "td1": lambda nv: ours.td1_return_estimate(0.9, nv, t["reward"], t["done"], t["terminated"]),
         "td_lambda": lambda nv: ours.td_lambda_return_estimate(0.9, 0.8, nv, t["reward"], t["done"], t["terminated"]),

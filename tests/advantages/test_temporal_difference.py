@@ -38,7 +38,7 @@ def run_both(name, td, value_net=None, call=None, **extra):
 
 def assert_same(a, b, keys=OUTPUTS, atol=1e-5):
     for key in keys:
-        torch.testing.assert_close(a.get(key), b.get(key), rtol=1e-4, atol=atol, msg=lambda m: f"{key}: {m}")
+        torch.testing.assert_close(a.get(key), b.get(key), rtol=1e-4, atol=atol, msg=lambda m, key=key: f"{key}: {m}")
 
 
 def numpy_rows(td, *keys):
@@ -51,7 +51,9 @@ def test_equals_torchrl_estimator(name, shape):
     assert_same(*run_both(name, rollout(shape, seed=1)))
 
 
-@pytest.mark.parametrize("name, extra", [("gae", {"average_gae": True}), ("tdlambda", {"average_rewards": True}), ("td0", {"average_rewards": True})])
+@pytest.mark.parametrize(
+    "name, extra", [("gae", {"average_gae": True}), ("tdlambda", {"average_rewards": True}), ("td0", {"average_rewards": True})]
+)
 def test_equals_torchrl_with_standardization(name, extra):
     assert_same(*run_both(name, rollout(seed=2), **extra))
 
@@ -94,11 +96,17 @@ def test_critic_target_mc_is_the_bootstrapped_discounted_return(name):
     mc = ours_cls(value_network=value_net, critic_target="mc", **kwargs)(td.clone())
     default = ours_cls(value_network=value_net, **kwargs)(td.clone())
     torch.testing.assert_close(mc["advantage"], default["advantage"])  # the advantage is the estimator's
-    reward, done, terminated, next_value = numpy_rows(mc, ("next", "reward"), ("next", "done"), ("next", "terminated"), ("next", "state_value"))
-    expected = np.stack([mc_return_row(*row[:3], 0.9, next_value=row[3]) for row in zip(reward, done, terminated, next_value)])
+    reward, done, terminated, next_value = numpy_rows(
+        mc, ("next", "reward"), ("next", "done"), ("next", "terminated"), ("next", "state_value")
+    )
+    expected = np.stack(
+        [mc_return_row(*row[:3], 0.9, next_value=row[3]) for row in zip(reward, done, terminated, next_value, strict=True)]
+    )
     got = mc["value_target"].squeeze(-1).reshape(expected.shape).numpy()
     np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(ours_cls(value_network=value_net, critic_target="mc", **kwargs).value_estimate(td.clone()), mc["value_target"])
+    torch.testing.assert_close(
+        ours_cls(value_network=value_net, critic_target="mc", **kwargs).value_estimate(td.clone()), mc["value_target"]
+    )
 
 
 @pytest.mark.parametrize("name", PAIRS)
@@ -175,7 +183,9 @@ def test_nstep_collector_mask():
     value_net = critic()
     out = NStep(gamma=0.9, n=4, value_network=value_net)(td.clone())
     alone = td[1:2, : lengths[1]].clone().exclude("collector")
-    torch.testing.assert_close(out["value_target"][1:2, : lengths[1]], NStep(gamma=0.9, n=4, value_network=value_net)(alone)["value_target"])
+    torch.testing.assert_close(
+        out["value_target"][1:2, : lengths[1]], NStep(gamma=0.9, n=4, value_network=value_net)(alone)["value_target"]
+    )
     assert (out["advantage"][1, lengths[1] :] == 0).all()
 
 
@@ -190,16 +200,22 @@ def test_nstep_matches_numpy_reference(shape, n):
     reward, done, terminated, next_value, value = numpy_rows(
         out, ("next", "reward"), ("next", "done"), ("next", "terminated"), ("next", "state_value"), "state_value"
     )
-    expected = np.stack([nstep_return_row(*row, 0.9, n) for row in zip(reward, done, terminated, next_value)])
+    expected = np.stack([nstep_return_row(*row, 0.9, n) for row in zip(reward, done, terminated, next_value, strict=True)])
     np.testing.assert_allclose(out["value_target"].squeeze(-1).reshape(expected.shape).numpy(), expected, rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(out["advantage"].squeeze(-1).reshape(expected.shape).numpy(), expected - value, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(
+        out["advantage"].squeeze(-1).reshape(expected.shape).numpy(), expected - value, rtol=1e-4, atol=1e-4
+    )
 
 
 def test_nstep_one_is_td0_and_long_is_td1():
     td = rollout(seed=11)
     value_net = critic()
-    assert_same(NStep(gamma=0.9, n=1, value_network=value_net)(td.clone()), TD0Estimator(gamma=0.9, value_network=value_net)(td.clone()))
-    assert_same(NStep(gamma=0.9, n=40, value_network=value_net)(td.clone()), TD1Estimator(gamma=0.9, value_network=value_net)(td.clone()))
+    assert_same(
+        NStep(gamma=0.9, n=1, value_network=value_net)(td.clone()), TD0Estimator(gamma=0.9, value_network=value_net)(td.clone())
+    )
+    assert_same(
+        NStep(gamma=0.9, n=40, value_network=value_net)(td.clone()), TD1Estimator(gamma=0.9, value_network=value_net)(td.clone())
+    )
 
 
 def test_nstep_arguments():
@@ -216,7 +232,9 @@ def test_nstep_arguments():
 def a2c_setup(seed=0):
     torch.manual_seed(seed)
     actor = ProbabilisticActor(
-        TensorDictModule(nn.Sequential(nn.Linear(OBS_DIM, 4), NormalParamExtractor()), in_keys=["observation"], out_keys=["loc", "scale"]),
+        TensorDictModule(
+            nn.Sequential(nn.Linear(OBS_DIM, 4), NormalParamExtractor()), in_keys=["observation"], out_keys=["loc", "scale"]
+        ),
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
     )
@@ -239,7 +257,7 @@ def test_our_gae_plugs_into_torchrl_a2c_loss_and_gives_torchrls_loss():
         actor.zero_grad(), value_net.zero_grad()
         (loss["loss_objective"] + loss["loss_critic"]).backward()
         grads.append([p.grad.clone() for p in [*actor.parameters(), *value_net.parameters()]])
-    for mine, their in zip(*grads):
+    for mine, their in zip(*grads, strict=True):
         torch.testing.assert_close(mine, their, rtol=1e-4, atol=1e-5)
 
 
@@ -251,7 +269,12 @@ def test_a2c_make_value_estimator_with_our_class_and_torchrls_dispatch_unaffecte
     loss(td.clone())
     loss.make_value_estimator(NStep(gamma=0.9, n=5, value_network=value_net))
     loss(td.clone())
-    for value_type, cls in [(ValueEstimators.GAE, TorchRLGAE), (ValueEstimators.TD0, TD0Estimator), (ValueEstimators.TD1, TD1Estimator), (ValueEstimators.TDLambda, TDLambdaEstimator)]:
+    for value_type, cls in [
+        (ValueEstimators.GAE, TorchRLGAE),
+        (ValueEstimators.TD0, TD0Estimator),
+        (ValueEstimators.TD1, TD1Estimator),
+        (ValueEstimators.TDLambda, TDLambdaEstimator),
+    ]:
         assert get_value_estimator_entry(value_type).cls is cls
         loss.make_value_estimator(value_type)
         assert type(loss.value_estimator) is cls
@@ -289,7 +312,7 @@ def test_unpacked_kwargs_call_like_torchrl():
     for ours_cls, theirs_cls, kwargs in PAIRS.values():
         mine = ours_cls(value_network=value_net, **kwargs)(**inputs)
         theirs = theirs_cls(value_network=value_net, **kwargs)(**inputs)
-        for a, b in zip(mine, theirs):
+        for a, b in zip(mine, theirs, strict=True):
             torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
 
 

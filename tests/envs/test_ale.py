@@ -187,7 +187,7 @@ def test_episodic_life_breakout():
     for b in range(2):
         ends = over[b].nonzero().squeeze(-1).tolist()
         starts = [-1, *ends[:-1]]
-        for s, e in zip(starts, ends):
+        for s, e in zip(starts, ends, strict=True):
             assert int(lost[b, s + 1 : e].sum()) == 4, (b, s, e)
     # episode_reward: the raw score of the whole game (all lives), step_count: all its steps
     for b, returns in enumerate(episode_returns(td)):
@@ -323,8 +323,9 @@ def test_raw_mode_equals_gymnasium(game):
     """Raw mode vs ``gymnasium.make("ALE/<game>-v5")`` without sticky actions: the same frames,
     rewards and episode ends, except the final frame (not rendered by the native env)."""
     pong = game == "Pong"
-    kwargs = dict(env_id=f"ALE/{game}-v5", num_envs=1, seed=0, repeat_action_probability=0.0,
-                  max_episode_frames=400 if pong else 108_000)
+    kwargs = dict(
+        env_id=f"ALE/{game}-v5", num_envs=1, seed=0, repeat_action_probability=0.0, max_episode_frames=400 if pong else 108_000
+    )
     steps = 130 if pong else 260
     a = rollout(make_pong_base_env(**kwargs), steps)
     b = rollout(make_pong_base_env(backend="gymnasium", **kwargs), steps)
@@ -346,7 +347,13 @@ def test_make_pong_env_keys_unchanged():
     assert isinstance(env, TransformedEnv) and isinstance(env.base_env, AleVectorEnv)
     td = env.rollout(3)
     assert set(td.keys(True, True)) == {
-        "observation", "action", "done", "terminated", "truncated", "episode_reward", "step_count",
+        "observation",
+        "action",
+        "done",
+        "terminated",
+        "truncated",
+        "episode_reward",
+        "step_count",
         *(("next", k) for k in ("observation", "reward", "done", "terminated", "truncated", "episode_reward", "step_count")),
     }
 

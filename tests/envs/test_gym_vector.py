@@ -53,9 +53,7 @@ def step_loop(env: EnvBase, actions, *, generic: bool = False) -> TensorDict:
 
 def gym_wrapper_disabled(env_id, num_envs, seed):
     """Stock GymWrapper over a SyncVectorEnv with autoreset disabled (TorchRL resets it by mask)."""
-    venv = gym.vector.SyncVectorEnv(
-        [lambda: gym.make(env_id)] * num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED
-    )
+    venv = gym.vector.SyncVectorEnv([lambda: gym.make(env_id)] * num_envs, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     env = GymWrapper(venv, categorical_action_encoding=True)
     transforms = [RewardSum(), StepCounter()]
     if env.observation_spec["observation"].dtype == torch.float64:
@@ -69,7 +67,8 @@ def gym_wrapper_disabled(env_id, num_envs, seed):
 
 
 @pytest.mark.parametrize(
-    "env_id,vectorization", [("CartPole-v1", "vector_entry_point"), ("CartPole-v1", "sync"), ("Pendulum-v1", "auto"), ("InvertedPendulum-v5", "auto")]
+    "env_id,vectorization",
+    [("CartPole-v1", "vector_entry_point"), ("CartPole-v1", "sync"), ("Pendulum-v1", "auto"), ("InvertedPendulum-v5", "auto")],
 )
 def test_specs(env_id, vectorization):
     env = make_env(cfg(env_id, 3, vectorization=vectorization), seed=0)
@@ -275,7 +274,12 @@ def test_collector_trajs_per_batch(vectorization):
     """Whole-episode batches (the REINFORCE trainer's mode): every episode complete and right."""
     env = make_env(cfg("CartPole-v1", 4, vectorization=vectorization, max_episode_steps=60), seed=2)
     collector = Collector(
-        env, _policy(), frames_per_batch=64, total_frames=-1, trajs_per_batch=6, traj_format="cat",
+        env,
+        _policy(),
+        frames_per_batch=64,
+        total_frames=-1,
+        trajs_per_batch=6,
+        traj_format="cat",
         auto_register_policy_transforms=False,
     )
     batches = []
@@ -361,7 +365,12 @@ def test_collector_compact_obs_and_fast_settings():
     """The trainer's compact_obs and the fastest collector settings keep episodes right."""
     env = make_env(cfg("CartPole-v1", 4), seed=3, device=None)
     collector = Collector(
-        env, _policy(), frames_per_batch=40, total_frames=40 * 20, compact_obs=True, track_traj_ids=False,
+        env,
+        _policy(),
+        frames_per_batch=40,
+        total_frames=40 * 20,
+        compact_obs=True,
+        track_traj_ids=False,
         auto_register_policy_transforms=False,
     )
     batches = [batch.clone() for batch in collector]

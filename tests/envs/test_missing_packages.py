@@ -65,7 +65,10 @@ def test_ale_envs_name_ale_py(monkeypatch, overrides, name):
 def test_ale_ids_on_the_gym_backend_name_ale_py(monkeypatch):
     monkeypatch.setitem(sys.modules, "ale_py", None)
     cfg = OmegaConf.create({"backend": "gym", "id": "ALE/Breakout-v5"})
-    assert env_requirement(cfg) == f"env.id=ALE/Breakout-v5 needs ale_py, which does not import ({halted('ale_py')}): pip install ale-py"
+    assert (
+        env_requirement(cfg)
+        == f"env.id=ALE/Breakout-v5 needs ale_py, which does not import ({halted('ale_py')}): pip install ale-py"
+    )
 
 
 def test_a_missing_rom_names_the_game_and_that_ale_py_ships_it(monkeypatch, tmp_path):
@@ -94,8 +97,11 @@ def test_an_unknown_game_is_one_line_with_the_closest_names():
         "Use its CamelCase name (Breakout, MontezumaRevenge, ALE/Breakout-v5) or ROM id (breakout, montezuma_revenge); "
         'the ROM ids: python -c "import ale_py.roms; print(ale_py.roms.get_all_rom_ids())"'
     )
-    for game, close in (("NoSuchGame", "LostLuggage, NameThisGame or Darkchambers"), ("Breakuot", "Breakout"),
-                        ("SpaceInvader", "SpaceInvaders or SpaceWar")):
+    for game, close in (
+        ("NoSuchGame", "LostLuggage, NameThisGame or Darkchambers"),
+        ("Breakuot", "Breakout"),
+        ("SpaceInvader", "SpaceInvaders or SpaceWar"),
+    ):
         with pytest.raises(ConfigError) as error:
             validate(compose_cfg("env=atari", f"env.game={game}"))
         assert str(error.value) == f"env.game = {game!r}: is not an ALE game: did you mean {close}? {tail}"
@@ -194,14 +200,18 @@ def test_ray_collector(monkeypatch):
 )
 def test_sb3_benchmarks_name_the_bench_extra(monkeypatch, script, module, skip):
     import importlib
+    import importlib.util
 
+    if module != "stable_baselines3" and importlib.util.find_spec("stable_baselines3") is None:
+        # the script checks SB3 first: its own message comes before the one under test
+        pytest.skip(f"the {module} check comes after stable_baselines3's, which is not installed (the bench extra)")
     bench = importlib.import_module(f"benchmarks.{script}")
     monkeypatch.setitem(sys.modules, module, None)
     monkeypatch.setattr(sys, "argv", [f"{script}.py"])
     with pytest.raises(SystemExit) as error:
         bench.main()  # exits before any run
     assert error.value.code == (
-        f"benchmarks/{script}.py needs {module}, which does not import ({halted(module)}): pip install -e \".[bench]\"{skip}"
+        f'benchmarks/{script}.py needs {module}, which does not import ({halted(module)}): pip install -e ".[bench]"{skip}'
     )
 
 
@@ -212,5 +222,7 @@ def test_a_missing_launcher_plugin_is_hydras_one_message():
     itself missing, the launcher's own import fails at launch, with a traceback.)"""
     result = block_and_train(["hydra_plugins.hydra_joblib_launcher"], "-m", "hydra/launcher=joblib", "total_frames=10")
     assert result.returncode == 1
-    assert result.stderr.startswith("In 'hydra/config': Could not find 'hydra/launcher/joblib'\n\nAvailable options in 'hydra/launcher':\n")
+    assert result.stderr.startswith(
+        "In 'hydra/config': Could not find 'hydra/launcher/joblib'\n\nAvailable options in 'hydra/launcher':\n"
+    )
     assert "\tbasic\n" in result.stderr and "\tslurm\n" in result.stderr and "Traceback" not in result.stderr

@@ -9,8 +9,7 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import RandomPolicy
-from torchrl.envs.utils import check_env_specs
+from torchrl.envs.utils import RandomPolicy, check_env_specs
 
 from pg_modules.envs import (
     ObservationRunningNorm,

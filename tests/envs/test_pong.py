@@ -26,10 +26,10 @@ gym.register_envs(ale_py)
 SHORT = 40
 
 
-def karpathy_prepro(I: np.ndarray) -> np.ndarray:
+def karpathy_prepro(I: np.ndarray) -> np.ndarray:  # noqa: E741 (the blog post's names, verbatim)
     """The blog post's ``prepro`` (without the final ravel), on one 210x160x3 frame."""
-    I = I[35:195]
-    I = I[::2, ::2, 0].copy()
+    I = I[35:195]  # noqa: E741
+    I = I[::2, ::2, 0].copy()  # noqa: E741
     I[I == 144] = 0
     I[I == 109] = 0
     I[I != 0] = 1
@@ -85,9 +85,7 @@ def pong_env():
 def test_preprocess_matches_numpy(pong_frames):
     expected = prepro_batch(pong_frames)
     assert (expected.flatten(1).sum(-1) > 16).any(), "no ball in the sample frames"
-    out = KarpathyPreprocess()(
-        TensorDict(observation=pong_frames, batch_size=pong_frames.shape[:1])
-    )["observation"]
+    out = KarpathyPreprocess()(TensorDict(observation=pong_frames, batch_size=pong_frames.shape[:1]))["observation"]
     assert out.shape == (len(pong_frames), 1, 80, 80)
     assert out.dtype == torch.float32
     torch.testing.assert_close(out[:, 0], expected, rtol=0, atol=0)
@@ -299,9 +297,7 @@ def test_shapes_and_specs(pong_env):
     assert td["step_count"][:, 10].squeeze(-1).tolist() == [0] * 3
     assert "episode_reward" in td["next"].keys()
     # no raw pixels nor ALE info in the output
-    assert all(
-        v.dtype != torch.uint8 for v in td.values(include_nested=True, leaves_only=True)
-    )
+    assert all(v.dtype != torch.uint8 for v in td.values(include_nested=True, leaves_only=True))
     assert "lives" not in td.keys() and "env_id" not in td.keys()
     assert set(td["observation"].unique().tolist()) <= {-1.0, 0.0, 1.0}
 

@@ -108,9 +108,18 @@ def test_atari_screen_runs_in_lockstep_with_the_agents_env(tmp_path):
 
 def test_trainer_writes_an_eval_video_per_evaluation(tmp_path):
     cfg = compose_cfg(
-        "env=inverted_pendulum", "env.num_envs=2", "total_frames=200", "collector.episodes_per_batch=2",
-        "collector.frames_per_batch=64", "eval.interval_frames=100", "eval.episodes=1", "eval.max_steps=8",
-        "eval.video=true", "eval.video_episodes=2", "logger.progress_bar=false", "checkpoint.interval_frames=0",
+        "env=inverted_pendulum",
+        "env.num_envs=2",
+        "total_frames=200",
+        "collector.episodes_per_batch=2",
+        "collector.frames_per_batch=64",
+        "eval.interval_frames=100",
+        "eval.episodes=1",
+        "eval.max_steps=8",
+        "eval.video=true",
+        "eval.video_episodes=2",
+        "logger.progress_bar=false",
+        "checkpoint.interval_frames=0",
     )
     validate(cfg)
     mujoco_video_env(cfg.env, seed=0).close()  # skips where MuJoCo cannot render

@@ -98,7 +98,7 @@ def test_ou_noise_is_correlated_in_time_and_restarts_with_each_episode():
     td = TensorDict({"observation": torch.zeros(64, 3), "step_count": torch.zeros(64, 1, dtype=torch.int64)}, [64])
     actions = []
     with set_exploration_type(ExplorationType.RANDOM):
-        for t in range(200):
+        for _ in range(200):
             td = policy(td)
             actions.append(td["action"].clone())
             td["step_count"] += 1
@@ -116,8 +116,9 @@ def test_collector_takes_uniform_random_actions_for_the_first_frames():
     actor = deterministic_actor(nn.Linear(3, 1), env.action_spec)
     with torch.no_grad():
         nn.init.zeros_(actor.module[0].weight), nn.init.zeros_(actor.module[0].bias)  # mu(s) = 0
-    collector = Collector(env, actor, frames_per_batch=100, total_frames=400, init_random_frames=200,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        env, actor, frames_per_batch=100, total_frames=400, init_random_frames=200, auto_register_policy_transforms=False
+    )
     batches = [batch["action"].clone() for batch in collector]
     collector.shutdown()
     random, policy = torch.cat(batches[:2]), torch.cat(batches[2:])

@@ -225,7 +225,11 @@ def test_separate_losses_keeps_the_critic_gradient_out_of_the_trunk(separate_los
 
 @pytest.mark.parametrize(
     "network",
-    [{"name": "karpathy", "hidden": 16}, {"name": "atari_cnn", "hidden": 16}, {"name": "mlp", "hidden": [16], "activation": "relu"}],
+    [
+        {"name": "karpathy", "hidden": 16},
+        {"name": "atari_cnn", "hidden": 16},
+        {"name": "mlp", "hidden": [16], "activation": "relu"},
+    ],
 )
 def test_shared_trunk_on_frames(network):
     cfg = OmegaConf.create({**network, "shared_trunk": True})

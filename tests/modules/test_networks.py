@@ -10,7 +10,15 @@ from torch import nn
 from torchrl.data import Bounded, Categorical
 
 from pg_modules.config import ConfigError, _validate_model, validate
-from pg_modules.modules import NETWORKS, build_actor, build_actor_critic, build_critic, build_network, nature_cnn, split_output_layer
+from pg_modules.modules import (
+    NETWORKS,
+    build_actor,
+    build_actor_critic,
+    build_critic,
+    build_network,
+    nature_cnn,
+    split_output_layer,
+)
 from pg_modules.modules.networks import POLICY_GAIN, VALUE_GAIN, FlattenBatch
 from tests.helpers import compose_cfg
 
@@ -96,7 +104,9 @@ def test_factory_and_config():
     validate(composed)  # pixel frames: accepted
     atari = compose_cfg("env=pong", "network=nature_cnn", "env.backend=atari")
     _validate_model(atari)  # env=atari's backend (its 4x84x84 stacks)
-    with pytest.raises(ConfigError, match=r"^network.name = 'nature_cnn': reads stacks of 84x84 Atari frames: use it with env=atari"):
+    with pytest.raises(
+        ConfigError, match=r"^network.name = 'nature_cnn': reads stacks of 84x84 Atari frames: use it with env=atari"
+    ):
         validate(compose_cfg("network=nature_cnn"))  # CartPole's flat observations
     with pytest.raises(ConfigError, match=r"^network.hidden"):
         validate(compose_cfg("env=pong", "network=nature_cnn", "network.hidden=0"))

@@ -142,7 +142,7 @@ def test_autocast_gradients_reach_float32_parameters():
     assert all(g is not None and g.dtype == torch.float32 and g.abs().sum() > 0 for g in grads)
     reference.zero_grad()
     reference(x).pow(2).sum().backward()  # the float32 gradients, for scale
-    for g16, p in zip(grads, reference.parameters()):
+    for g16, p in zip(grads, reference.parameters(), strict=True):
         assert torch.allclose(g16, p.grad, rtol=0.05, atol=0.02 * p.grad.abs().max().item())
 
 
@@ -170,7 +170,9 @@ def test_builders_wrap_the_networks():
     qsa = build_critic(mlp_cfg(), Unbounded((3,)), kind="state_action_value", action_spec=Bounded(-1, 1, (2,)), precision=BF16)
     td = TensorDict({"observation": torch.randn(5, 3), "action": torch.rand(5, 2)}, [5])
     assert qsa(td)["state_action_value"].dtype == torch.float32
-    gaussian = build_actor(mlp_cfg(), OmegaConf.create({"name": "gaussian"}), Unbounded((3,)), Bounded(-1, 1, (2,)), precision=BF16)
+    gaussian = build_actor(
+        mlp_cfg(), OmegaConf.create({"name": "gaussian"}), Unbounded((3,)), Bounded(-1, 1, (2,)), precision=BF16
+    )
     with set_exploration_type(ExplorationType.RANDOM):
         out = gaussian(TensorDict({"observation": torch.randn(5, 3)}, [5]))
     assert out["loc"].dtype == out["scale"].dtype == out["action_log_prob"].dtype == torch.float32
@@ -254,16 +256,16 @@ def test_bf16_update_stays_close_to_float32(network_cfg, observation):
     )
     l32, before32, after32 = _one_update(network_cfg, spec, data, torch.float32)
     l16, before16, after16 = _one_update(network_cfg, spec, data, BF16)
-    assert all(torch.equal(a, b) for a, b in zip(before32, before16))
+    assert all(torch.equal(a, b) for a, b in zip(before32, before16, strict=True))
     assert all(p.dtype == torch.float32 for p in after16)
     for key in l32:
         assert abs(l16[key] - l32[key]) <= 0.01 * abs(l32[key]) + 2e-3, (key, l16[key], l32[key])
-    step32 = [a - b for a, b in zip(after32, before32)]
-    step16 = [a - b for a, b in zip(after16, before16)]
+    step32 = [a - b for a, b in zip(after32, before32, strict=True)]
+    step16 = [a - b for a, b in zip(after16, before16, strict=True)]
     flat32, flat16 = torch.cat([s.flatten() for s in step32]), torch.cat([s.flatten() for s in step16])
     assert (flat16 - flat32).norm() <= 0.15 * flat32.norm()
     assert nn.functional.cosine_similarity(flat16, flat32, dim=0) >= 0.99
-    for s32, s16, p32, p16 in zip(step32, step16, after32, after16):
+    for s32, s16, p32, p16 in zip(step32, step16, after32, after16, strict=True):
         assert (s16 - s32).norm() <= 0.35 * s32.norm() + 1e-7
         assert (p16 - p32).abs().max() <= 0.5 * s32.abs().max() + 1e-7  # the updated parameters
 

@@ -115,7 +115,7 @@ class LossContract:
         outputs = run(loss, None, **kwargs_of(loss, batch))
         expected = run(loss, batch)
         assert isinstance(outputs, tuple) and len(outputs) == len(loss.out_keys)
-        for key, value in zip(loss.out_keys, outputs):
+        for key, value in zip(loss.out_keys, outputs, strict=True):
             torch.testing.assert_close(value, expected.get(key), msg=key)
 
     def test_select_out_keys(self):
@@ -132,7 +132,7 @@ class LossContract:
         values = run(loss, None, **kwargs_of(loss, batch))
         values = values if isinstance(values, tuple) else (values,)
         assert len(values) == len(selected)
-        for key, value in zip(selected, values):
+        for key, value in zip(selected, values, strict=True):
             torch.testing.assert_close(value, expected.get(key))
         loss.reset_out_keys()
         assert loss.out_keys == every
@@ -246,9 +246,11 @@ class LossContract:
         loss, trunk, head = self.make_shared_loss(separate_losses=separate_losses)
         out = run(loss, self.make_batch())
         trunk_params, head_params = list(trunk.parameters()), list(head.parameters())
-        critic_grads = torch.autograd.grad(out[self.critic_term(loss)], trunk_params + head_params, allow_unused=True, retain_graph=True)
+        critic_grads = torch.autograd.grad(
+            out[self.critic_term(loss)], trunk_params + head_params, allow_unused=True, retain_graph=True
+        )
         reached = [g is not None and bool(g.abs().sum() > 0) for g in critic_grads]
-        assert all(reached[len(trunk_params):])  # the critic head always learns
+        assert all(reached[len(trunk_params) :])  # the critic head always learns
         assert not any(reached[: len(trunk_params)]) if separate_losses else all(reached[: len(trunk_params)])
         actor_loss = sum(out[key] for key in self.actor_terms(loss, out))
         actor_grads = torch.autograd.grad(actor_loss, trunk_params, allow_unused=True)

@@ -164,10 +164,15 @@ def test_policy_and_estimator_still_run_with_params_that_are_not_the_networks():
     data = _categorical_batch()
     from tensordict import TensorDict
 
-    data["next"] = TensorDict({
-        "observation": torch.randn(3, 5, OBS), "reward": torch.ones(3, 5, 1),
-        "done": torch.zeros(3, 5, 1, dtype=torch.bool), "terminated": torch.zeros(3, 5, 1, dtype=torch.bool),
-    }, [3, 5])
+    data["next"] = TensorDict(
+        {
+            "observation": torch.randn(3, 5, OBS),
+            "reward": torch.ones(3, 5, 1),
+            "done": torch.zeros(3, 5, 1, dtype=torch.bool),
+            "terminated": torch.zeros(3, 5, 1, dtype=torch.bool),
+        },
+        [3, 5],
+    )
     out = loss(data)
     out["loss_objective"].backward()
     assert all(p.grad is None or not p.grad.any() for p in loss.critic_network_params.values(True, True))

@@ -141,7 +141,7 @@ def _grads(loss, key, batch):
     out = loss(batch)
     params = [p for p in loss.parameters()]
     grads = torch.autograd.grad(out[key].sum(), params, allow_unused=True)
-    return out, [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads)]
+    return out, [torch.zeros_like(p) if g is None else g for p, g in zip(params, grads, strict=True)]
 
 
 @pytest.mark.parametrize(
@@ -190,8 +190,8 @@ def test_priority_weights_and_a_torchrl_estimator_instance():
 @pytest.mark.parametrize("separate_losses", [False, True])
 def test_shared_trunk_equals_torchrls(separate_losses):
     """Actor and critic heads on one trunk (TorchRL's ActorValueOperator): the tensordict path."""
-    from torchrl.modules import ActorValueOperator
     from tensordict.nn import TensorDictModule
+    from torchrl.modules import ActorValueOperator
 
     torch.manual_seed(0)
     trunk = TensorDictModule(nn.Sequential(nn.Linear(OBS, 8), nn.Tanh()), ["observation"], ["hidden"])
@@ -317,9 +317,19 @@ def test_losses_train_a_one_step_bandit():
     optim = torch.optim.Adam(loss.parameters(), lr=1e-2)
     for _ in range(400):
         action = spec.rand((64,))
-        batch = TensorDict({"observation": torch.zeros(64, OBS), "action": action,
-                            "next": {"observation": torch.zeros(64, OBS), "reward": -(action - 0.5) ** 2,
-                                     "done": torch.ones(64, 1, dtype=torch.bool), "terminated": torch.ones(64, 1, dtype=torch.bool)}}, [64])
+        batch = TensorDict(
+            {
+                "observation": torch.zeros(64, OBS),
+                "action": action,
+                "next": {
+                    "observation": torch.zeros(64, OBS),
+                    "reward": -((action - 0.5) ** 2),
+                    "done": torch.ones(64, 1, dtype=torch.bool),
+                    "terminated": torch.ones(64, 1, dtype=torch.bool),
+                },
+            },
+            [64],
+        )
         optim.zero_grad()
         total_loss(loss(batch)).backward()
         optim.step()

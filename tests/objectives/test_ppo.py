@@ -129,11 +129,25 @@ def test_composite_action_distributions_are_refused_by_name(loss_class):
     net = nn.Sequential(nn.Linear(OBS, 4), NormalParamExtractor())
     module = TensorDictModule(net, ["observation"], [("params", "a1", "loc"), ("params", "a1", "scale")])
     dist = functools.partial(CompositeDistribution, distribution_map={"a1": TanhNormal}, name_map={"a1": ("action", "a1")})
-    actor = ProbabilisticActor(module, in_keys=["params"], out_keys=[("action", "a1")], distribution_class=dist,
-                               return_log_prob=True, spec=Composite(action=Composite(a1=Bounded(-1.0, 1.0, (2,)))))
+    actor = ProbabilisticActor(
+        module,
+        in_keys=["params"],
+        out_keys=[("action", "a1")],
+        distribution_class=dist,
+        return_log_prob=True,
+        spec=Composite(action=Composite(a1=Bounded(-1.0, 1.0, (2,)))),
+    )
     loss = loss_class(actor, state_value())
-    batch = TensorDict({"observation": torch.randn(5, OBS), ("action", "a1"): torch.rand(5, 2) - 0.5,
-                        "advantage": torch.randn(5, 1), "value_target": torch.randn(5, 1),
-                        ("action", "a1_log_prob"): torch.zeros(5), "action_log_prob": torch.zeros(5)}, [5])
+    batch = TensorDict(
+        {
+            "observation": torch.randn(5, OBS),
+            ("action", "a1"): torch.rand(5, 2) - 0.5,
+            "advantage": torch.randn(5, 1),
+            "value_target": torch.randn(5, 1),
+            ("action", "a1_log_prob"): torch.zeros(5),
+            "action_log_prob": torch.zeros(5),
+        },
+        [5],
+    )
     with pytest.raises(NotImplementedError, match="composite action distributions"):
         loss(batch)

@@ -143,7 +143,9 @@ def test_critic_gradient_is_the_semi_gradient_td_update():
     batch = batch_for(actor)
     loss = QActorCriticLoss(actor, q, gamma=0.9, reduction="sum", loss_critic_type="l2")
     loss(batch.clone())["loss_critic"].backward()
-    delta = (_reference_target(batch, actor, q, 0.9) - chosen_action_value(linear(batch["observation"]), batch["action"])).detach()
+    delta = (
+        _reference_target(batch, actor, q, 0.9) - chosen_action_value(linear(batch["observation"]), batch["action"])
+    ).detach()
     one_hot = nn.functional.one_hot(batch["action"], N_ACTIONS).float()
     expected = -2 * torch.einsum("bt,bta,bto->ao", delta.squeeze(-1), one_hot, batch["observation"])
     torch.testing.assert_close(linear.weight.grad, expected)

@@ -124,8 +124,16 @@ def _analytic_case(head):
         actor = categorical_actor(linear, Categorical(3))
         action = torch.randint(3, (6,))
     batch = TensorDict(
-        {"observation": x, "action": action, "advantage": G.unsqueeze(-1),
-         "next": {"reward": G.unsqueeze(-1), "done": torch.ones(6, 1, dtype=torch.bool), "terminated": torch.ones(6, 1, dtype=torch.bool)}},
+        {
+            "observation": x,
+            "action": action,
+            "advantage": G.unsqueeze(-1),
+            "next": {
+                "reward": G.unsqueeze(-1),
+                "done": torch.ones(6, 1, dtype=torch.bool),
+                "terminated": torch.ones(6, 1, dtype=torch.bool),
+            },
+        },
         [6],
     )
     return linear, actor, batch, x, G, action

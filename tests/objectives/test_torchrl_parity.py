@@ -60,7 +60,11 @@ CASES = {
     "PPOLoss": COMMON + PPO_EXTRA,
     "ClipPPOLoss": COMMON
     + PPO_EXTRA
-    + [{"clip_epsilon": (0.1, 0.3)}, {"clip_epsilon": 0.05, "clip_value": True}, {"clip_epsilon": (0.05, 0.1), "delay_actor": True}],
+    + [
+        {"clip_epsilon": (0.1, 0.3)},
+        {"clip_epsilon": 0.05, "clip_value": True},
+        {"clip_epsilon": (0.05, 0.1), "delay_actor": True},
+    ],
 }
 PARAMS = [(name, kind, case) for name, cases in CASES.items() for kind in ACTORS for case in cases]
 
@@ -103,7 +107,7 @@ def _grads(out, params):
     for key, value in out.items():
         if key.startswith("loss_"):
             gs = torch.autograd.grad(value.sum(), params, allow_unused=True, retain_graph=True)
-            grads[key] = [torch.zeros_like(p) if g is None else g for g, p in zip(gs, params)]
+            grads[key] = [torch.zeros_like(p) if g is None else g for g, p in zip(gs, params, strict=True)]
     return grads
 
 
@@ -126,7 +130,7 @@ def _compare(name, kind, case, value_type=None):
     params = list(dict.fromkeys([*actor.parameters(), *critic.parameters()]))
     my_grads, their_grads = _grads(my_out, params), _grads(their_out, params)
     for key, grads in their_grads.items():
-        for mine_g, their_g in zip(my_grads[key], grads):
+        for mine_g, their_g in zip(my_grads[key], grads, strict=True):
             torch.testing.assert_close(mine_g, their_g, msg=key)
     # out_keys: TorchRL's, less the ones its own output lacks (PPO lists loss_critic without a critic loss)
     assert mine.out_keys == [key for key in theirs.out_keys if key in their_out.keys()]

@@ -17,8 +17,14 @@ import pytest
 import torch
 import torchrl.objectives
 from tensordict import TensorDict
-from tensordict.nn import NormalParamExtractor, ProbabilisticTensorDictModule, ProbabilisticTensorDictSequential
-from tensordict.nn import TensorDictModule, TensorDictSequential, set_composite_lp_aggregate
+from tensordict.nn import (
+    NormalParamExtractor,
+    ProbabilisticTensorDictModule,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictSequential,
+    set_composite_lp_aggregate,
+)
 from torch import autograd, nn
 from torchrl._utils import rl_warnings
 from torchrl.data import Unbounded
@@ -69,7 +75,8 @@ def shared_trunk_setup(n_obs=3, n_act=4, ncells=4, batch=2, n_hidden=2, T=10):
         ProbabilisticTensorDictModule(in_keys=["loc", "scale"], out_keys=["action"], distribution_class=TanhNormal),
     )
     critic = TensorDictSequential(
-        common, TensorDictModule(MLP(in_features=n_hidden, num_cells=ncells, depth=2, out_features=1), ["hidden"], ["state_value"])
+        common,
+        TensorDictModule(MLP(in_features=n_hidden, num_cells=ncells, depth=2, out_features=1), ["hidden"], ["state_value"]),
     )
     shape = [batch, T]
     flags = {"done": torch.zeros(*shape, 1, dtype=torch.bool), "terminated": torch.zeros(*shape, 1, dtype=torch.bool)}
@@ -281,4 +288,3 @@ def test_reinforce_value_clipping(clip_value):
             loss_fn(td)
     td.set(loss_fn.tensor_keys.value, value)
     assert "loss_value" in loss_fn(td).keys()
-

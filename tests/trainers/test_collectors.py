@@ -40,20 +40,32 @@ def test_workers_act_with_the_trainers_latest_weights(tmp_path, kind):
         workers = 2 if kind == "multi_sync" else 1
         assert batch.batch_size == torch.Size([2 * workers, 4])  # the workers' envs side by side, time last
         assert trainer.frames_per_batch == 8 * workers
+
+        def acts(batch, action) -> bool:
+            taken = batch.get("action")
+            return bool((taken.argmax(-1) if taken.ndim == 3 else taken).eq(action).all())
+
         for action in (0, 1, 0):
             force_action(trainer, action)
             trainer.collector.update_policy_weights_()
-            # an async worker may hand over a rollout it began before the update: the next one is new
-            for _ in range(1 if kind == "multi_sync" else 3):
-                batch = next(batches)
-            assert (batch.get("action").argmax(-1) if batch.get("action").ndim == 3 else batch.get("action")).eq(action).all()
+            if kind == "multi_sync":  # the very next batch is collected with the new weights
+                assert acts(next(batches), action)
+                continue
+            # an async worker hands over the rollouts it began before the update (how many depends on
+            # the machine's load), then only new ones: the switch comes, and it stays
+            stale = 0
+            while not acts(next(batches), action):
+                stale += 1
+                assert stale < 50, f"the async worker still acts with the old weights after {stale} batches"
+            assert acts(next(batches), action) and acts(next(batches), action)
     finally:
         trainer.collector.shutdown()
 
 
 def test_reinforce_whole_episodes_from_two_workers(tmp_path):
-    cfg = compose("collector=multi_sync", "total_frames=400", "collector.frames_per_batch=50",
-                  "collector.episodes_per_batch=4", *TINY)
+    cfg = compose(
+        "collector=multi_sync", "total_frames=400", "collector.frames_per_batch=50", "collector.episodes_per_batch=4", *TINY
+    )
     validate(cfg)
     result = OnPolicyTrainer(cfg, tmp_path).train()
     assert result["frames"] >= 400 and result["updates"] >= 1
@@ -61,8 +73,16 @@ def test_reinforce_whole_episodes_from_two_workers(tmp_path):
 
 
 def test_ddpg_fills_its_buffer_from_two_workers(tmp_path):
-    cfg = compose("algo=ddpg", "env=pendulum", "collector=multi_sync", "total_frames=300", "algo.init_random_frames=100",
-                  "algo.learning_starts=100", "algo.batch_size=32", *TINY)
+    cfg = compose(
+        "algo=ddpg",
+        "env=pendulum",
+        "collector=multi_sync",
+        "total_frames=300",
+        "algo.init_random_frames=100",
+        "algo.learning_starts=100",
+        "algo.batch_size=32",
+        *TINY,
+    )
     validate(cfg)
     trainer = OffPolicyTrainer(cfg, tmp_path)
     result = trainer.train()
@@ -74,8 +94,10 @@ def test_ddpg_fills_its_buffer_from_two_workers(tmp_path):
     "overrides, message",
     [
         (["collector=multi_sync", "collector.workers=0"], "collector.workers = 0: must be an integer >= 1"),
-        (["collector=multi_async", "algo=a2c", "env=inverted_pendulum", "env.normalize_observations=true"],
-         "env.normalize_observations = True: collector=multi_async runs the envs in worker processes"),
+        (
+            ["collector=multi_async", "algo=a2c", "env=inverted_pendulum", "env.normalize_observations=true"],
+            "env.normalize_observations = True: collector=multi_async runs the envs in worker processes",
+        ),
         (["collector.kind=threads"], "collector.kind = 'threads': must be one of single, multi_sync, multi_async, ray"),
     ],
 )
@@ -88,12 +110,15 @@ def test_ray_collector_without_ray_names_the_package(monkeypatch):
     import sys
 
     monkeypatch.setitem(sys.modules, "ray", None)  # an import of ray fails
-    with pytest.raises(ConfigError, match=r"^collector=ray needs ray, which does not import \(.*\): pip install \"ray\[default\]\"$"):
+    with pytest.raises(
+        ConfigError, match=r"^collector=ray needs ray, which does not import \(.*\): pip install \"ray\[default\]\"$"
+    ):
         validate(compose("collector=ray"))
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed")
+@pytest.mark.ray  # .ci/run runs these in a venv with the ray extra
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray is not installed (the ray extra)")
 def test_ray_collector_trains(tmp_path):  # a local Ray: ~40 s to start
     cfg = compose("algo=a2c", "collector=ray", "total_frames=400", *TINY)
     result = OnPolicyTrainer(cfg, tmp_path).train()
@@ -101,6 +126,10 @@ def test_ray_collector_trains(tmp_path):  # a local Ray: ~40 s to start
 
 
 def test_ppo_minibatches_may_span_every_workers_rollout():
-    validate(compose("algo=ppo", "collector=multi_sync", "env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=256"))
+    validate(
+        compose("algo=ppo", "collector=multi_sync", "env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=256")
+    )
     with pytest.raises(ConfigError, match=r"x collector.workers = 256"):
-        validate(compose("algo=ppo", "collector=multi_sync", "env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=512"))
+        validate(
+            compose("algo=ppo", "collector=multi_sync", "env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=512")
+        )

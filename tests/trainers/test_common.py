@@ -13,7 +13,9 @@ from tests.helpers import compose_cfg
 
 def _nets(seed=0):
     torch.manual_seed(seed)
-    return nn.Sequential(nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, 3)), nn.Sequential(nn.Linear(4, 8), nn.Tanh(), nn.Linear(8, 1))
+    return nn.Sequential(nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, 3)), nn.Sequential(
+        nn.Linear(4, 8), nn.Tanh(), nn.Linear(8, 1)
+    )
 
 
 def _loss(actor, critic, x):
@@ -22,7 +24,10 @@ def _loss(actor, critic, x):
 
 def test_flatten_parameters_makes_views_and_keeps_values_and_state_dicts():
     actor, critic = _nets()
-    before = {**{f"a.{k}": v.clone() for k, v in actor.state_dict().items()}, **{f"c.{k}": v.clone() for k, v in critic.state_dict().items()}}
+    before = {
+        **{f"a.{k}": v.clone() for k, v in actor.state_dict().items()},
+        **{f"c.{k}": v.clone() for k, v in critic.state_dict().items()},
+    }
     params = [*actor.parameters(), *critic.parameters()]
     flat = flatten_parameters(params)
     assert flat.numel() == sum(p.numel() for p in params) and flat.grad is not None
@@ -56,11 +61,14 @@ def test_flatten_parameters_refuses_what_it_cannot_flatten():
     assert flat.numel() == 5 and frozen[1].grad is None  # parameters without grad stay as they are
 
 
-@pytest.mark.parametrize("optim", [
-    {"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5},
-    {"name": "adam", "lr": 0.01, "eps": 1e-8},
-    {"name": "sgd", "lr": 0.1},
-])
+@pytest.mark.parametrize(
+    "optim",
+    [
+        {"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5},
+        {"name": "adam", "lr": 0.01, "eps": 1e-8},
+        {"name": "sgd", "lr": 0.1},
+    ],
+)
 @pytest.mark.parametrize("fused", [False, True])
 def test_an_optimizer_on_flat_parameters_takes_the_per_parameter_steps(optim, fused):
     """Elementwise optimizers and the clipping norm: the flat buffer changes no step."""
@@ -107,8 +115,16 @@ def test_make_optimizer_runs_one_tensor_on_the_plain_kernel():
 
 
 def test_on_policy_trainer_steps_one_flat_parameter_and_resumes(tmp_path):
-    steps = ["algo=a2c", "total_frames=320", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
-             "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false"]
+    steps = [
+        "algo=a2c",
+        "total_frames=320",
+        "eval.interval_frames=0",
+        "eval.episodes=2",
+        "eval.max_steps=50",
+        "env.num_envs=4",
+        "collector.steps_per_env=16",
+        "logger.progress_bar=false",
+    ]
     trainer = OnPolicyTrainer(compose_cfg(*steps), tmp_path / "a")
     assert trainer.parameters == [trainer.flat_parameters]
     assert [p for group in trainer.optimizer.param_groups for p in group["params"]] == [trainer.flat_parameters]
@@ -125,8 +141,17 @@ def test_on_policy_trainer_steps_one_flat_parameter_and_resumes(tmp_path):
 def test_csv_rows_every_logger_interval_frames_with_the_means_in_between(tmp_path):
     """Rows at each ``logger.interval_frames`` and at the end; a row's loss is the mean of the
     gradient steps since the previous row (the updates' own losses, recorded here)."""
-    cfg = compose_cfg("algo=a2c", "total_frames=640", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
-                      "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false", "logger.interval_frames=192")
+    cfg = compose_cfg(
+        "algo=a2c",
+        "total_frames=640",
+        "eval.interval_frames=0",
+        "eval.episodes=2",
+        "eval.max_steps=50",
+        "env.num_envs=4",
+        "collector.steps_per_env=16",
+        "logger.progress_bar=false",
+        "logger.interval_frames=192",
+    )
     trainer = OnPolicyTrainer(cfg, tmp_path)
     recorded = []
     original = trainer._gradient_step
@@ -141,7 +166,9 @@ def test_csv_rows_every_logger_interval_frames_with_the_means_in_between(tmp_pat
     rows = np.loadtxt(tmp_path / "logs" / "scalars" / "train" / "loss_objective.csv", delimiter=",", ndmin=2)
     # batches of 64 frames: rows at 64 (the first batch), 256, 448, 640 (every 192 frames and the end)
     assert rows[:, 0].tolist() == [64, 256, 448, 640]
-    np.testing.assert_allclose(rows[:, 1], [recorded[0], np.mean(recorded[1:4]), np.mean(recorded[4:7]), np.mean(recorded[7:10])], rtol=1e-5)
+    np.testing.assert_allclose(
+        rows[:, 1], [recorded[0], np.mean(recorded[1:4]), np.mean(recorded[4:7]), np.mean(recorded[7:10])], rtol=1e-5
+    )
 
 
 def test_a_flat_step_is_seen_by_caches_keyed_on_parameter_versions():
@@ -160,7 +187,7 @@ def test_a_flat_step_is_seen_by_caches_keyed_on_parameter_versions():
         before = low(x)
         flat.add_(0.5)
         after = low(x)
-    assert all(p._version > v for p, v in zip(net.parameters(), versions))
+    assert all(p._version > v for p, v in zip(net.parameters(), versions, strict=True))
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         expected = net(x).float()
     assert not torch.equal(before, after) and torch.equal(after, expected)
@@ -171,8 +198,17 @@ def test_a_checkpoint_from_before_the_flat_buffer_resumes_with_its_optimizer_sta
     the flat buffer) resumes in a flat trainer with the same moments, concatenated."""
     import pg_modules.trainers.on_policy as on_policy
 
-    steps = ["algo=a2c", "optim=adam", "total_frames=256", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
-             "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false"]
+    steps = [
+        "algo=a2c",
+        "optim=adam",
+        "total_frames=256",
+        "eval.interval_frames=0",
+        "eval.episodes=2",
+        "eval.max_steps=50",
+        "env.num_envs=4",
+        "collector.steps_per_env=16",
+        "logger.progress_bar=false",
+    ]
     with monkeypatch.context() as patch:
         patch.setattr(on_policy, "flatten_parameters", lambda params: None)
         old = OnPolicyTrainer(compose_cfg(*steps), tmp_path / "old")

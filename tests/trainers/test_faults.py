@@ -22,13 +22,28 @@ from tests.helpers import ROOT, compose_cfg, run_cli
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 A2C = [
-    "algo=a2c", "eval.interval_frames=4000", "eval.episodes=2", "eval.max_steps=50", "logger.interval_frames=200",
-    "checkpoint.interval_frames=800", "logger.progress_bar=false",
+    "algo=a2c",
+    "eval.interval_frames=4000",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "logger.interval_frames=200",
+    "checkpoint.interval_frames=800",
+    "logger.progress_bar=false",
 ]
 DDPG = [
-    "algo=ddpg", "env=pendulum", "algo.init_random_frames=100", "algo.learning_starts=100", "algo.batch_size=32",
-    "algo.buffer_size=1000", "logger.interval_frames=50", "network.hidden=[32]", "eval.interval_frames=0",
-    "eval.episodes=1", "eval.max_steps=20", "checkpoint.interval_frames=100", "logger.progress_bar=false",
+    "algo=ddpg",
+    "env=pendulum",
+    "algo.init_random_frames=100",
+    "algo.learning_starts=100",
+    "algo.batch_size=32",
+    "algo.buffer_size=1000",
+    "logger.interval_frames=50",
+    "network.hidden=[32]",
+    "eval.interval_frames=0",
+    "eval.episodes=1",
+    "eval.max_steps=20",
+    "checkpoint.interval_frames=100",
+    "logger.progress_bar=false",
 ]
 
 
@@ -36,7 +51,11 @@ def start(*overrides: str) -> subprocess.Popen:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         [sys.executable, str(ROOT / "train.py"), *overrides],
-        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
 

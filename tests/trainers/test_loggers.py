@@ -18,9 +18,16 @@ from pg_modules.trainers.common import RunLogger
 from tests.helpers import compose_cfg
 
 TINY_CARTPOLE = [
-    "total_frames=1000", "eval.interval_frames=500", "eval.episodes=2", "eval.max_steps=50",
-    "collector.episodes_per_batch=4", "collector.frames_per_batch=128", "checkpoint.interval_frames=0",
-    "env.num_envs=4", "logger.progress_bar=false", "logger.interval_frames=0",
+    "total_frames=1000",
+    "eval.interval_frames=500",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "collector.episodes_per_batch=4",
+    "collector.frames_per_batch=128",
+    "checkpoint.interval_frames=0",
+    "env.num_envs=4",
+    "logger.progress_bar=false",
+    "logger.interval_frames=0",
 ]
 
 

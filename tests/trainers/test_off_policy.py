@@ -14,9 +14,19 @@ from tests.helpers import compose_cfg, run_cli
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
 TINY = [
-    "algo=ddpg", "env=pendulum", "total_frames=300", "algo.init_random_frames=100", "algo.learning_starts=100",
-    "algo.batch_size=32", "algo.buffer_size=1000", "logger.interval_frames=50", "network.hidden=[32]",
-    "eval.interval_frames=150", "eval.episodes=2", "eval.max_steps=50", "checkpoint.interval_frames=150",
+    "algo=ddpg",
+    "env=pendulum",
+    "total_frames=300",
+    "algo.init_random_frames=100",
+    "algo.learning_starts=100",
+    "algo.batch_size=32",
+    "algo.buffer_size=1000",
+    "logger.interval_frames=50",
+    "network.hidden=[32]",
+    "eval.interval_frames=150",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "checkpoint.interval_frames=150",
     "logger.progress_bar=false",
 ]
 
@@ -32,8 +42,19 @@ def test_ddpg_smoke_writes_logs_checkpoint_and_buffer(tmp_path):
     assert state["frames"] == 300 and state["updates"] == 200  # one per frame after the first 100
     assert state["config"]["algo"]["name"] == "ddpg" and state["replay_buffer"]["transitions"] == 300
     assert (tmp_path / BUFFER_DIR).is_dir() and not list(tmp_path.glob(f".{BUFFER_DIR}-*"))
-    for name in ("loss_actor", "loss_value", "pred_value_max", "target_value_max", "grad_norm", "lr", "fps",
-                 "noise_sigma", "buffer_size", "episode_reward", "wall_time"):
+    for name in (
+        "loss_actor",
+        "loss_value",
+        "pred_value_max",
+        "target_value_max",
+        "grad_norm",
+        "lr",
+        "fps",
+        "noise_sigma",
+        "buffer_size",
+        "episode_reward",
+        "wall_time",
+    ):
         assert len(scalars(tmp_path, f"train/{name}")) >= 1, name
     rows = scalars(tmp_path, "train/loss_value")[:, 0]
     assert rows[-1] == 300 and np.all(np.diff(rows[:-1]) >= 50)  # a row every logger.interval_frames, and the last frame
@@ -48,9 +69,7 @@ def test_trainer_dispatch_and_one_line_refusal_of_discrete_envs(tmp_path):
         result = run_cli("algo=ddpg", f"env={env}", f"hydra.run.dir={tmp_path / env}")
         assert result.returncode == 2
         lines = [line for line in result.stderr.splitlines() if line.strip()]
-        assert lines == [
-            f"config error: algo.name = 'ddpg': DPG needs a continuous action space; env={env} has discrete actions"
-        ]
+        assert lines == [f"config error: algo.name = 'ddpg': DPG needs a continuous action space; env={env} has discrete actions"]
         assert not (tmp_path / env / "logs").exists()
 
 
@@ -65,9 +84,17 @@ def test_ddpg_recipes_compose_validate_and_run(tmp_path, env):
     if env == "halfcheetah":  # CleanRL's
         assert (cfg.algo.batch_size, cfg.algo.tau, cfg.algo.noise_sigma, cfg.algo.buffer_size) == (256, 0.005, 0.1, 1_000_000)
         assert (cfg.algo.init_random_frames, cfg.optim.lr, list(cfg.network.hidden)) == (25_000, 3e-4, [256, 256])
-    small = ["total_frames=40", "algo.init_random_frames=20", "algo.learning_starts=20", "algo.batch_size=8",
-             "network.hidden=[16]", "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=10",
-             "logger.progress_bar=false"]
+    small = [
+        "total_frames=40",
+        "algo.init_random_frames=20",
+        "algo.learning_starts=20",
+        "algo.batch_size=8",
+        "network.hidden=[16]",
+        "eval.interval_frames=0",
+        "eval.episodes=1",
+        "eval.max_steps=10",
+        "logger.progress_bar=false",
+    ]
     result = OffPolicyTrainer(compose_cfg("algo=ddpg", f"env={env}", *small), tmp_path).train()
     assert result["frames"] == 40 and result["updates"] == 20 and np.isfinite(result["eval_reward"])
 
@@ -99,8 +126,16 @@ def test_bad_ddpg_values_name_the_field(overrides, field):
 
 @pytest.mark.parametrize("ratio, expected", [(0.5, 100), (2.0, 400)])
 def test_updates_per_frame_and_target_updates_every_step(tmp_path, ratio, expected):
-    trainer = OffPolicyTrainer(compose_cfg(*TINY, f"algo.updates_per_frame={ratio}", "checkpoint.interval_frames=0",
-                                           "algo.save_buffer=false", "eval.interval_frames=0"), tmp_path)
+    trainer = OffPolicyTrainer(
+        compose_cfg(
+            *TINY,
+            f"algo.updates_per_frame={ratio}",
+            "checkpoint.interval_frames=0",
+            "algo.save_buffer=false",
+            "eval.interval_frames=0",
+        ),
+        tmp_path,
+    )
     initial = trainer.loss.target_value_network_params.clone()
     result = trainer.train()
     assert result["updates"] == expected
@@ -136,8 +171,7 @@ def test_resume_with_the_saved_buffer_goes_on_updating(tmp_path):
     OffPolicyTrainer(compose_cfg(*TINY, "algo.noise_sigma_end=0.02", "algo.noise_annealing_frames=300"), first).train()
     before = load_checkpoint(first)
     resumed = OffPolicyTrainer(
-        compose_cfg(*TINY, "total_frames=400", "algo.noise_sigma_end=0.02", "algo.noise_annealing_frames=300",
-                    f"resume={first}"),
+        compose_cfg(*TINY, "total_frames=400", "algo.noise_sigma_end=0.02", "algo.noise_annealing_frames=300", f"resume={first}"),
         tmp_path / "second",
     )
     assert len(resumed.buffer) == 300 and resumed.buffer.write_count == 300
@@ -154,8 +188,9 @@ def test_resume_without_a_saved_buffer_refills_it_first(tmp_path):
     first = tmp_path / "first"
     OffPolicyTrainer(compose_cfg(*TINY, "algo.save_buffer=false"), first).train()
     assert not (first / BUFFER_DIR).exists()
-    resumed = OffPolicyTrainer(compose_cfg(*TINY, "total_frames=450", "algo.save_buffer=false", f"resume={first}"),
-                               tmp_path / "second")
+    resumed = OffPolicyTrainer(
+        compose_cfg(*TINY, "total_frames=450", "algo.save_buffer=false", f"resume={first}"), tmp_path / "second"
+    )
     assert len(resumed.buffer) == 0
     result = resumed.train()
     assert result["updates"] == 200 + 50  # 100 frames refill the buffer to learning_starts, then 50 updates
@@ -163,12 +198,19 @@ def test_resume_without_a_saved_buffer_refills_it_first(tmp_path):
 
 def test_memory_mapped_buffer_on_disk(tmp_path):
     storage = tmp_path / "storage"
-    trainer = OffPolicyTrainer(compose_cfg(*TINY, "algo.buffer_storage=disk", f"algo.buffer_dir={storage}"),
-                               tmp_path / "run")
+    trainer = OffPolicyTrainer(compose_cfg(*TINY, "algo.buffer_storage=disk", f"algo.buffer_dir={storage}"), tmp_path / "run")
     result = trainer.train()
     assert result["updates"] == 200 and any(storage.rglob("*.memmap"))
-    resumed = OffPolicyTrainer(compose_cfg(*TINY, "algo.buffer_storage=disk", f"algo.buffer_dir={tmp_path / 'storage2'}",
-                                           "total_frames=350", f"resume={tmp_path / 'run'}"), tmp_path / "run2")
+    resumed = OffPolicyTrainer(
+        compose_cfg(
+            *TINY,
+            "algo.buffer_storage=disk",
+            f"algo.buffer_dir={tmp_path / 'storage2'}",
+            "total_frames=350",
+            f"resume={tmp_path / 'run'}",
+        ),
+        tmp_path / "run2",
+    )
     assert len(resumed.buffer) == 300
     torch.testing.assert_close(resumed.buffer.storage[:300]["observation"], trainer.buffer.storage[:300]["observation"])
     resumed.collector.shutdown()
@@ -204,9 +246,19 @@ def test_pendulum_reward_rises(tmp_path):
     (random and untrained) to a deterministic evaluation above -600 (rl-zoo's recipe: ~-150 at 20k)."""
     torch.set_num_threads(1)
     cfg = compose_cfg(
-        "algo=ddpg", "env=pendulum", "total_frames=5000", "algo.init_random_frames=1000", "algo.learning_starts=1000",
-        "network.hidden=[64,64]", "algo.batch_size=128", "optim.lr=0.001", "eval.interval_frames=0", "eval.episodes=3",
-        "logger.progress_bar=false", "checkpoint.interval_frames=0", "algo.save_buffer=false",
+        "algo=ddpg",
+        "env=pendulum",
+        "total_frames=5000",
+        "algo.init_random_frames=1000",
+        "algo.learning_starts=1000",
+        "network.hidden=[64,64]",
+        "algo.batch_size=128",
+        "optim.lr=0.001",
+        "eval.interval_frames=0",
+        "eval.episodes=3",
+        "logger.progress_bar=false",
+        "checkpoint.interval_frames=0",
+        "algo.save_buffer=false",
     )
     result = OffPolicyTrainer(cfg, tmp_path).train()
     rewards = scalars(tmp_path, "train/episode_reward")[:, 1]

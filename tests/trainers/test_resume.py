@@ -19,8 +19,13 @@ from pg_modules.trainers.common import (
 from tests.helpers import compose_cfg, run_cli
 
 A2C = [
-    "algo=a2c", "eval.interval_frames=800", "eval.episodes=2", "eval.max_steps=50", "logger.interval_frames=200",
-    "checkpoint.interval_frames=400", "logger.progress_bar=false",
+    "algo=a2c",
+    "eval.interval_frames=800",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "logger.interval_frames=200",
+    "checkpoint.interval_frames=400",
+    "logger.progress_bar=false",
 ]
 
 

@@ -11,9 +11,15 @@ from pg_modules.trainers.common import load_checkpoint
 from tests.helpers import compose_cfg, run_cli
 
 TINY_CARTPOLE = [
-    "total_frames=1200", "eval.interval_frames=600", "eval.episodes=2", "eval.max_steps=50",
-    "collector.episodes_per_batch=4", "collector.frames_per_batch=128", "checkpoint.interval_frames=600",
-    "env.num_envs=4", "logger.progress_bar=false",
+    "total_frames=1200",
+    "eval.interval_frames=600",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "collector.episodes_per_batch=4",
+    "collector.frames_per_batch=128",
+    "checkpoint.interval_frames=600",
+    "env.num_envs=4",
+    "logger.progress_bar=false",
 ]
 
 
@@ -59,8 +65,9 @@ def test_reward_clipping_reaches_the_loss_only(tmp_path):
     """env.reward_clipping: the update trains on sign(reward); the logged episode totals stay raw."""
     from omegaconf import open_dict
 
-    cfg = compose_cfg("algo=a2c", "env=pendulum", "head=gaussian", "env.num_envs=2", "collector.steps_per_env=200",
-                      "logger.progress_bar=false")
+    cfg = compose_cfg(
+        "algo=a2c", "env=pendulum", "head=gaussian", "env.num_envs=2", "collector.steps_per_env=200", "logger.progress_bar=false"
+    )
     with open_dict(cfg):
         cfg.env.reward_clipping = True
     trainer = OnPolicyTrainer(cfg, tmp_path)
@@ -79,7 +86,9 @@ def test_reward_clipping_reaches_the_loss_only(tmp_path):
 
 def test_resume_refuses_another_env(tmp_path):
     assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
-    result = run_cli(*TINY_CARTPOLE, "env=pendulum", "head=gaussian", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'b'}")
+    result = run_cli(
+        *TINY_CARTPOLE, "env=pendulum", "head=gaussian", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'b'}"
+    )
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip() and "Warning" not in line and "warn" not in line]
     assert lines[-1].startswith("config error: resume = ") and "env=cartpole" in lines[-1]
@@ -93,9 +102,16 @@ def test_resume_refuses_a_different_model(tmp_path):
 
 def test_gaussian_head_on_continuous_env_runs(tmp_path):
     cfg = compose_cfg(
-        "env=pendulum", "total_frames=800", "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=20",
-        "collector.episodes_per_batch=2", "collector.frames_per_batch=200", "env.num_envs=2",
-        "env.max_episode_steps=100", "logger.progress_bar=false",
+        "env=pendulum",
+        "total_frames=800",
+        "eval.interval_frames=0",
+        "eval.episodes=1",
+        "eval.max_steps=20",
+        "collector.episodes_per_batch=2",
+        "collector.frames_per_batch=200",
+        "env.num_envs=2",
+        "env.max_episode_steps=100",
+        "logger.progress_bar=false",
     )
     result = OnPolicyTrainer(cfg, tmp_path).train()
     assert result["updates"] >= 1 and np.isfinite(result["eval_reward"])
@@ -130,9 +146,16 @@ def test_cartpole_reward_rises(tmp_path):
 def test_pong_from_pixels_smoke(tmp_path):
     """The Karpathy setup end to end: 2 envs, one whole episode per update, a few thousand frames."""
     result = run_cli(
-        "env=pong", "env.num_envs=2", "total_frames=2500", "collector.episodes_per_batch=1",
-        "collector.frames_per_batch=256", "eval.interval_frames=0", "eval.episodes=1", "eval.max_steps=50",
-        "logger.progress_bar=false", f"hydra.run.dir={tmp_path}",
+        "env=pong",
+        "env.num_envs=2",
+        "total_frames=2500",
+        "collector.episodes_per_batch=1",
+        "collector.frames_per_batch=256",
+        "eval.interval_frames=0",
+        "eval.episodes=1",
+        "eval.max_steps=50",
+        "logger.progress_bar=false",
+        f"hydra.run.dir={tmp_path}",
     )
     assert result.returncode == 0, result.stderr[-3000:]
     rewards = scalars(tmp_path, "train/episode_reward")[:, 1]
@@ -151,8 +174,13 @@ def test_cartpole_default_run_is_solved(tmp_path):
 
 # ------------------------------------------------------------------ actor-critic family
 TINY_STEPS = [
-    "total_frames=640", "eval.interval_frames=0", "eval.episodes=2", "eval.max_steps=50",
-    "env.num_envs=4", "collector.steps_per_env=16", "logger.progress_bar=false",
+    "total_frames=640",
+    "eval.interval_frames=0",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "env.num_envs=4",
+    "collector.steps_per_env=16",
+    "logger.progress_bar=false",
 ]
 
 
@@ -184,8 +212,7 @@ def test_actor_critic_algorithms_train_on_discrete_and_continuous_envs(tmp_path,
 
 
 def test_ppo_takes_epochs_times_minibatches_gradient_steps_per_batch(tmp_path):
-    cfg = compose_cfg("algo=ppo", *TINY_STEPS, "total_frames=128", "algo.epochs=3", "algo.minibatch_size=24",
-                      "optim=adam")
+    cfg = compose_cfg("algo=ppo", *TINY_STEPS, "total_frames=128", "algo.epochs=3", "algo.minibatch_size=24", "optim=adam")
     trainer = OnPolicyTrainer(cfg, tmp_path)
     trainer.train()
     steps = {int(state["step"]) for state in trainer.optimizer.state.values()}
@@ -233,8 +260,15 @@ def test_a_fresh_run_into_a_folder_with_logs_is_refused_and_the_old_logs_kept(tm
 @pytest.mark.parametrize("env", ["inverted_pendulum", "hopper", "halfcheetah"])
 def test_actor_critics_run_on_mujoco_with_their_recipes(tmp_path, algo, env):
     """Every algo x MuJoCo env pair composes (tuned recipes included), trains and evaluates."""
-    overrides = ["total_frames=96", "env.num_envs=2", "collector.steps_per_env=16", "eval.episodes=1",
-                 "eval.max_steps=20", "eval.interval_frames=0", "logger.progress_bar=false"]
+    overrides = [
+        "total_frames=96",
+        "env.num_envs=2",
+        "collector.steps_per_env=16",
+        "eval.episodes=1",
+        "eval.max_steps=20",
+        "eval.interval_frames=0",
+        "logger.progress_bar=false",
+    ]
     if algo == "ppo":
         overrides.append("algo.minibatch_size=16")
     if algo == "online_ac":
@@ -247,8 +281,15 @@ def test_resume_takes_hyperparameters_from_its_config_and_refuses_another_optimi
     steps = ["algo=ppo", *TINY_STEPS, "total_frames=128", "algo.minibatch_size=32"]
     assert run_cli(*steps, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
     resumed = OnPolicyTrainer(
-        compose_cfg(*steps, "total_frames=256", "algo.entropy_coeff=0.25", "algo.gamma=0.5", "algo.clip_epsilon=0.3",
-                    "optim.lr=0.00123", f"resume={tmp_path / 'a'}"),
+        compose_cfg(
+            *steps,
+            "total_frames=256",
+            "algo.entropy_coeff=0.25",
+            "algo.gamma=0.5",
+            "algo.clip_epsilon=0.3",
+            "optim.lr=0.00123",
+            f"resume={tmp_path / 'a'}",
+        ),
         tmp_path / "b",
     )
     assert float(resumed.loss.entropy_coeff) == 0.25 and float(resumed.loss.clip_epsilon) == pytest.approx(0.3)
@@ -302,7 +343,7 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
                 torch.testing.assert_close(got[key], expected[key], rtol=0, atol=1e-6)
             else:
                 assert torch.equal(got[key], expected[key]), key
-    for (name, got), expected in zip(lean.loss.state_dict().items(), plain.loss.state_dict().values()):
+    for (name, got), expected in zip(lean.loss.state_dict().items(), plain.loss.state_dict().values(), strict=True):
         assert torch.equal(got, expected), name
     # evaluation runs the actor (greedy, deterministic): the same returns, twice over
     returns = []
@@ -322,7 +363,9 @@ def test_resume_keeps_the_checkpoints_precision(tmp_path):
     trainer = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "total_frames=300", "precision=bfloat16"), first)
     trainer.train()
     assert load_checkpoint(first)["precision"] == "bfloat16"
-    resumed = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "total_frames=600", "precision=auto", f"resume={first}"), tmp_path / "b")
+    resumed = OnPolicyTrainer(
+        compose_cfg(*TINY_CARTPOLE, "total_frames=600", "precision=auto", f"resume={first}"), tmp_path / "b"
+    )
     assert resumed.precision == torch.bfloat16, "auto alone would pick float32 for an mlp"
     resumed.collector.shutdown()
     with pytest.raises(ResumeError, match="computed in bfloat16, this run asks for precision=float32"):
@@ -350,6 +393,8 @@ def test_evaluate_returns_the_first_episode_of_every_sub_env_without_storing_the
             rollout = env.rollout(max_steps, actor, break_when_any_done=False)
         done = rollout.get(("next", "done")).squeeze(-1)
         totals = rollout.get(("next", "episode_reward")).squeeze(-1)
-        first = torch.where(done.any(-1), done.float().argmax(-1), torch.full_like(done[:, 0], done.shape[-1] - 1, dtype=torch.long))
+        first = torch.where(
+            done.any(-1), done.float().argmax(-1), torch.full_like(done[:, 0], done.shape[-1] - 1, dtype=torch.long)
+        )
         torch.testing.assert_close(got, totals.gather(-1, first.unsqueeze(-1)).squeeze(-1).float())
     env.close()
