@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import statistics
 import sys
 import time
@@ -65,6 +64,7 @@ except ImportError:  # run from a checkout: python benchmarks/ale_env_rate.py
 
 from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, _ale_gym_wrapper_env, make_native_vector_env  # noqa: E402
 from pg_modules.envs.pong import make_pong_env  # noqa: E402
+from pg_modules.modules.precision import machine_line  # noqa: E402
 
 #: ``env=atari`` (conf/env/atari.yaml) settings, training env
 STANDARD = {"episodic_life": True}
@@ -216,8 +216,8 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     logging.getLogger("torchrl").setLevel(logging.WARNING)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    print(f"torch {torch.__version__}, {cores} usable core(s); random actions, frameskip 4, sticky actions 0.25")
+    print(machine_line())
+    print("random actions, frameskip 4, sticky actions 0.25")
     status = envpool_status()
     if status:
         print(status)

@@ -26,8 +26,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
+try:
+    import pg_modules  # noqa: F401
+except ImportError:  # run from a checkout: python benchmarks/atari_sb3.py
+    sys.path.insert(0, str(ROOT))
+
+from pg_modules.modules.precision import machine_line  # noqa: E402
 
 SB3_CHILD = r"""
 import sys, time, torch
@@ -95,6 +102,10 @@ def main() -> None:
     args = parser.parse_args()
     if not args.skip_sb3:
         require_sb3()
+    # every run is a child process with --threads torch threads: this one takes the same count,
+    # so that the machine line shows it
+    torch.set_num_threads(args.threads)
+    print(machine_line(), flush=True)
     start = time.perf_counter()
     sb3 = None if args.skip_sb3 else sb3_rate(args.frames, args.threads)
     if sb3 is not None:
@@ -103,7 +114,7 @@ def main() -> None:
         ours = our_rate(algo, args.frames, args.threads, args.overrides)
         ratio = f", {ours / sb3:.1f}x SB3 (goal >= 5)" if sb3 else ""
         print(f"ours {algo} Pong: {ours:,.0f} agent steps/s{ratio}", flush=True)
-    print(f"({args.frames} agent steps per run, {args.threads} torch thread(s), {time.perf_counter() - start:.0f} s in all)")
+    print(f"({args.frames} agent steps per run, {time.perf_counter() - start:.0f} s in all)")
 
 
 if __name__ == "__main__":

@@ -43,6 +43,8 @@ from torch import nn
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pg_modules.modules.precision import machine_line  # noqa: E402
+
 ENV_ID, BATCH, LR, TAU, GAMMA, NOISE, HIDDEN = "HalfCheetah-v5", 256, 3e-4, 0.005, 0.99, 0.1, 256
 
 
@@ -239,7 +241,8 @@ def main() -> None:
             rates[name].append(loop())
             wall, cpu = rates[name][-1]
             print(f"round {r}: {name} {wall:.1f} steps/s wall, {cpu:.1f} per CPU second", flush=True)
-    print(f"\nDDPG {ENV_ID}, 1 update/step, batch {BATCH}, {HIDDEN}-{HIDDEN}, Adam, 1 thread; best of {args.rounds} rounds")
+    print(f"\n{machine_line()}")
+    print(f"DDPG {ENV_ID}, 1 update/step, batch {BATCH}, {HIDDEN}-{HIDDEN}, Adam; best of {args.rounds} rounds")
     print("(wall: steps per second; CPU: steps per second of the process's own CPU time, the figure that")
     print(" other load on the core does not move)")
     best = {}

@@ -39,6 +39,7 @@ from torchrl.collectors import Collector
 from torchrl.modules import MLP, ProbabilisticActor
 
 from pg_modules.envs import make_env
+from pg_modules.modules.precision import machine_line
 
 ENV_ID = "CartPole-v1"
 #: the fastest Collector settings found (with a device-less env)
@@ -233,7 +234,8 @@ def main():
         "policy": "policy forward only: probabilistic",
         "collector": "Collector: GymWrapper, probabilistic, default",
     }
-    print(f"\nCartPole-v1, {n} envs, frames_per_batch={fpb}, torch threads={args.threads}, median of {args.repeats}")
+    print(f"\n{machine_line()}")
+    print(f"CartPole-v1, {n} envs, frames_per_batch={fpb}, median of {args.repeats}")
     print(f"{'case':56s} {'wall steps/s':>12s} {'x':>6s} {'CPU steps/s':>12s} {'x':>6s}  {'us/vector-step (CPU)':>20s}")
     for group in ("random", "policy", "collector"):
         base = med[baselines[group]]

@@ -20,6 +20,7 @@ import torch
 from torchrl.objectives.value import functional as torchrl_functional
 
 from pg_modules.advantages import functional as ours
+from pg_modules.modules.precision import machine_line
 
 
 def make_batch(envs: int, steps: int, p_terminated: float, p_truncated: float, device: str, seed: int = 0):
@@ -88,10 +89,10 @@ def main(argv=None):
         seconds = median_seconds(candidates, repeats, args.rounds, args.device)
 
     done = batch[3]
+    print(machine_line(args.device))
     print(
-        f"GAE on [{args.envs} x {args.steps} x 1] float32, {args.device}, {torch.get_num_threads()} thread(s), "
-        f"{int(done.sum())} episode ends ({int((done & ~batch[4]).sum())} truncations), "
-        f"torch {torch.__version__}"
+        f"GAE on [{args.envs} x {args.steps} x 1] float32, {args.device}, "
+        f"{int(done.sum())} episode ends ({int((done & ~batch[4]).sum())} truncations)"
     )
     reference = results["torchrl generalized_advantage_estimate (loop)"]
     scale = float(reference.abs().max())

@@ -25,8 +25,15 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
+try:
+    import pg_modules  # noqa: F401
+except ImportError:  # run from a checkout: python benchmarks/learning.py
+    sys.path.insert(0, str(ROOT))
+
+from pg_modules.modules.precision import machine_line  # noqa: E402
 
 #: preset -> (overrides, threshold, median goal in steps, budget in steps)
 PRESETS = {
@@ -92,8 +99,14 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides, e.g. optim.lr=0.005")
     args = parser.parse_intermixed_args()  # overrides may follow the options
     _, threshold, goal, budget = PRESETS[args.preset]
+    # each run is a train.py child with its config's torch threads (conf/config.yaml: 1, or a threads=
+    # override; 0: torch's default, 1 under the children's OMP_NUM_THREADS=1): this process takes the
+    # same count, so that the machine line shows it
+    threads = next((int(o.split("=", 1)[1]) for o in reversed(args.overrides) if o.startswith("threads=")), 1)
+    torch.set_num_threads(threads or 1)
     with ThreadPoolExecutor(args.jobs) as pool:
         results = list(pool.map(lambda s: run_seed(s, args.preset, args.out, args.overrides), args.seeds))
+    print(machine_line())
     for r in results:
         if "error" in r:
             print(f"seed {r['seed']}: failed after {r['wall_s']:.0f} s ({r['error']})")

@@ -21,8 +21,10 @@ Two versions of each:
   (``temporal_difference.REUSE_NEXT_STATE_FEATURES`` set out of reach);
 * ``after``: the shipped pipeline: :class:`~pg_modules.envs.ale.AleVectorEnv` (device-less for
   PPO, as the trainer builds it), ``precision=auto`` (bfloat16 autocast of the image networks
-  on an AMX CPU), one trunk pass per loss step, the estimator skipping next states that are the
-  next step's states.
+  only where the CPU has AMX; on a CPU with AVX-512 bf16 but no AMX ``auto`` stays float32, as
+  it does without either: ``train.py precision=bfloat16`` forces bf16 there, this script does
+  not; each report names the precision it ran), one trunk pass per loss step, the estimator
+  skipping next states that are the next step's states.
 
 Rows, in microseconds per agent step (one agent step = one sub-env step = 4 emulator frames):
 
@@ -91,6 +93,7 @@ from pg_modules.advantages import temporal_difference  # noqa: E402
 from pg_modules.envs.ale import _ale_gym_wrapper_env, make_native_vector_env  # noqa: E402
 from pg_modules.envs.factory import ATARI_KEYS, atari_game  # noqa: E402
 from pg_modules.envs.pong import make_ale_vector_env, make_pong_env  # noqa: E402
+from pg_modules.modules.precision import machine_line  # noqa: E402
 from pg_modules.trainers import on_policy  # noqa: E402
 from pg_modules.trainers.on_policy import OnPolicyTrainer  # noqa: E402
 
@@ -557,12 +560,8 @@ def main(argv=None) -> None:
     logging.getLogger("torchrl").setLevel(logging.WARNING)
     if args.threads:
         torch.set_num_threads(args.threads)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    print(
-        f"torch {torch.__version__}, {torch.get_num_threads()} torch thread(s), {cores} usable core(s) "
-        f"(native ALE threads: auto = min(cores, num_envs)), --seconds {args.seconds}",
-        flush=True,
-    )
+    print(machine_line(), flush=True)
+    print(f"native ALE threads: auto = min(cores, num_envs), --seconds {args.seconds}", flush=True)
     for pipeline in args.pipelines:
         clock = Clock()
         result = measure_pipeline(pipeline, args)

@@ -40,6 +40,7 @@ except ImportError:  # run from a checkout: python benchmarks/pong_raw_rate.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pg_modules.envs.pong import make_ale_vector_env, make_pong_env  # noqa: E402
+from pg_modules.modules.precision import machine_line  # noqa: E402
 
 
 def raw_ale_rate(
@@ -232,6 +233,7 @@ def main(argv=None) -> None:
         )
     a, b = statistics.median(raw), statistics.median(wrapped)
     fmt = ", ".join
+    print(machine_line())
     print(
         f"num_envs={args.num_envs} frameskip={args.frameskip} "
         f"repeat_action_probability={args.repeat_action_probability} "

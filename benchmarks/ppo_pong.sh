@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # PPO on Pong from pixels, standard Atari setup (conf/tuned/ppo_pong.yaml: native ALE vector env,
-# 84x84x4, Nature CNN, CleanRL's ppo_atari hyperparameters, bf16 autocast where the CPU has AMX),
+# 84x84x4, Nature CNN, CleanRL's ppo_atari hyperparameters; precision=auto: bf16 autocast only
+# where the CPU has AMX; on a CPU with AVX-512 bf16 but no AMX it stays float32 unless the
+# override precision=bfloat16 is given),
 # 10M emulator frames (2.5M agent steps) at most, stopping at the first evaluation >= +18.
 # Pinned to one core so that it can run in the background beside other work:
 #     bash benchmarks/ppo_pong.sh [seed] [override ...]

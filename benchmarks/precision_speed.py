@@ -35,7 +35,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from pg_modules.modules import build_actor_critic
 from pg_modules.modules.actors import collection_policy
-from pg_modules.modules.precision import cpu_has_amx
+from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import A2CLoss
 
 ACTIONS = 6
@@ -129,10 +129,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    print(
-        f"torch {torch.__version__}, {args.device}, cpu capability {torch.backends.cpu.get_cpu_capability()}, "
-        f"AMX bf16: {cpu_has_amx()}, cores available: {cores}"
-    )
+    print(f"device {args.device}, torch cpu capability {torch.backends.cpu.get_cpu_capability()}")
     models = {name: build(dtype, args.device) for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16))}
     with torch.no_grad():  # same initial weights (same seed; the wrapper changes names, not the order)
         for p32, p16 in zip(
@@ -144,11 +141,15 @@ def main(argv=None):
     batch = make_batch(args.batch, args.device)
     small = make_batch(args.inference_batch, args.device, seed=1).select("observation")
 
+    machine_printed = False
     for threads in args.threads:
         if args.device == "cpu" and threads > cores:
             print(f"threads {threads}: skipped, only {cores} core(s) available to this process")
             continue
         torch.set_num_threads(threads)
+        if not machine_printed:  # once, with the first thread count measured (each figure names its own)
+            print(machine_line(args.device))
+            machine_printed = True
         update = compare(
             {name: updater(*copy.deepcopy(model), args.optim, batch) for name, model in models.items()},
             args.updates,

@@ -21,11 +21,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks.pong_raw_rate import raw_ale_rate  # noqa: E402
+from pg_modules.modules.precision import machine_line  # noqa: E402
 
 
 def training_rate(num_envs: int, frames: int, out: Path, overrides: list[str]) -> tuple[float, float, float]:
@@ -65,6 +67,12 @@ def main() -> None:
         train, wall, peak_gb = training_rate(args.num_envs, args.frames, Path(tmp) / "run", args.overrides)
     raw_after = raw_ale_rate(args.num_envs, 4, 0.25, args.raw_seconds)
     raw = (raw_before + raw_after) / 2
+    # the training child runs its config's torch threads (1, or a threads= override; 0: torch's default,
+    # as here): this process takes the same count, so that the machine line shows it
+    threads = next((int(o.split("=", 1)[1]) for o in reversed(args.overrides) if o.startswith("threads=")), 1)
+    if threads:
+        torch.set_num_threads(threads)
+    print(machine_line())
     print(
         f"raw ALE vector env, {args.num_envs} envs, random actions: {raw_before:.0f} / {raw_after:.0f} agent steps/s (before / after)"
     )

@@ -27,6 +27,13 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+try:
+    import pg_modules  # noqa: F401
+except ImportError:  # run from a checkout: python benchmarks/reinforce_pong_vs_2016.py
+    sys.path.insert(0, str(ROOT))
+
+from pg_modules.modules.precision import machine_line  # noqa: E402
+
 MARKS_MINUTES = (5, 10, 15, 20, 25)
 
 
@@ -177,6 +184,7 @@ def main(argv: list[str] | None = None) -> None:
     ours, numpy_run = read_ours(args.ours), read_numpy(args.numpy)
     labels = (args.ours_label or _ours_label(args.ours), args.numpy_label)
     png = plot(ours, numpy_run, args.png, args.note, labels)
+    print(machine_line())  # this machine's: run it where both runs ran (reinforce_pong_vs_2016.sh does)
     print("running reward at wall-clock minutes (- : the run had ended or not yet logged)")
     print(table(ours, numpy_run, labels, [float(m) for m in args.marks.split(",")]))
     print(f"figure: {png}")

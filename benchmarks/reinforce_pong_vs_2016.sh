@@ -60,6 +60,7 @@ wait "${pids[1]}" || { echo "karpathy_pg_pong.py failed (see $run_root/karpathy_
 trap - INT TERM
 echo "$(date -Is) both runs ended"
 
-python benchmarks/reinforce_pong_vs_2016.py --ours "$run_root/ours" --numpy "$run_root/karpathy_2016/log.csv" \
+# one torch thread, as both runs had: the machine line it prints names the threads the runs ran with
+OMP_NUM_THREADS=1 python benchmarks/reinforce_pong_vs_2016.py --ours "$run_root/ours" --numpy "$run_root/karpathy_2016/log.csv" \
     --png "$png" --note "$note"
 exit "$status"

@@ -20,8 +20,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
+try:
+    import pg_modules  # noqa: F401
+except ImportError:  # run from a checkout: python benchmarks/sweep_parallel.py
+    sys.path.insert(0, str(ROOT))
+
+from pg_modules.modules.precision import machine_line  # noqa: E402
 
 
 def run_sweep(folder: Path, launcher: list[str], common: list[str]) -> tuple[float, list[float]]:
@@ -64,6 +71,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         in_turn = run_sweep(Path(tmp) / "basic", [], common)
         side_by_side = run_sweep(Path(tmp) / "joblib", ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], common)
+    # every job runs its config's 1 torch thread (threads: 1, set by the trainer after a joblib job's
+    # pinning): this process takes the same count, so that the machine line shows it
+    torch.set_num_threads(1)
+    print(machine_line())
     for name, (wall, rates) in (("in turn (basic)", in_turn), ("side by side (joblib, pinned)", side_by_side)):
         print(f"{name:32s} sweep wall {wall:6.1f} s, jobs' frames/s {', '.join(f'{r:,.0f}' for r in rates)}")
     print(f"per-job frames/s, side by side / in turn: {np.mean(side_by_side[1]) / np.mean(in_turn[1]):.2f}")

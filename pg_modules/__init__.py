@@ -43,7 +43,11 @@ _EXPORTS = {
         "objectives",
     ),
     # returns and advantages: TorchRL's estimators of the same names, plus NStep and MonteCarloReturn
-    **dict.fromkeys(("MonteCarloReturn", "TD0", "TD1", "TDLambda", "GAE", "NStep"), "advantages"),
+    # (TD0Estimator, TD1Estimator, TDLambdaEstimator: TorchRL's names of TD0, TD1, TDLambda)
+    **dict.fromkeys(
+        ("MonteCarloReturn", "TD0", "TD1", "TDLambda", "TD0Estimator", "TD1Estimator", "TDLambdaEstimator", "GAE", "NStep"),
+        "advantages",
+    ),
     # actor heads, critics and the builders from train.py's network / head configs
     **dict.fromkeys(
         (
@@ -91,7 +95,17 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # for type checkers and IDEs only: at run time the names load lazily
     from pg_modules import advantages, envs, modules, objectives, trainers
-    from pg_modules.advantages import GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda
+    from pg_modules.advantages import (
+        GAE,
+        TD0,
+        TD1,
+        MonteCarloReturn,
+        NStep,
+        TD0Estimator,
+        TD1Estimator,
+        TDLambda,
+        TDLambdaEstimator,
+    )
     from pg_modules.envs import AleVectorEnv, GymVectorEnv, make_env, make_eval_env
     from pg_modules.modules import (
         action_value_critic,

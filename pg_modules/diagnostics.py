@@ -51,6 +51,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, cast
 
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
@@ -231,7 +232,7 @@ def _check_snapshot_config(cfg: DictConfig, saved: dict) -> None:
             f"({cfg.env.action_space} actions): pass the env the checkpoint was trained on"
         )
     for group, keys in (("env", ("id", "backend", "normalize_observations")), ("network", None), ("head", None)):
-        mine = OmegaConf.to_container(cfg[group], resolve=True)
+        mine = cast("dict[str, Any]", OmegaConf.to_container(cfg[group], resolve=True))  # a config group's: a dict
         theirs = dict(trained[group])
         for key in keys or sorted(set(mine) & set(theirs)):
             if key == "normalize_observations":  # absent means off
@@ -633,6 +634,7 @@ def diagnose(cfg: DictConfig, actor, env, *, critic=None, seed: int = 0, log=pri
 
     start = time.perf_counter()
     if needs_fit:
+        assert critic_pool is not None  # drawn when needs_fit
         critic = build_critic(cfg.network, env.observation_spec, action_spec=env.action_spec)
         value, r2 = fit_value(critic, critic_pool, gamma, steps=d.critic_steps, lr=d.critic_lr, seed=seed)
         critic_source = f"fitted on {n_critic} episodes ({d.critic_steps} Adam steps)"
@@ -660,7 +662,7 @@ def diagnose(cfg: DictConfig, actor, env, *, critic=None, seed: int = 0, log=pri
     # the cosine between the reference's two halves: what noise alone leaves of a perfect agreement
     half = len(sizes) // 2
     halves = [(ref_grads[part] * sizes[part, None]).sum(0) for part in (slice(0, half), slice(half, None))]
-    reference_split_cosine = float(torch.nn.functional.cosine_similarity(*halves, dim=0, eps=1e-30))
+    reference_split_cosine = float(torch.nn.functional.cosine_similarity(halves[0], halves[1], dim=0, eps=1e-30))
     timings["gradients_s"] = time.perf_counter() - start
 
     stats = [{"choice": row, **gradient_statistics(grads[c], reference)} for c, row in enumerate(rows)]

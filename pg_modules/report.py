@@ -362,7 +362,7 @@ def _summary_rows(folders) -> list[tuple[Path, dict, bool]]:
                 candidates.append((Path(dirpath) / "sweep_summary.csv", True))
             if (Path(dirpath) / ".hydra" / "config.yaml").is_file():
                 dirnames[:] = []
-    inside_of = {}
+    inside_of: dict[Path, bool] = {}
     for summary, inside in candidates:
         inside_of[summary] = inside_of.get(summary, False) or inside
     for summary, inside in inside_of.items():

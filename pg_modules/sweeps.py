@@ -34,7 +34,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
@@ -233,8 +233,8 @@ def core_share(cores: list[int], slots: int, slot: int) -> list[int]:
     return cores[bounds[slot] : bounds[slot + 1]]
 
 
-_held_slot = None  # (file, slot) of the job running in this process
-_usable = None  # the cores this process could use before its first job pinned it
+_held_slot: tuple[IO[str], int] | None = None  # (file, slot) of the job running in this process
+_usable: list[int] | None = None  # the cores this process could use before its first job pinned it
 
 
 def pin_job_cores(hydra_cfg) -> list[int] | None:
@@ -281,6 +281,7 @@ def release_job_cores() -> None:
         fcntl.flock(file, fcntl.LOCK_UN)
         file.close()
         _held_slot = None
+        assert _usable is not None  # set before a slot is held
         _pin(_usable)  # a reused worker's next job starts from all its cores
 
 

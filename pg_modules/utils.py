@@ -13,9 +13,10 @@ Example:
 from __future__ import annotations
 
 from contextlib import nullcontext
+from typing import cast
 
 from tensordict import TensorDict, TensorDictBase
-from torch import nn
+from torch import Tensor, nn
 
 __all__ = ["with_params", "params_installed", "tensor_module", "missing_package", "atomic_write_text", "fsync_path"]
 
@@ -78,7 +79,7 @@ def params_installed(module: nn.Module, params: TensorDictBase) -> bool:
             if submodule is None or not params_installed(submodule, value):
                 return False
         else:
-            current = module._parameters.get(name)
+            current: Tensor | None = module._parameters.get(name)
             if current is None:
                 current = module._buffers.get(name)
             if current is not value:
@@ -103,11 +104,13 @@ def tensor_module(module: nn.Module, out_key) -> nn.Module | None:
 
     if type(module) not in (TensorDictModule, ValueOperator):
         return None
+    assert isinstance(module, TensorDictModule)  # ValueOperator is one
     if len(module.in_keys) != 1 or list(module.out_keys) != [out_key] or isinstance(module.in_keys[0], tuple):
         return None
     if module._forward_hooks or module._forward_pre_hooks or getattr(module, "_kwargs", None) is not None:
         return None
-    return module.module
+    # TensorDictModule types it Callable (it may wrap a plain function); the networks pg_modules wraps are nn.Modules
+    return cast(nn.Module, module.module)
 
 
 def atomic_write_text(path, text: str) -> None:

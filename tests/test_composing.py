@@ -96,11 +96,16 @@ def test_table_rows_cover_the_losses_and_estimators():
 
     table = GUIDE.read_text().split("## 5.")[1].split("## 6.")[0]
     rows = set(re.findall(r"^\| `pg_modules\.\w+\.(\w+)`", table, re.M))
-    losses = {n for n in objectives.__all__ if isinstance(v := getattr(objectives, n), type) and issubclass(v, LossModule)}
-    estimators = {
-        n for n in advantages.__all__ if isinstance(v := getattr(advantages, n), type) and issubclass(v, ValueEstimatorBase)
+    # by class name: an alias (DDPGLoss, TD0Estimator, ...) is covered by its class's row
+    losses = {
+        v.__name__ for n in objectives.__all__ if isinstance(v := getattr(objectives, n), type) and issubclass(v, LossModule)
     }
-    assert (losses - {"PolicyGradientLoss", "DDPGLoss"}) | estimators <= rows  # DDPGLoss: DPGLoss's row
+    estimators = {
+        v.__name__
+        for n in advantages.__all__
+        if isinstance(v := getattr(advantages, n), type) and issubclass(v, ValueEstimatorBase)
+    }
+    assert (losses - {"PolicyGradientLoss"}) | estimators <= rows
 
 
 def test_install_note_matches_pyproject_and_readme():

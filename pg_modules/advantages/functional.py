@@ -33,6 +33,7 @@ Example:
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 
 import torch
 from torch import Tensor
@@ -53,6 +54,11 @@ __all__ = [
     "td_lambda_advantage_estimate",
     "nstep_return_estimate",
     "nstep_advantage_estimate",
+    "vec_generalized_advantage_estimate",
+    "vec_td1_return_estimate",
+    "vec_td1_advantage_estimate",
+    "vec_td_lambda_return_estimate",
+    "vec_td_lambda_advantage_estimate",
 ]
 
 
@@ -163,13 +169,13 @@ def discounted_return(
         raise ValueError(f"reward and done must share a shape, got {tuple(reward.shape)} and {tuple(done.shape)}")
     if terminated is None:
         terminated = done
-    kwargs = dict(reset_on_reward=reset_on_reward, valid=valid, time_dim=time_dim)
-    ends_t = segment_ends(reward, done, **kwargs).movedim(time_dim, 0)
+    ends_t = segment_ends(reward, done, reset_on_reward=reset_on_reward, valid=valid, time_dim=time_dim).movedim(time_dim, 0)
     r = reward.movedim(time_dim, 0)
     if valid is not None:
         r = torch.where(valid.bool().expand_as(reward).movedim(time_dim, 0), r, torch.zeros_like(r))
     if next_value is not None:
-        needs = bootstrap_steps(reward, done, terminated, **kwargs).movedim(time_dim, 0)
+        needs = bootstrap_steps(reward, done, terminated, reset_on_reward=reset_on_reward, valid=valid, time_dim=time_dim)
+        needs = needs.movedim(time_dim, 0)
         boot = torch.where(needs, next_value.movedim(time_dim, 0).to(r.dtype), torch.zeros_like(r))
     else:
         boot = torch.zeros_like(r)
@@ -282,18 +288,19 @@ def _compose_windows(a: Tensor, b: Tensor, length: int, dim: int) -> tuple[Tenso
     T = b.shape[dim]
     a = a.expand_as(b)
     pow_a, pow_b, span = a, b, 1  # the current power-of-two window [t, t + span)
-    acc_a = acc_b = None  # the windows chained so far, [t, t + acc_len)
+    acc: tuple[Tensor, Tensor] | None = None  # (A, B) of the windows chained so far, [t, t + acc_len)
     acc_len = 0
     while True:
         if length & span:
-            if acc_b is None:
-                acc_a, acc_b = pow_a, pow_b
+            if acc is None:
+                acc = pow_a, pow_b
             elif acc_len < T:
-                acc_b = acc_b + acc_a * _shift_back(pow_b, acc_len, dim)
-                acc_a = acc_a * _shift_back(pow_a, acc_len, dim)
+                acc_a, acc_b = acc
+                acc = acc_a * _shift_back(pow_a, acc_len, dim), acc_b + acc_a * _shift_back(pow_b, acc_len, dim)
             acc_len += span
         if span * 2 > length:
-            return acc_a, acc_b
+            assert acc is not None  # span is the top bit of length (>= 1), which set it above
+            return acc
         if span < T:
             head = T - span  # the windows that do not run past the end
             doubled_b = pow_b.narrow(dim, 0, head) + pow_a.narrow(dim, 0, head) * pow_b.narrow(dim, span, head)
@@ -412,7 +419,9 @@ def _per_step(x, like: Tensor) -> bool:
     return isinstance(x, Tensor) and x.shape == like.shape
 
 
-def _scan_per_start(make_steps, coefs: tuple, steps: tuple, dim: int) -> Tensor:
+def _scan_per_start(
+    make_steps: Callable[..., tuple[Tensor, Tensor]], coefs: tuple[float | Tensor, ...], steps: tuple[Tensor, ...], dim: int
+) -> Tensor:
     """TorchRL's ``rolling_gamma=False``: the return of start ``k`` discounts every later
     step with start ``k``'s coefficients. ``make_steps(*coefs, *steps)`` gives the
     recurrence's ``(a, b)``; it runs on time-first tensors, a ``[K, T, ...]`` batch of
@@ -420,13 +429,13 @@ def _scan_per_start(make_steps, coefs: tuple, steps: tuple, dim: int) -> Tensor:
     bound memory."""
     like = steps[0]
     T = like.shape[dim]
-    steps = [s.movedim(dim, 0) for s in steps]
-    coefs = [torch.as_tensor(c, device=like.device).expand(like.shape).movedim(dim, 0) for c in coefs]
+    time_first = [s.movedim(dim, 0) for s in steps]
+    coefs_t = [torch.as_tensor(c, device=like.device).expand(like.shape).movedim(dim, 0) for c in coefs]
     chunk = max(1, (1 << 22) // max(1, like.numel()))
     out = []
     for start in range(0, T, chunk):
         starts = torch.arange(start, min(start + chunk, T), device=like.device)
-        a, b = make_steps(*(c[starts].unsqueeze(1) for c in coefs), *steps)
+        a, b = make_steps(*(c[starts].unsqueeze(1) for c in coefs_t), *time_first)
         x = reverse_linear_scan(a, b.expand(len(starts), *b.shape[1:]), time_dim=1)
         out.append(x[torch.arange(len(starts), device=like.device), starts])
     return torch.cat(out, 0).movedim(0, dim)
@@ -719,3 +728,31 @@ def nstep_advantage_estimate(
         terminated = done
     _check_shapes(state_value, next_state_value, reward, done, terminated)
     return nstep_return_estimate(gamma, n, next_state_value, reward, done, terminated, time_dim=time_dim) - state_value
+
+
+# TorchRL's vectorized functions, by the names and signatures TorchRL gives them: here they are
+# the same scans (every estimator above is already vectorized over time), so the names are aliases,
+# except ``vec_td1_return_estimate``, whose ``time_dim`` TorchRL takes positionally too
+vec_generalized_advantage_estimate = generalized_advantage_estimate
+vec_td1_advantage_estimate = td1_advantage_estimate
+vec_td_lambda_return_estimate = td_lambda_return_estimate
+vec_td_lambda_advantage_estimate = td_lambda_advantage_estimate
+
+
+def vec_td1_return_estimate(
+    gamma: float | Tensor,
+    next_state_value: Tensor,
+    reward: Tensor,
+    done: Tensor,
+    terminated: Tensor | None = None,
+    rolling_gamma: bool | None = None,
+    time_dim: int = -2,
+) -> Tensor:
+    """:func:`td1_return_estimate` under TorchRL's vectorized name and signature.
+
+    Example:
+        >>> next_value, reward = torch.zeros(1, 2, 1), torch.ones(1, 2, 1)
+        >>> vec_td1_return_estimate(0.5, next_value, reward, torch.zeros(1, 2, 1, dtype=torch.bool)).squeeze(-1)
+        tensor([[1.5000, 1.0000]])
+    """
+    return td1_return_estimate(gamma, next_state_value, reward, done, terminated, rolling_gamma, time_dim=time_dim)

@@ -29,10 +29,11 @@ from __future__ import annotations
 
 from contextlib import nullcontext
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, dispatch
+from tensordict.nn import TensorDictModule, dispatch, skip_existing
 from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives.utils import hold_out_net
@@ -85,6 +86,20 @@ class _Estimator:
 
     critic_target: str
 
+    # set by TorchRL's ValueEstimatorBase, the other base of every concrete estimator
+    tensor_keys: _Keys | _GAEKeys
+    gamma: Tensor
+    differentiable: bool
+
+    if TYPE_CHECKING:  # TorchRL's ValueEstimatorBase methods, declared for the type checker only (no runtime override)
+
+        @staticmethod
+        def _expand_to_match(source: Tensor, target: Tensor) -> Tensor: ...
+
+        def _mask_shifted_output(self, tensordict: TensorDictBase, valid: Tensor | None) -> None: ...
+
+        def _next_value(self, tensordict: TensorDictBase, target_params: TensorDictBase | None, kwargs: dict) -> Tensor: ...
+
     def _collector_mask(self, tensordict: TensorDictBase, like: Tensor) -> Tensor | None:
         mask = tensordict.get(self.tensor_keys.mask, None)
         return None if mask is None else self._expand_to_match(mask.bool(), like)
@@ -133,6 +148,10 @@ class _Estimator:
         stacked, where TorchRL vmaps over two parameter sets (several times faster on the
         small batches of A2C)."""
         keys, net = self.tensor_keys, self.value_network
+        if skip_existing():  # skip_existing=True (or TorchRL's global switch): values already there are kept
+            value, next_value = tensordict.get(keys.value, None), tensordict.get(("next", keys.value), None)
+            if value is not None and next_value is not None:
+                return value, next_value.detach(), None
         plain = tensor_module(net, keys.value)
         if tensordict.ndim >= 1 and len(net.in_keys) == 1:
             key = net.in_keys[0]
@@ -159,7 +178,12 @@ class _Estimator:
             key = net.in_keys[0]
             states = torch.stack([tensordict.get(key), tensordict.get("next").get(key)], 0)
         else:
-            states = torch.stack([tensordict.select(*net.in_keys), tensordict.get("next").select(*net.in_keys)], 0)
+            root, following = tensordict.select(*net.in_keys), tensordict.get("next").select(*net.in_keys, strict=False)
+            if "is_init" in root.keys():
+                # a recurrent critic: a trajectory that begins at step t begins at its next state too,
+                # else the next-state pass carries the hidden state across episode ends (TorchRL's rule)
+                following.set("is_init", following.get("is_init", torch.zeros_like(root.get("is_init"))) | root.get("is_init"))
+            states = torch.stack([root, following], 0)
         # the critic's own parameters are held out of the graph, as TorchRL does (functional
         # losses pass detached ones)
         with with_params(net, params) if params is not None else hold_out_net(net):

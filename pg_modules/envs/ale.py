@@ -83,6 +83,7 @@ from __future__ import annotations
 
 import functools
 import os
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -91,13 +92,17 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import Compose, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.transforms import VecGymEnvTransform
 
+if TYPE_CHECKING:
+    from tensordict import NestedKey
+    from tensordict.base import CompatibleType
+
 __all__ = ["AleVectorEnv", "RAW_FRAMES", "ale_game_name", "ale_rom_ids", "game_hint", "make_native_vector_env", "missing_rom"]
 
 _INT64_MAX = torch.iinfo(torch.int64).max
 
 #: settings of :meth:`AleVectorEnv.raw`: the raw RGB last frame of each frameskip, as
 #: ``gymnasium.make("ALE/<Game>-v5")`` returns it (no resize, grayscale, max-pool, no-op or FIRE reset)
-RAW_FRAMES = {
+RAW_FRAMES: dict[str, Any] = {
     "height": 210,
     "width": 160,
     "grayscale": False,
@@ -132,7 +137,7 @@ def game_hint(game) -> str:
 
     key = _game_key(game) if isinstance(game, str) and game else ""
     roms = {rom.replace("_", ""): rom for rom in ale_rom_ids()}
-    close = []
+    close: list[str] = []
     for cutoff in (0.6, 0.4) if key else ():  # the near misses; failing those, the looser matches
         close = close or [_camel_case(roms[match]) for match in difflib.get_close_matches(key, roms, n=3, cutoff=cutoff)]
     if not close:
@@ -457,7 +462,7 @@ class AleVectorEnv(EnvBase):
             next_obs = root_obs
         reward = torch.from_numpy(reward.astype(np.float32)).view(col)
         ret, length = self._ret + reward, self._len + 1
-        out = {
+        entries: dict[NestedKey, CompatibleType] = {
             "observation": next_obs,
             "reward": reward,
             "done": torch.from_numpy(done).view(col),
@@ -467,7 +472,7 @@ class AleVectorEnv(EnvBase):
             "step_count": length,
         }
         if self.game_over_entry:
-            out["game_over"] = torch.from_numpy(game_over).view(col)
+            entries["game_over"] = torch.from_numpy(game_over).view(col)
         if any_over:  # the new games start at 0
             over = over.view(col)
             d["_ret"], d["_len"] = ret.masked_fill(over, 0.0), length.masked_fill(over, 0)
@@ -475,7 +480,7 @@ class AleVectorEnv(EnvBase):
             d["_ret"], d["_len"] = ret, length
         d["_obs"] = root_obs
         d["_finished"] = done.copy()
-        out = TensorDict._new_unsafe(out, batch_size=self.batch_size)
+        out: TensorDictBase = TensorDict._new_unsafe(entries, batch_size=self.batch_size)
         if step_mask is not None:
             out = self._skip_unstepped(tensordict, out, step_mask)
         if not self._on_cpu:
@@ -521,10 +526,14 @@ class AleVectorEnv(EnvBase):
             d = self.__dict__
             d["_finished"] = self._finished & ~mask
         col = self._col
-        out = {"observation": self._obs, "episode_reward": self._ret.clone(), "step_count": self._len.clone()}
+        entries: dict[NestedKey, CompatibleType] = {
+            "observation": self._obs,
+            "episode_reward": self._ret.clone(),
+            "step_count": self._len.clone(),
+        }
         for key in self._flags:
-            out[key] = torch.zeros(col, dtype=torch.bool)
-        out = TensorDict._new_unsafe(out, batch_size=self.batch_size)
+            entries[key] = torch.zeros(col, dtype=torch.bool)
+        out = TensorDict._new_unsafe(entries, batch_size=self.batch_size)
         if not self._on_cpu:
             out = out.to(self.device)
         return out

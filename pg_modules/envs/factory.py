@@ -51,6 +51,8 @@ Example:
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import torch
 from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
@@ -97,13 +99,14 @@ def make_env(
     if cfg.backend in GYM_BACKENDS:
         max_steps = cfg.get("max_episode_steps", None)
         if cfg.backend == "gym":
+            env_kwargs: dict[str, Any] = {"render_mode": "rgb_array"} if render else {}  # for gymnasium.make
             env = GymVectorEnv(
                 cfg.id,
                 num_envs,
                 max_episode_steps=max_steps,
                 vectorization="sync" if render else cfg.get("vectorization", "auto") or "auto",
                 device=device,
-                **({"render_mode": "rgb_array"} if render else {}),
+                **env_kwargs,
             )
         else:
             env = _gym_wrapper_env(cfg.id, num_envs, max_steps, device, render=render)
@@ -298,7 +301,9 @@ def atari_game(cfg) -> str:
 def _atari_env(cfg, num_envs: int, device, evaluation: bool) -> EnvBase:
     from pg_modules.envs.ale import AleVectorEnv
 
-    kwargs = {key: (default if cfg.get(key, None) is None else cfg.get(key)) for key, default in ATARI_KEYS.items()}
+    kwargs: dict[str, Any] = {
+        key: (default if cfg.get(key, None) is None else cfg.get(key)) for key, default in ATARI_KEYS.items()
+    }
     if evaluation:
         kwargs["episodic_life"] = False  # evaluation plays whole games: done == game over
     return AleVectorEnv(atari_game(cfg), num_envs, device=device, **kwargs)

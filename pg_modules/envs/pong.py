@@ -287,6 +287,7 @@ class FrameDifference(Transform):
             tensordict_reset.set(self.out_keys[0], self._last.clone())
             return tensordict_reset
         mask = _mask_like(reset.to(x.device), x)
+        assert self._last is not None  # set with _prev
         self._prev = torch.where(mask, x, self._prev)
         self._last = torch.where(mask, torch.zeros((), dtype=x.dtype), self._last)
         tensordict_reset.set(self.out_keys[0], self._last.clone())

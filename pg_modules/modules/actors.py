@@ -31,6 +31,8 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from tensordict.nn import InteractionType, NormalParamExtractor, TensorDictModule, TensorDictModuleBase, interaction_type
 from tensordict.utils import NestedKey
@@ -470,7 +472,7 @@ def head_output_features(head: str, spec: TensorSpec, sigma: str = "learned") ->
     return action_dim
 
 
-HEAD_BUILDERS = {
+HEAD_BUILDERS: dict[str, Callable[..., ProbabilisticActor]] = {
     "categorical": categorical_actor,
     "bernoulli": bernoulli_actor,
     "gaussian": gaussian_actor,

@@ -75,6 +75,9 @@ class TanhBounds(nn.Module):
                 [2.]])
     """
 
+    loc: torch.Tensor  # buffers
+    scale: torch.Tensor
+
     def __init__(self, low: torch.Tensor, high: torch.Tensor):
         super().__init__()
         low, high = torch.as_tensor(low, dtype=torch.float32), torch.as_tensor(high, dtype=torch.float32)
@@ -98,7 +101,8 @@ class EpisodeStart(TensorDictModuleBase):
 
     def __init__(self, step_count_key: NestedKey = "step_count", is_init_key: NestedKey = "is_init"):
         super().__init__()
-        self.in_keys, self.out_keys = [step_count_key], [is_init_key]
+        # tensordict annotates the setters list[str | tuple[str]], narrower than the NestedKey they take
+        self.in_keys, self.out_keys = [step_count_key], [is_init_key]  # type: ignore[list-item]
 
     def forward(self, tensordict):
         step_count = tensordict.get(self.in_keys[0], None)
@@ -166,7 +170,7 @@ def exploration_noise(
     theta: float = 0.15,
     dt: float = 0.01,
     action_key: NestedKey = "action",
-) -> TensorDictModuleBase | None:
+) -> AdditiveGaussianModule | _OUNoise | None:
     """The exploration noise module ``kind`` in :data:`NOISES` for actions of ``spec`` (``None``
     for ``"none"``).
 
@@ -219,7 +223,9 @@ class _OUNoise(TensorDictSequential):
     """:class:`EpisodeStart` then the Ornstein-Uhlenbeck module; ``step`` anneals the latter."""
 
     def step(self, frames: int = 1) -> None:
-        self.module[-1].step(frames)
+        ou = self.module[-1]
+        assert isinstance(ou, OrnsteinUhlenbeckProcessModule)
+        ou.step(frames)
 
 
 def exploration_policy(actor: TensorDictModuleBase, noise: TensorDictModuleBase | None) -> TensorDictModuleBase:

@@ -74,6 +74,7 @@ def karpathy_net(out_features: int = 1, hidden: int = 200, in_shape: Sequence[in
         nn.Linear(hidden, out_features),
     )
     for layer in (net[2], net[4]):
+        assert isinstance(layer, nn.Linear)
         nn.init.xavier_normal_(layer.weight)
         nn.init.zeros_(layer.bias)
     return net
@@ -150,9 +151,13 @@ def orthogonal_init_(layer: nn.Module, gain: float) -> nn.Module:
         >>> torch.allclose(layer.weight @ layer.weight.T, torch.eye(8), atol=1e-5), layer.bias.abs().max().item()
         (True, 0.0)
     """
-    nn.init.orthogonal_(layer.weight, gain)
-    if layer.bias is not None:
-        nn.init.zeros_(layer.bias)
+    weight = layer.weight
+    assert isinstance(weight, torch.Tensor)
+    nn.init.orthogonal_(weight, gain)
+    bias = layer.bias
+    if bias is not None:
+        assert isinstance(bias, torch.Tensor)
+        nn.init.zeros_(bias)
     return layer
 
 

@@ -231,7 +231,7 @@ def autocast(module: nn.Module, dtype: torch.dtype | None, device_type: str | No
         >>> autocast(nn.Linear(2, 2), torch.bfloat16).dtype
         torch.bfloat16
     """
-    return Autocast(module, dtype, device_type) if is_autocast(dtype) else module
+    return Autocast(module, dtype, device_type) if dtype is not None and is_autocast(dtype) else module
 
 
 class Autocast(nn.Module):

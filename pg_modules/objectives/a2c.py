@@ -71,7 +71,7 @@ class A2CLoss(PolicyGradientLoss):
 
     _AcceptedKeys = PolicyGradientKeys
     default_keys = _AcceptedKeys
-    tensor_keys: _AcceptedKeys
+    tensor_keys: PolicyGradientKeys
     default_value_estimator = ValueEstimators.GAE
     loss_names = LOSS_NAMES["A2CLoss"]
     _schedulable_buffers = frozenset({"entropy_coeff", "critic_coeff", "clip_value"})
@@ -79,8 +79,8 @@ class A2CLoss(PolicyGradientLoss):
 
     def __init__(
         self,
-        actor_network: ProbabilisticTensorDictSequential = None,
-        critic_network: TensorDictModule = None,
+        actor_network: ProbabilisticTensorDictSequential | None = None,
+        critic_network: TensorDictModule | None = None,
         *,
         entropy_bonus: bool = True,
         samples_mc_entropy: int = 1,
@@ -93,8 +93,8 @@ class A2CLoss(PolicyGradientLoss):
         advantage_key: str | None = None,
         value_target_key: str | None = None,
         functional: bool = True,
-        actor: ProbabilisticTensorDictSequential = None,
-        critic: ProbabilisticTensorDictSequential = None,
+        actor: ProbabilisticTensorDictSequential | None = None,
+        critic: TensorDictModule | None = None,
         reduction: str | None = None,
         clip_value: float | None = None,
         **kwargs,

@@ -42,10 +42,17 @@ import inspect
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from tensordict import TensorDictBase, TensorDictParams, unravel_key
-from tensordict.nn import CompositeDistribution, TensorDictModule, TensorDictSequential, composite_lp_aggregate
+from tensordict.nn import (
+    CompositeDistribution,
+    ProbabilisticTensorDictModule,
+    TensorDictModule,
+    TensorDictSequential,
+    composite_lp_aggregate,
+)
 from tensordict.utils import NestedKey
 from torchrl.modules.distributions.utils import has_analytic_entropy, sample_and_log_prob
 from torchrl.objectives import LossModule
@@ -106,7 +113,8 @@ OUR_ESTIMATORS = {
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
     """Sum of the ``loss_*`` entries of a loss module's output."""
-    return sum(value for key, value in losses.items() if key.startswith(LOSS_PREFIX))
+    # the loss_* entries are tensors, and every loss writes one: the sum is never sum()'s int 0
+    return cast(torch.Tensor, sum(cast(torch.Tensor, value) for key, value in losses.items() if key.startswith(LOSS_PREFIX)))
 
 
 def estimator_class(value_type: ValueEstimators) -> type[ValueEstimatorBase]:
@@ -542,17 +550,22 @@ class PolicyGradientLoss(LossModule):
             # torch.distributions.Categorical's __init__ and log_prob, without the argument
             # checks or the tensordict round trip), the distribution itself only when asked for:
             # ~-0.2 ms of A2C's ~0.8 ms loss forward on CartPole
-            params_module = actor.module[0]
+            # is_lean_categorical: a ProbabilisticActor of a plain TensorDictModule and its Categorical module
+            modules = cast(TensorDictSequential, actor).module
+            params_module = cast(TensorDictModule, modules[0])
             with self._params("actor_network", params):
                 logits = params_module.module(observation)
             if not isolate:
                 tensordict.set(params_module.out_keys[0], logits)
             if action.is_floating_point() and (action != action.round()).any():
                 raise ValueError(f"{self.tensor_keys.action} holds non-integer actions for a categorical actor")
-            dist = actor.module[1].distribution_class(logits=logits) if need_dist else None
-            # without the distribution: its normalised logits by one fused log_softmax (equal up
-            # to rounding; ~-20 us forward and backward), as the collection's CategoricalSampler
-            normalized = dist.logits if need_dist else torch.nn.functional.log_softmax(logits, dim=-1)
+            if need_dist:
+                dist = cast(ProbabilisticTensorDictModule, modules[1]).distribution_class(logits=logits)
+                normalized = dist.logits
+            else:
+                # without the distribution: its normalised logits by one fused log_softmax (equal up
+                # to rounding; ~-20 us forward and backward), as the collection's CategoricalSampler
+                dist, normalized = None, torch.nn.functional.log_softmax(logits, dim=-1)
             index, log_pmf = torch.broadcast_tensors(action.long().unsqueeze(-1), normalized)
             return log_pmf.gather(-1, index[..., :1]).squeeze(-1), dist
         source = tensordict.select(*actor.in_keys, strict=False) if isolate else tensordict
@@ -590,7 +603,7 @@ class PolicyGradientLoss(LossModule):
         """``V(s)`` under the loss's critic parameters. ``isolated``: the critic reads a selection
         of ``tensordict`` and writes nothing into it (then a plain one-in one-out critic runs on
         the tensor directly, :func:`pg_modules.utils.tensor_module`); else it runs on ``tensordict``."""
-        critic, key = self._critic, self.tensor_keys.value
+        critic, key = cast(TensorDictModule, self._critic), self.tensor_keys.value  # only losses with a critic call this
         hidden = self.__dict__.pop("_trunk_output", None)
         if hidden is not None:
             # actor and critic share a trunk (an ActorValueOperator's halves) and the actor just
@@ -599,32 +612,40 @@ class PolicyGradientLoss(LossModule):
             # the trunk's output detached for functional separate_losses, as the critic's
             # detached copy of the trunk would give (without functional parameters TorchRL's
             # critic runs the trunk itself, and separate_losses changes nothing)
-            head = tensor_module(self._shared_trunk()[1], key)
+            # _shared_trunk only matches a head that tensor_module takes
+            head = cast(torch.nn.Module, tensor_module(self._shared_trunk()[1], key))
             with self._params(self.critic_name):
                 return head(hidden.detach() if self.separate_losses and self.functional else hidden)
         with self._params(self.critic_name):
             if isolated:
                 module = tensor_module(critic, key)
-                observation = None if module is None else tensordict.get(critic.in_keys[0], None)
-                if observation is not None:
-                    return module(observation)
+                if module is not None:
+                    observation = tensordict.get(critic.in_keys[0], None)
+                    if observation is not None:
+                        return module(observation)
                 tensordict = tensordict.select(*critic.in_keys, strict=False)
             return critic(tensordict).get(key)
 
-    def _value_loss(self, tensordict: TensorDictBase, value: torch.Tensor):
+    def _old_value(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        """The input's ``value`` (the collector's ``V(s)``) that ``clip_value`` clips around, read
+        before the critic runs (a critic run on ``tensordict`` overwrites it); ``None`` without
+        ``clip_value``, and a ``KeyError`` (TorchRL's) when it is set and the entry is missing."""
+        if not self.clip_value:
+            return None
+        old_value = tensordict.get(self.tensor_keys.value, None)
+        if old_value is None:
+            raise KeyError(
+                f"clip_value is set to {self.clip_value}, but the key {self.tensor_keys.value} was not found in the input "
+                f"tensordict. Make sure that the value_key passed to {self._message_name} exists in the input "
+                "tensordict."
+            )
+        return old_value
+
+    def _value_loss(self, tensordict: TensorDictBase, value: torch.Tensor, old_value: torch.Tensor | None):
         """``critic_coeff * d(V(s), value_target)`` (unreduced) for the critic's ``value``, clipped
-        with ``clip_value`` around the input's ``value`` as TorchRL does; returns it with the clip
-        fraction (``None`` without clipping) and the target."""
+        to ``old_value +- clip_value`` (:meth:`_old_value`) as TorchRL does; returns it with the
+        clip fraction (``None`` without clipping) and the target."""
         keys = self.tensor_keys
-        old_value = None
-        if self.clip_value:
-            old_value = tensordict.get(keys.value, None)
-            if old_value is None:
-                raise KeyError(
-                    f"clip_value is set to {self.clip_value}, but the key {keys.value} was not found in the input "
-                    f"tensordict. Make sure that the value_key passed to {self._message_name} exists in the input "
-                    "tensordict."
-                )
         target = tensordict.get(keys.value_target, None)
         if target is None:
             raise KeyError(
@@ -634,7 +655,7 @@ class PolicyGradientLoss(LossModule):
             )
         loss = distance_loss(target, value, loss_function=self.loss_critic_type)
         clip_fraction = None
-        if self.clip_value:
+        if old_value is not None:  # exactly when clip_value is set (a missing entry raised in _old_value)
             delta = value - old_value
             clipped = delta.clamp(-self.clip_value, self.clip_value)
             with torch.no_grad():
@@ -648,7 +669,8 @@ class PolicyGradientLoss(LossModule):
     def loss_critic(self, tensordict: TensorDictBase):
         """``(critic loss, clip fraction)``, unreduced; the critic reads its inputs from
         ``tensordict`` (as TorchRL's Reinforce and A2C losses, whose method this is)."""
-        loss, clip_fraction, _ = self._value_loss(tensordict, self._critic_value(tensordict, isolated=True))
+        old_value = self._old_value(tensordict)
+        loss, clip_fraction, _ = self._value_loss(tensordict, self._critic_value(tensordict, isolated=True), old_value)
         return loss, clip_fraction
 
     def _add_critic_loss(self, out: TensorDictBase, tensordict: TensorDictBase) -> None:
@@ -672,8 +694,12 @@ class PolicyGradientLoss(LossModule):
             for name in [name for name in out.keys() if name.startswith(LOSS_PREFIX)]:
                 out.set(name, self._reduce_loss(out.get(name), tensordict).squeeze(-1))
             return out
-        return out.named_apply(
-            lambda name, value: self._reduce_loss(value, tensordict).squeeze(-1) if name.startswith(LOSS_PREFIX) else value
+        # never None: fn returns a value for every leaf
+        return cast(
+            TensorDictBase,
+            out.named_apply(
+                lambda name, value: self._reduce_loss(value, tensordict).squeeze(-1) if name.startswith(LOSS_PREFIX) else value
+            ),
         )
 
 

@@ -333,7 +333,9 @@ class DPGLoss(PolicyGradientLoss):
         weights = self._maybe_get_priority_weight(tensordict)
         value, keys = self.value_network, self.tensor_keys
         if self._lean:
-            pred = self._run(value, {key: tensordict.get(key) for key in value.in_keys}, self.value_network_params)
+            # the batch's inputs detached, as TorchRL's copy is: a stored action that still requires
+            # grad (an actor's output kept with its graph) must not send the critic's loss into the actor
+            pred = self._run(value, {key: tensordict.get(key).detach() for key in value.in_keys}, self.value_network_params)
         else:
             td_copy = tensordict.select(*value.in_keys, strict=False).detach()
             with with_params(value, self.value_network_params):
@@ -386,7 +388,7 @@ class DPGLoss(PolicyGradientLoss):
         weights = self._maybe_get_priority_weight(tensordict)
         actor, value = self.actor_network, self.value_network
         if self._lean:
-            inputs = {key: tensordict.get(key) for key in (*self.actor_in_keys, *self.value_exclusive_keys)}
+            inputs = {key: tensordict.get(key).detach() for key in (*self.actor_in_keys, *self.value_exclusive_keys)}
             inputs[actor.out_keys[0]] = self._run(actor, inputs, self.actor_network_params)
             q = self._frozen_critic(inputs)
         else:

@@ -78,6 +78,7 @@ def build_model(cfg, env, device: torch.device | str = "cpu", precision: torch.d
     precision = model_precision(cfg, device) if precision is None else precision
     if cfg.algo.name in OFF_POLICY_ALGOS:  # DPG: mu(s) bounded to the action spec, and Q(s, a)
         observation_spec, action_spec = env.observation_spec, env.action_spec
+        assert kind is not None  # critic_kind: Q(s, a) for every off-policy algo
         actor = build_deterministic_actor(cfg.network, observation_spec, action_spec, precision=precision)
         critic = build_critic(cfg.network, observation_spec, kind=kind, action_spec=action_spec, precision=precision)
         return actor, critic

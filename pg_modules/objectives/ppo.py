@@ -72,7 +72,7 @@ class PPOLoss(PolicyGradientLoss):
 
     _AcceptedKeys = PolicyGradientKeys
     default_keys = _AcceptedKeys
-    tensor_keys: _AcceptedKeys
+    tensor_keys: PolicyGradientKeys
     default_value_estimator = ValueEstimators.GAE
     loss_names = LOSS_NAMES["PPOLoss"]
     _schedulable_buffers = frozenset({"entropy_coeff", "critic_coeff", "clip_value", "max_importance_ratio"})
@@ -90,7 +90,7 @@ class PPOLoss(PolicyGradientLoss):
         critic_coeff: float | None = None,
         loss_critic_type: str = "smooth_l1",
         normalize_advantage: bool = False,
-        normalize_advantage_exclude_dims: tuple[int] = (),
+        normalize_advantage_exclude_dims: tuple[int, ...] = (),
         advantage_norm: ValueNorm | None = None,
         gamma: float | None = None,
         separate_losses: bool = False,
@@ -98,8 +98,8 @@ class PPOLoss(PolicyGradientLoss):
         value_target_key: str | None = None,
         value_key: str | None = None,
         functional: bool = True,
-        actor: ProbabilisticTensorDictSequential = None,
-        critic: ProbabilisticTensorDictSequential = None,
+        actor: ProbabilisticTensorDictSequential | None = None,
+        critic: TensorDictModule | None = None,
         reduction: str | None = None,
         clip_value: float | None = None,
         delay_actor: bool = False,
@@ -265,8 +265,9 @@ class PPOLoss(PolicyGradientLoss):
         the critic reads the whole tensordict, detached with ``separate_losses``."""
         if self.separate_losses:
             tensordict = tensordict.detach()
+        old_value = self._old_value(tensordict)  # before the critic writes its own value over it
         value = self._critic_value(tensordict, isolated=False)
-        loss, clip_fraction, target = self._value_loss(tensordict, value)
+        loss, clip_fraction, target = self._value_loss(tensordict, value, old_value)
         explained_variance = None
         if self.log_explained_variance:
             with torch.no_grad():
@@ -322,7 +323,7 @@ class ClipPPOLoss(PPOLoss):
         critic_coeff: float | None = None,
         loss_critic_type: str = "smooth_l1",
         normalize_advantage: bool = False,
-        normalize_advantage_exclude_dims: tuple[int] = (),
+        normalize_advantage_exclude_dims: tuple[int, ...] = (),
         advantage_norm: ValueNorm | None = None,
         gamma: float | None = None,
         separate_losses: bool = False,
@@ -335,12 +336,15 @@ class ClipPPOLoss(PPOLoss):
     ):
         asymmetric = isinstance(clip_epsilon, (tuple, list))
         if isinstance(clip_value, bool):
-            if clip_value and asymmetric:
+            if not clip_value:
+                clip_value = None
+            elif isinstance(clip_epsilon, (tuple, list)):  # asymmetric
                 raise ValueError(
                     "clip_value=True cannot infer the value-clip threshold from an asymmetric clip_epsilon tuple. "
                     "Pass an explicit float threshold instead, e.g. clip_value=0.2."
                 )
-            clip_value = clip_epsilon if clip_value else None
+            else:
+                clip_value = clip_epsilon
         super().__init__(
             actor_network,
             critic_network,
@@ -363,7 +367,7 @@ class ClipPPOLoss(PPOLoss):
         )
         device = self._buffer_device
         self._asymmetric_clip = asymmetric
-        if asymmetric:
+        if isinstance(clip_epsilon, (tuple, list)):  # asymmetric
             if len(clip_epsilon) != 2:
                 raise ValueError(f"clip_epsilon tuple must have length 2, got {clip_epsilon}.")
             low, high = float(clip_epsilon[0]), float(clip_epsilon[1])

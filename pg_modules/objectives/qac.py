@@ -318,8 +318,15 @@ class QActorCriticLoss(PolicyGradientLoss):
             raise TypeError("QActorCriticLoss needs an actor_network and a qvalue_network")
         if delay_qvalue and not functional:
             raise RuntimeError("delay_qvalue needs functional=True: the target parameters are functional ones")
-        options = {"functional": functional, "reduction": reduction, "loss_critic_type": loss_critic_type}
-        super().__init__(actor_network, qvalue_network, separate_losses=separate_losses, delay_critic=delay_qvalue, **options)
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            functional=functional,
+            reduction=reduction,
+            loss_critic_type=loss_critic_type,
+            separate_losses=separate_losses,
+            delay_critic=delay_qvalue,
+        )
         self.delay_qvalue = delay_qvalue
         self.samples_mc_entropy = samples_mc_entropy
         self.register_buffer("gamma", torch.tensor(float(gamma)))

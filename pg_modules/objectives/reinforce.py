@@ -64,7 +64,7 @@ class ReinforceLoss(PolicyGradientLoss):
 
     _AcceptedKeys = PolicyGradientKeys
     default_keys = _AcceptedKeys
-    tensor_keys: _AcceptedKeys
+    tensor_keys: PolicyGradientKeys
     default_value_estimator = ValueEstimators.GAE
     loss_names = LOSS_NAMES["ReinforceLoss"]
     writes_estimates_to_input = True
@@ -83,8 +83,8 @@ class ReinforceLoss(PolicyGradientLoss):
         value_target_key: str | None = None,
         separate_losses: bool = False,
         functional: bool = True,
-        actor: ProbabilisticTensorDictSequential = None,
-        critic: TensorDictModule = None,
+        actor: ProbabilisticTensorDictSequential | None = None,
+        critic: TensorDictModule | None = None,
         reduction: str | None = None,
         clip_value: float | None = None,
         entropy_coeff: float = 0.0,

@@ -43,6 +43,7 @@ import signal
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -73,6 +74,10 @@ from pg_modules.trainers.common import (
     set_rng_state,
 )
 
+if TYPE_CHECKING:
+    from tensordict.nn import TensorDictModule
+    from torchrl.objectives import LossModule
+
 __all__ = ["Trainer", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY", "next_multiple"]
 
 #: loss buffers that hold config values (not learned state): a resume takes them from its config
@@ -96,7 +101,12 @@ class Trainer:
     next_log = 0
     #: the parameters' one contiguous buffer (:func:`~pg_modules.trainers.common.flatten_parameters`)
     #: where the subclass made one; ``parameters`` and the optimizer then hold it alone
-    flat_parameters = None
+    flat_parameters: torch.nn.Parameter | None = None
+    # set by the subclass's _build
+    actor: TensorDictModule
+    loss: LossModule
+    optimizer: torch.optim.Optimizer
+    parameters: list[torch.nn.Parameter]
 
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
         self.cfg = cfg
@@ -117,7 +127,6 @@ class Trainer:
         # parameter names depend on it; auto may resolve otherwise on another machine)
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
         self.precision = run_precision(cfg, self.device, saved)
-        logging.getLogger("pg_modules").info("%s; precision %s", machine_line(self.device), self.precision)
         self._build()
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.total_frames = cfg.total_frames  # read once: an OmegaConf lookup costs tens of us
@@ -146,7 +155,7 @@ class Trainer:
             make_latest(find_checkpoint(cfg.resume), self.run_dir)
             cut_logs(self.run_dir, self.frames)
         self._stop_signal: int | None = None  # SIGINT / SIGTERM received: stop after this batch
-        self._last_losses = None  # the losses of the last gradient step (named by a non-finite stop)
+        self._last_losses: TensorDictBase | None = None  # the losses of the last gradient step (named by a non-finite stop)
         self.next_eval = next_multiple(self.frames, cfg.eval.interval_frames)
         self.next_checkpoint = next_multiple(self.frames, cfg.checkpoint.interval_frames)
 
@@ -197,6 +206,8 @@ class Trainer:
     def train(self) -> dict:
         """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
         cfg = self.cfg
+        # which hardware the run's figures come from (a refused resume never gets here: its logs stay as they were)
+        logging.getLogger("pg_modules").info("%s; precision %s", machine_line(self.device), self.precision)
         total_frames, stop_when_solved = cfg.total_frames, cfg.eval.stop_when_solved
         logger = RunLogger.from_config(cfg, self.run_dir, self.frames)  # CSV, + TensorBoard / wandb (logger.name)
         frames_before = self.frames
@@ -310,7 +321,9 @@ class Trainer:
                 f"nothing was stepped and {self._kept()}"
             )
         if self.flat_parameters is not None:  # gradients are views into its .grad: zeroed in place
-            self.flat_parameters.grad.zero_()
+            flat_grad = self.flat_parameters.grad
+            assert flat_grad is not None  # flatten_parameters gives it one, never set to None
+            flat_grad.zero_()
         else:
             self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -397,7 +410,8 @@ class Trainer:
         metrics = {}
         if self._since_log:
             losses = torch.stack([step[0] for step in self._since_log]).mean(dim=0)
-            metrics = {f"train/{key}": float(value) for key, value in losses.items() if value.ndim == 0}
+            # torch.stack of tensordicts is a tensordict (TensorDict's __torch_function__); torch types it Tensor
+            metrics = {f"train/{key}": float(value) for key, value in losses.items() if value.ndim == 0}  # type: ignore[attr-defined]
             norms = [step[1] for step in self._since_log if step[1] is not None]
             if norms:
                 metrics["train/grad_norm"] = float(torch.stack(norms).mean())
@@ -405,6 +419,7 @@ class Trainer:
             metrics["train/episode_reward"] = sum(self._episodes_since_log) / len(self._episodes_since_log)
             metrics["train/episode_length"] = sum(self._lengths_since_log) / len(self._lengths_since_log)
             metrics["train/episodes"] = len(self._episodes_since_log)
+            assert self.running_reward is not None  # set with the episodes (_episode_metrics)
             metrics["train/running_reward"] = self.running_reward
         self._since_log, self._episodes_since_log, self._lengths_since_log = [], [], []
         return metrics
@@ -538,8 +553,8 @@ class Trainer:
                 f"(changed network, head, baseline or optimizer?): {first_line}"
             ) from error
         self.loss.load_state_dict(configured, strict=False)
-        for group, lr in zip(self.optimizer.param_groups, self._configured_lrs(), strict=True):
-            group["lr"] = lr
+        for param_group, lr in zip(self.optimizer.param_groups, self._configured_lrs(), strict=True):
+            param_group["lr"] = lr
         try:
             load_normalization_state_dict(self.env, state.get("normalization", {}))
         except KeyError as error:

@@ -16,6 +16,7 @@ import shutil
 import tempfile
 import uuid
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import torch
@@ -106,15 +107,17 @@ def make_optimizer(cfg, params, *, fused: bool = False) -> torch.optim.Optimizer
     tensors = sum(len(group["params"]) if isinstance(group, dict) else 1 for group in params)
     # foreach: one kernel per step for all parameters (PyTorch picks it only on CUDA by itself),
     # but a single (flat, see flatten_parameters) tensor is cheapest on the plain path (~-35%);
-    # fused: one kernel for the whole update (the off-policy trainer's many small steps)
-    foreach = {"foreach": tensors > 1}
-    kernel = {"fused": True} if fused else foreach
+    # fused: one kernel for the whole update (the off-policy trainer's many small steps);
+    # None leaves PyTorch's default
+    foreach = tensors > 1
+    kernel_foreach, kernel_fused = (None, True) if fused else (foreach, None)
+    optimizer: torch.optim.Optimizer
     if cfg.name == "adam":
-        optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, **kernel)
+        optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, foreach=kernel_foreach, fused=kernel_fused)
     elif cfg.name == "rmsprop":
-        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps, **foreach)
+        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps, foreach=foreach)
     elif cfg.name == "sgd":
-        optimizer = torch.optim.SGD(params, lr=cfg.lr, **kernel)
+        optimizer = torch.optim.SGD(params, lr=cfg.lr, foreach=kernel_foreach, fused=kernel_fused)
     else:
         raise ValueError(f"optim.name must be one of {OPTIMIZERS}, got {cfg.name!r}")
     if fused:
@@ -247,11 +250,13 @@ def evaluate(env: EnvBase, policy: TensorDictModule, max_steps: int) -> torch.Te
             total = tensordict.get(("next", "episode_reward")).reshape(-1).float()
             if returns is None:
                 returns, finished = total.clone(), torch.zeros_like(done)
+            assert finished is not None  # set with returns
             returns = torch.where(finished, returns, total)  # frozen at each sub-env's first episode end
             finished = finished | done
             if bool(finished.all()):
                 break
             tensordict = next_tensordict
+    assert returns is not None  # max_steps >= 1 (the eval schema's minimum): at least one step
     return returns
 
 
@@ -351,7 +356,7 @@ class RunLogger:
 
         logger_cfg = cfg.logger
         backend = logger_cfg.get("name", "csv") or "csv"
-        config = OmegaConf.to_container(cfg, resolve=True) if backend != "csv" else None
+        config = cast(dict, OmegaConf.to_container(cfg, resolve=True)) if backend != "csv" else None  # a DictConfig's: a dict
         return cls(
             run_dir,
             cfg.total_frames,
@@ -376,9 +381,10 @@ class RunLogger:
         if self.backend == "wandb":
             import wandb
 
+            assert self.extra is not None  # the wandb logger, until close()
             self.extra.experiment.log({"eval/video": wandb.Video(str(path), format="mp4"), "eval/step": frames})
 
-    def progress(self, frames: int, **postfix: float) -> None:
+    def progress(self, frames: int, **postfix: float | None) -> None:
         self.bar.update(frames - self.bar.n)
         self.postfix.update({name: f"{value:.4g}" for name, value in postfix.items() if value is not None})
         self.bar.set_postfix(self.postfix, refresh=False)
@@ -392,10 +398,12 @@ class RunLogger:
     def close(self) -> None:
         self.bar.close()
         if self.backend == "tensorboard":
+            assert self.extra is not None  # the TensorBoard logger, until close()
             self.extra.experiment.close()
         elif self.backend == "wandb":
             import wandb
 
+            assert self.extra is not None  # the wandb logger, until close()
             self.extra.experiment.finish()
             if wandb.run is None:  # no other run in this process: stop wandb's service, which closes the run's files
                 wandb.teardown()
@@ -464,9 +472,10 @@ def plot_run(run_dir: str | Path, title: str = "") -> Path | None:
     clock = data["train/wall_time"]
     fig, axes = plt.subplots(1, 2 if clock is not None else 1, figsize=(12 if clock is not None else 7, 4), squeeze=False)
     for name, label in curves.items():
-        if data[name] is None:
+        curve = data[name]
+        if curve is None:
             continue
-        frames, values = data[name][:, 0], data[name][:, 1]
+        frames, values = curve[:, 0], curve[:, 1]
         style = dict(label=label, marker="o" if name.startswith("eval") else None)
         axes[0, 0].plot(frames, values, **style)
         if clock is not None:  # each value at the wall time its frame count was reached
@@ -558,11 +567,11 @@ def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
-    numbered = checkpoint_files(run_dir)
-    older = [p for f, p in numbered if f < frames]
-    stale = [p for f, p in numbered if f > frames] + (older[: max(0, len(older) - (keep - 1))] if keep > 1 else older)
+    checkpoints = checkpoint_files(run_dir)
+    older = [p for f, p in checkpoints if f < frames]
+    stale = [p for f, p in checkpoints if f > frames] + (older[: max(0, len(older) - (keep - 1))] if keep > 1 else older)
     if keep <= 1:
-        stale += [p for f, p in numbered if f == frames]
+        stale += [p for f, p in checkpoints if f == frames]
     for old in stale:
         old.unlink(missing_ok=True)
     return path

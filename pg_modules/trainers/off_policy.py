@@ -47,6 +47,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import AdditiveGaussianModule
@@ -134,7 +135,7 @@ class OffPolicyTrainer(Trainer):
         self.batch_size, self.updates_per_frame = algo.batch_size, algo.updates_per_frame
         self.learning_starts = algo.learning_starts
         self.learning = False  # whether the buffer has held more than learning_starts transitions
-        self.buffer_keys = None  # the entries the loss reads, found on the first batch
+        self.buffer_keys: list[NestedKey] | None = None  # the entries the loss reads, found on the first batch
         self.update_credit = 0.0  # updates earned by collected frames, not yet taken
 
     def _configured_lrs(self) -> list[float]:
@@ -174,6 +175,7 @@ class OffPolicyTrainer(Trainer):
             self.buffer_keys = [key for key in self.loss.in_keys if key in present]
         self.buffer.extend(batch.select(*self.buffer_keys).reshape(-1))
         if self.anneal_noise:
+            assert self.noise is not None  # anneal_noise: there is noise
             self.noise.step(frames)
         self._track_episodes(batch, batch.get(("next", "reward")))
         # frames beyond the first learning_starts in the buffer earn updates (SB3's and CleanRL's
@@ -336,9 +338,11 @@ def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, since
         and (folder / "storage").is_dir()
     )
     if incremental:
+        assert live is not None  # incremental: a live storage
         copy = TensorDict.load_memmap(folder / "storage")
         incremental = set(copy.keys(True, True)) == set(live.keys(True, True))
     if incremental:
+        assert live is not None  # incremental: a live storage
         new = meta["write_count"] - since
         if new:
             capacity = meta["capacity"]

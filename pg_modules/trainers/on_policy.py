@@ -25,6 +25,7 @@ replacement from a TorchRL replay buffer, ``epochs`` times over.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from tensordict import TensorDictBase
@@ -114,7 +115,7 @@ class OnPolicyTrainer(Trainer):
         return collectors.frames_per_batch(self.cfg.collector, self.cfg.env.num_envs * self.cfg.collector.steps_per_env)
 
     # ------------------------------------------------------------------ update
-    def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict:
+    def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict | None:
         self._anneal_learning_rate(frames_before_batch)
         raw_reward = batch.get(("next", "reward"))
         if self.reward_clipping:
@@ -133,8 +134,9 @@ class OnPolicyTrainer(Trainer):
             steps = []
             for _ in range(self.epochs * math.ceil(batch.numel() / self.minibatch_size)):
                 steps.append(self._gradient_step(self.minibatches.sample()))
-            losses = torch.stack([step[0] for step in steps]).mean(dim=0)  # averaged over the gradient steps
-            grad_norm = torch.stack([step[1] for step in steps]).mean()
+            # averaged over the gradient steps (torch.stack of tensordicts: a tensordict, TensorDict's __torch_function__)
+            losses = cast(TensorDictBase, torch.stack([step[0] for step in steps]).mean(dim=0))
+            grad_norm = torch.stack([norm for _, norm in steps if norm is not None]).mean()  # each step's (grad_norm=True)
         if self.remote_policy:
             self.collector.update_policy_weights_()
         self.updates += 1

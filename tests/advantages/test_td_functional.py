@@ -306,3 +306,29 @@ def test_terminated_steps_ignore_their_next_value_even_nan(fn):
         "nstep": lambda nv: ours.nstep_return_estimate(0.9, 4, nv, t["reward"], t["done"], t["terminated"]),
     }
     torch.testing.assert_close(calls[fn](nan_next), calls[fn](t["next_value"]))
+
+
+VEC = {  # TorchRL's vectorized functions and the arguments before ``done``
+    "vec_generalized_advantage_estimate": ("gamma", "lmbda", "value", "next_value", "reward"),
+    "vec_td1_return_estimate": ("gamma", "next_value", "reward"),
+    "vec_td1_advantage_estimate": ("gamma", "value", "next_value", "reward"),
+    "vec_td_lambda_return_estimate": ("gamma", "lmbda", "next_value", "reward"),
+    "vec_td_lambda_advantage_estimate": ("gamma", "lmbda", "value", "next_value", "reward"),
+}
+
+
+@pytest.mark.parametrize("name", list(VEC))
+@pytest.mark.parametrize("shape", SHAPES)
+def test_torchrls_vec_names_have_its_signatures_and_numbers(name, shape):
+    ours_fn, theirs_fn = getattr(ours, name), getattr(torchrl_functional, name)
+    assert name in ours.__all__
+    mine, theirs = inspect.signature(ours_fn).parameters, inspect.signature(theirs_fn).parameters
+    assert [(p.name, p.kind, p.default) for p in mine.values()] == [(p.name, p.kind, p.default) for p in theirs.values()]
+    t, _ = batch(shape)
+    values = {"gamma": 0.97, "lmbda": 0.9, **t}
+    args = [values[key] for key in VEC[name]] + [t["done"], t["terminated"]]
+    expected, got = theirs_fn(*args), ours_fn(*args)
+    for a, b in zip(
+        got if isinstance(got, tuple) else (got,), expected if isinstance(expected, tuple) else (expected,), strict=True
+    ):
+        close(a, b, atol=1e-4)

@@ -387,3 +387,95 @@ def test_image_states_reuse_next_values_and_equal_torchrl(name, shape, trunk, mo
     again, _ = run_both(name, data, value_net)
     assert calls[0] == 2 * torch.Size(shape).numel()
     assert_same(again, theirs)
+
+
+# ------------------------------------------------------------------ recurrent critics, skip_existing
+def recurrent_rollout(module: str, seed: int = 0):
+    """A GRU/LSTM value network (TorchRL's ``GRUModule``/``LSTMModule``) over ``[B, T]`` steps with
+    episode ends every 4 steps: ``is_init`` marks each episode's first step, and the stored hidden
+    states (``rs_h``/``rs_c`` and their ``next`` entries) are the ones the collector would carry."""
+    from tensordict.nn import TensorDictSequential
+    from torchrl.modules import GRUModule, LSTMModule
+
+    torch.manual_seed(seed)
+    batch, steps, obs_dim, hidden = 3, 12, 4, 8
+    done = torch.zeros(batch, steps, 1, dtype=torch.bool)
+    done[:, 3::4] = True
+    is_init = torch.zeros_like(done)
+    is_init[:, 0] = True
+    is_init[:, 1:] = done[:, :-1]
+    keys = ["rs_h"] + (["rs_c"] if module == "lstm" else [])
+    cls = LSTMModule if module == "lstm" else GRUModule
+    recurrent = cls(
+        input_size=obs_dim,
+        hidden_size=hidden,
+        in_keys=["observation", *keys],
+        out_keys=["intermediate", *(("next", key) for key in keys)],
+        python_based=True,
+        recurrent_backend="pad",
+    )
+    value_net = TensorDictSequential(recurrent, TensorDictModule(nn.Linear(hidden, 1), ["intermediate"], ["state_value"]))
+    td = TensorDict(
+        {
+            "observation": torch.randn(batch, steps, obs_dim),
+            "is_init": is_init,
+            "next": {
+                "observation": torch.randn(batch, steps, obs_dim),
+                "reward": torch.randn(batch, steps, 1),
+                "done": done,
+                "terminated": done.clone(),
+                "is_init": done.clone(),
+            },
+        },
+        [batch, steps],
+        names=[None, "time"],
+    )
+    state = {key: torch.zeros(batch, 1, hidden) for key in keys}
+    stored = {key: torch.zeros(batch, steps, 1, hidden) for key in keys}
+    following = {key: torch.zeros(batch, steps, 1, hidden) for key in keys}
+    with torch.no_grad():  # the collector's pass: the hidden state each step started from and ended with
+        for t in range(steps):
+            for key in keys:
+                state[key] = torch.where(is_init[:, t, :, None], torch.zeros_like(state[key]), state[key])
+                stored[key][:, t] = state[key]
+            step = recurrent(TensorDict({"observation": td["observation"][:, t], "is_init": is_init[:, t], **state}, [batch]))
+            for key in keys:
+                state[key] = step["next", key]
+                following[key][:, t] = state[key]
+    for key in keys:
+        td[key], td["next", key] = stored[key], following[key]
+    return td, value_net
+
+
+@pytest.mark.parametrize("module", ["gru", "lstm"])
+@pytest.mark.parametrize("name", list(PAIRS))
+def test_recurrent_critics_restart_at_episode_ends_as_torchrls(name, module):
+    """With ``shifted=False`` the next-state pass must begin a new hidden state where an episode
+    begins (TorchRL copies the root ``is_init`` into ``("next", "is_init")``); ours carried it
+    across episode ends and disagreed by up to 0.55."""
+    td, value_net = recurrent_rollout(module)
+    ours, theirs = run_both(name, td, value_net=value_net)
+    assert_same(ours, theirs)
+    # the resets matter on this data: without them the next values are other numbers
+    no_resets = td.clone()
+    no_resets["is_init"] = torch.zeros_like(td["is_init"])
+    no_resets["is_init"][:, 0] = True
+    no_resets["next", "is_init"] = torch.zeros_like(td["next", "is_init"])
+    carried, _ = run_both(name, no_resets, value_net=value_net)
+    assert (carried["next", "state_value"] - ours["next", "state_value"]).abs().max() > 1e-3
+
+
+@pytest.mark.parametrize("name", list(PAIRS))
+@pytest.mark.parametrize("skip", [True, False, None])
+def test_skip_existing_keeps_the_stored_values(name, skip):
+    """``skip_existing=True`` keeps the ``state_value`` entries already in the batch (the value
+    network is not run); ``False``/``None`` (TorchRL's global default) recompute them."""
+    td = rollout((2, 10))
+    stored = torch.full((2, 10, 1), 7.0)
+    td.set("state_value", stored.clone())
+    td.set(("next", "state_value"), stored.clone())
+    ours, theirs = run_both(name, td, skip_existing=skip)
+    for key in ("state_value", ("next", "state_value")):
+        assert torch.equal(ours.get(key) == 7.0, theirs.get(key) == 7.0)
+    assert bool((ours.get("state_value") == 7.0).all()) is bool(skip)
+    torch.testing.assert_close(ours.get("advantage"), theirs.get("advantage"), rtol=1e-4, atol=1e-5)

@@ -92,6 +92,41 @@ def test_cpu_has_amx_reads_the_capabilities(monkeypatch):
     assert precision_module.cpu_has_amx() is False
 
 
+@pytest.mark.parametrize(
+    ("capabilities", "kernel_allows_amx", "expected"),
+    [
+        ({"amx_bf16": True, "amx_tile": True, "avx512_bf16": True}, True, "amx"),  # Sapphire Rapids
+        ({"amx_bf16": True, "amx_tile": True, "avx512_bf16": True}, False, "avx512_bf16"),  # tiles refused
+        ({"amx_bf16": False, "amx_tile": False, "avx512_bf16": True}, True, "avx512_bf16"),  # AMD Zen 4
+        ({"amx_bf16": False, "amx_tile": False, "avx512_bf16": False}, True, "none"),  # AVX2 only
+    ],
+)
+def test_cpu_bf16_support_tells_amx_avx512_bf16_and_neither(monkeypatch, capabilities, kernel_allows_amx, expected):
+    monkeypatch.setattr(torch.cpu, "get_capabilities", lambda: capabilities)
+    monkeypatch.setattr(torch._C._cpu, "_init_amx", lambda: kernel_allows_amx)
+    assert precision_module.cpu_bf16_support() == expected
+    line = precision_module.machine_line()
+    assert precision_module.BF16_SUPPORT[expected] in line
+
+
+def test_cpu_bf16_support_without_the_capability_api(monkeypatch):
+    monkeypatch.delattr(torch.cpu, "get_capabilities")  # an older torch
+    assert precision_module.cpu_bf16_support() == "none"
+
+
+def test_machine_line_names_the_cpu_cores_and_threads(monkeypatch):
+    import os
+
+    model = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name")), None)
+    threads = torch.get_num_threads()
+    line = precision_module.machine_line()
+    assert line.startswith("machine: ")
+    if model is not None:
+        assert model in line
+    assert f"{len(os.sched_getaffinity(0))} cores available" in line and f"torch threads: {threads}" in line
+    assert precision_module.BF16_SUPPORT[precision_module.cpu_bf16_support()] in line
+
+
 def test_cuda_has_bf16_is_false_off_cuda():
     assert precision_module.cuda_has_bf16(CPU) is False
 

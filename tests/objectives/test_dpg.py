@@ -336,3 +336,20 @@ def test_losses_train_a_one_step_bandit():
     with torch.no_grad():
         greedy = a(TensorDict({"observation": torch.zeros(1, OBS)}, [1]))["action"]
     assert abs(float(greedy) - 0.5) < 0.1
+
+
+def test_a_stored_action_that_requires_grad_sends_no_gradient_to_the_actor():
+    """A batch whose action is an actor's output with its graph (``mu(s)`` not under no_grad):
+    TorchRL detaches the batch before the critic and the actor read it, so ``loss_value`` reaches
+    the critic alone and ``loss_actor`` the actor alone; ours does the same."""
+    ours, theirs = _pair()
+    batch = replay_batch()
+    with torch.no_grad():
+        base = ours.actor_network(batch.clone())["action"]
+    scale = torch.ones((), requires_grad=True)  # stands for the actor's graph behind the stored action
+    for loss in (ours, theirs):
+        data = batch.clone()
+        data.set("action", base * scale)
+        out = loss(data)
+        (grad,) = torch.autograd.grad(out["loss_value"] + out["loss_actor"], [scale], allow_unused=True)
+        assert grad is None or grad.abs().item() == 0.0

@@ -197,3 +197,46 @@ def test_ppo_clip_statistics_react_to_clipping():
     outs = [_run(module.ClipPPOLoss(actor, critic, clip_epsilon=0.1), batch.clone()) for module in (torchrl_objectives, ours)]
     assert_same(*outs)
     assert 0.2 < float(outs[1]["clip_fraction"]) < 1.0 and float(outs[1]["max_ratio"]) > 1.1
+
+
+@pytest.mark.parametrize("name", ["A2CLoss", "PPOLoss", "ClipPPOLoss"])
+@pytest.mark.parametrize("shift", ["+10", "spread"])
+def test_value_clipping_clips_around_the_collectors_value(name, shift):
+    """The old ``state_value`` (the collector's) differs from the critic's new one: ``clip_value``
+    must clip around the old, which the critic's own run must not overwrite first. With the old
+    value shifted by +10 and ``clip_value=0.5`` every value is clipped (TorchRL's loss_critic
+    75.0, clip fraction 1.0, on this batch); shifted by N(0, 0.8) some are."""
+    actor, critic = _networks("discrete", False)
+    batch = batch_for(actor)
+    TorchRLGAE(gamma=0.9, lmbda=0.8, value_network=critic)(batch)
+    old = batch.get("state_value")
+    offset = 10.0 if shift == "+10" else 0.8 * torch.randn(old.shape, generator=torch.Generator().manual_seed(5))
+    batch.set("state_value", old + offset)
+    outputs = {}
+    for module in (torchrl_objectives, ours):
+        loss = getattr(module, name)(actor, critic, clip_value=0.5, loss_critic_type="l2")
+        data = batch.clone()
+        outputs[module] = _run(loss, data)
+        if module is ours:  # the input keeps the collector's value
+            torch.testing.assert_close(data.get("state_value"), batch.get("state_value"))
+    mine, theirs = outputs[ours], outputs[torchrl_objectives]
+    torch.testing.assert_close(mine["loss_critic"], theirs["loss_critic"])
+    torch.testing.assert_close(mine["value_clip_fraction"], theirs["value_clip_fraction"])
+    if shift == "+10":
+        assert mine["value_clip_fraction"].item() == 1.0
+    else:
+        assert 0.0 < mine["value_clip_fraction"].item() < 1.0
+    with torch.no_grad():  # and the clipping changes the loss: the unclipped one is another number
+        unclipped = _run(getattr(ours, name)(actor, critic, loss_critic_type="l2"), batch.clone())["loss_critic"]
+    assert not torch.allclose(unclipped, mine["loss_critic"])
+
+
+@pytest.mark.parametrize("name", ["A2CLoss", "PPOLoss", "ClipPPOLoss"])
+def test_a_missing_old_value_raises_as_torchrls(name):
+    actor, critic = _networks("discrete", False)
+    batch = batch_for(actor)
+    TorchRLGAE(gamma=0.9, lmbda=0.8, value_network=critic)(batch)
+    batch = batch.exclude("state_value")
+    for module in (torchrl_objectives, ours):
+        with pytest.raises(KeyError, match="clip_value is set to 0.5, but the key state_value was not found"):
+            _run(getattr(module, name)(actor, critic, clip_value=0.5), batch.clone())
