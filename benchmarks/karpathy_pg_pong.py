@@ -42,14 +42,6 @@ from pathlib import Path
 
 import numpy as np
 
-try:
-    import pg_modules  # noqa: F401
-except ImportError:  # run from a checkout: python benchmarks/karpathy_pg_pong.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-# the machine line only (it imports torch; the training below is numpy only)
-from pg_modules.modules.precision import machine_line  # noqa: E402
-
 # hyperparameters of the 2016 script
 H = 200  # hidden units
 BATCH_SIZE = 10  # episodes per parameter update
@@ -228,6 +220,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--max-episodes", type=int, default=None, help="stop after this many episodes too")
     parser.add_argument("--quiet", action="store_true", help="no line per episode")
     args = parser.parse_args(argv)
+    try:  # the machine line (it imports torch, only here: the training is numpy only)
+        from pg_modules.modules.precision import machine_line
+    except ImportError:  # run from a checkout without the package installed
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        from pg_modules.modules.precision import machine_line
     print(machine_line(), flush=True)
     result = train(args.minutes, args.seed, args.out, args.max_episodes, args.quiet)
     print(

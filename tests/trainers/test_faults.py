@@ -91,6 +91,7 @@ def sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow  # six kill -9 cycles, ~45 s: .ci/run runs -m slow
 def test_kill_9_at_random_moments_then_resume_completes_without_duplicated_rows(tmp_path):
     """SIGKILL six times (once during start-up, five times at random moments of training: mid
     batch, mid log row, mid save), resume=<folder> each time, then let it finish."""
@@ -131,6 +132,7 @@ def test_kill_9_at_random_moments_then_resume_completes_without_duplicated_rows(
     assert steps[0] == 40 and steps[-1] == states[-1]["frames"] and np.diff(steps).max() <= 240
 
 
+@pytest.mark.slow  # three kill -9 cycles with the buffer, ~35 s: .ci/run runs -m slow
 def test_kill_9_of_an_off_policy_run_keeps_its_buffer_usable(tmp_path):
     rng = random.Random(7)
     run_dir = tmp_path / "run"

@@ -241,6 +241,7 @@ def test_non_finite_loss_stops_cleanly(tmp_path):
         trainer.train()
 
 
+@pytest.mark.slow  # a learning run, ~35 s: .ci/run runs -m slow
 def test_pendulum_reward_rises(tmp_path):
     """A learning test: 4k updates of small networks lift Pendulum's return from about -1400
     (random and untrained) to a deterministic evaluation above -600 (rl-zoo's recipe: ~-150 at 20k)."""

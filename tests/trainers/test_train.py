@@ -228,6 +228,7 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path):
     np.testing.assert_allclose(lr[:, 1], 0.01 * (1 - (lr[:, 0] - 64) / 640), rtol=1e-6)
 
 
+@pytest.mark.slow  # learning runs, ~30 s together: .ci/run runs -m slow
 @pytest.mark.parametrize(
     "algo, overrides",
     [
