@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
 from torchrl.objectives.utils import ValueEstimators
@@ -102,8 +103,11 @@ class ReinforceLoss(PolicyGradientLoss):
         self.delay_value = delay_value
         self.samples_mc_entropy = samples_mc_entropy
         self.register_coeff_buffer("clip_value", clip_value)
-        self.register_coeff_buffer("entropy_coeff", float(entropy_coeff))
-        self.register_coeff_buffer("critic_coeff", float(critic_coeff))
+        # ours alone (TorchRL's ReinforceLoss has neither): buffers, so that they follow .to(device)
+        # and schedulers, but not persistent, so that state_dict() keys are TorchRL's and a
+        # checkpoint loads strictly into either class
+        self.register_buffer("entropy_coeff", torch.tensor(float(entropy_coeff)), persistent=False)
+        self.register_buffer("critic_coeff", torch.tensor(float(critic_coeff)), persistent=False)
         self.value_type = self._default_value_type()
 
     def _default_value_type(self):

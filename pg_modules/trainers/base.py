@@ -543,8 +543,14 @@ class Trainer:
         configured = {
             key: value.clone() for key, value in self.loss.state_dict().items() if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS
         }
+        own = self.loss.state_dict()
+        # a config buffer the loss no longer keeps in its state (ReinforceLoss's coefficients, saved
+        # before they became non-persistent) is the config's anyway: an older checkpoint still loads
+        saved_loss = {
+            key: value for key, value in state["loss"].items() if key in own or key.rsplit(".", 1)[-1] not in CONFIG_BUFFERS
+        }
         try:
-            self.loss.load_state_dict(state["loss"])
+            self.loss.load_state_dict(saved_loss)
             self.optimizer.load_state_dict(self._saved_optimizer_state(state["optimizer"]))
         except (RuntimeError, ValueError, KeyError) as error:
             first_line = str(error).strip().splitlines()[0]

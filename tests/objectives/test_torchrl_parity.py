@@ -240,3 +240,12 @@ def test_a_missing_old_value_raises_as_torchrls(name):
     for module in (torchrl_objectives, ours):
         with pytest.raises(KeyError, match="clip_value is set to 0.5, but the key state_value was not found"):
             _run(getattr(module, name)(actor, critic, clip_value=0.5), batch.clone())
+
+
+@pytest.mark.parametrize("name", ["ReinforceLoss", "A2CLoss", "PPOLoss", "ClipPPOLoss"])
+def test_state_dict_keys_are_torchrls_and_load_strictly_both_ways(name):
+    actor, critic = _networks("discrete", False)
+    theirs, mine = getattr(torchrl_objectives, name)(actor, critic), getattr(ours, name)(actor, critic)
+    assert list(mine.state_dict()) == list(theirs.state_dict())
+    mine.load_state_dict(theirs.state_dict())  # strict
+    theirs.load_state_dict(mine.state_dict())

@@ -45,19 +45,27 @@ def test_workers_act_with_the_trainers_latest_weights(tmp_path, kind):
             taken = batch.get("action")
             return bool((taken.argmax(-1) if taken.ndim == 3 else taken).eq(action).all())
 
-        for action in (0, 1, 0):
+        # an async worker switches mid-rollout and hands over the rollouts it began before an update
+        # (how many depends on the machine's load), then only new ones. The checks start from a
+        # deterministic policy: the random initial one could act all-0 in a stale batch by chance
+        def switch_to(action: int) -> None:
             force_action(trainer, action)
             trainer.collector.update_policy_weights_()
             if kind == "multi_sync":  # the very next batch is collected with the new weights
                 assert acts(next(batches), action)
-                continue
-            # an async worker hands over the rollouts it began before the update (how many depends on
-            # the machine's load), then only new ones: the switch comes, and it stays
+                return
             stale = 0
             while not acts(next(batches), action):
                 stale += 1
                 assert stale < 50, f"the async worker still acts with the old weights after {stale} batches"
-            assert acts(next(batches), action) and acts(next(batches), action)
+
+        switch_to(1)
+        for _ in range(3 if kind == "multi_async" else 0):  # past any stale rollout of the random policy
+            next(batches)
+        assert acts(next(batches), 1)
+        for action in (0, 1, 0):
+            switch_to(action)
+            assert acts(next(batches), action) and acts(next(batches), action)  # and the switch stays
     finally:
         trainer.collector.shutdown()
 

@@ -168,3 +168,20 @@ def test_a_refused_resume_leaves_the_runs_hydra_record(tmp_path):
     assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
     assert {p.name: p.read_text() for p in (run / ".hydra").iterdir()} == before
     assert json.loads((run / "status.json").read_text())["status"] == "completed"
+
+
+def test_a_reinforce_checkpoint_saved_with_its_coefficients_in_the_state_still_resumes(tmp_path):
+    """ReinforceLoss's entropy_coeff / critic_coeff left its state_dict (TorchRL's keys); a
+    checkpoint written before, which holds them, resumes, and the run's config sets them."""
+    overrides = ["total_frames=600", "eval.episodes=1", "eval.max_steps=50", "logger.progress_bar=false"]
+    run_dir = tmp_path / "run"
+    OnPolicyTrainer(compose_cfg(*overrides), run_dir).train()
+    state = load_checkpoint(run_dir)
+    assert "entropy_coeff" not in state["loss"]
+    state["loss"]["entropy_coeff"], state["loss"]["critic_coeff"] = torch.tensor(0.5), torch.tensor(3.0)  # the old layout
+    save_checkpoint(state, run_dir, keep=3)
+    resumed = OnPolicyTrainer(
+        compose_cfg(*overrides, f"resume={run_dir}", "total_frames=1200", "algo.entropy_coeff=0.01"), run_dir
+    )
+    assert resumed.loss.entropy_coeff.item() == pytest.approx(0.01) and resumed.loss.critic_coeff.item() == 1.0
+    assert resumed.train()["frames"] >= 1200
