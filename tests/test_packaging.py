@@ -235,3 +235,12 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
         timeout=600,
     )
     assert (diagnostics / "gradient_variance.md").is_file()
+
+
+def test_every_subpackage_is_in_the_wheels_package_list():
+    """``pyproject.toml`` lists the packages (it maps ``pg_modules.conf`` onto ``conf/``, which
+    automatic discovery cannot): a new subpackage must be added there, or the wheel lacks it."""
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    listed = set(re.findall(r'"(pg_modules(?:\.\w+)*)"', pyproject.split("packages = [")[1].split("]")[0]))
+    found = {".".join(path.parent.relative_to(ROOT).parts) for path in PACKAGE.rglob("__init__.py")}
+    assert listed == found | {"pg_modules.conf"}
