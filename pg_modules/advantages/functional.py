@@ -730,13 +730,71 @@ def nstep_advantage_estimate(
     return nstep_return_estimate(gamma, n, next_state_value, reward, done, terminated, time_dim=time_dim) - state_value
 
 
-# TorchRL's vectorized functions, by the names and signatures TorchRL gives them: here they are
-# the same scans (every estimator above is already vectorized over time), so the names are aliases,
-# except ``vec_td1_return_estimate``, whose ``time_dim`` TorchRL takes positionally too
+# TorchRL's vectorized functions, by the names and signatures TorchRL gives them. They are the same
+# scans as the plain names (every estimator above is already vectorized over time), with TorchRL's
+# vectorized refusal: a time-dependent gamma or lambda with ``rolling_gamma=False``, which the
+# plain names compute, raises NotImplementedError there as TorchRL's vec_td_lambda_* does
 vec_generalized_advantage_estimate = generalized_advantage_estimate
-vec_td1_advantage_estimate = td1_advantage_estimate
-vec_td_lambda_return_estimate = td_lambda_return_estimate
-vec_td_lambda_advantage_estimate = td_lambda_advantage_estimate
+
+
+def _is_scalar(x) -> bool:
+    return not isinstance(x, Tensor) or x.numel() == 1
+
+
+def _refuse_like_torchrls_vec(gamma, lmbda, done: Tensor, terminated: Tensor | None, rolling_gamma: bool | None) -> None:
+    if rolling_gamma is not False or (_is_scalar(gamma) and _is_scalar(lmbda)):
+        return
+    terminated = done if terminated is None else terminated
+    if not bool(terminated[..., 1:, :][terminated[..., :-1, :]].all()):
+        raise NotImplementedError(
+            "When using rolling_gamma=False and vectorized TD(lambda) with time-dependent gamma, make sure that "
+            "consecutive trajectories are separated as different batch items: use td_lambda_return_estimate "
+            "(which computes it) or split your trajectories."
+        )
+    raise NotImplementedError(
+        "The vectorized version of TD(lambda) with rolling_gamma=False is not available (TorchRL's rule): "
+        "use td_lambda_return_estimate / td1_return_estimate, which compute it."
+    )
+
+
+def vec_td_lambda_return_estimate(
+    gamma: float | Tensor,
+    lmbda: float | Tensor,
+    next_state_value: Tensor,
+    reward: Tensor,
+    done: Tensor,
+    terminated: Tensor | None = None,
+    rolling_gamma: bool | None = None,
+    *,
+    time_dim: int = -2,
+) -> Tensor:
+    """:func:`td_lambda_return_estimate` under TorchRL's vectorized name, signature and refusal.
+
+    Example:
+        >>> v, r, d = torch.zeros(1, 2, 1), torch.ones(1, 2, 1), torch.zeros(1, 2, 1, dtype=torch.bool)
+        >>> vec_td_lambda_return_estimate(0.5, 0.9, v, r, d).squeeze(-1)
+        tensor([[1.4500, 1.0000]])
+    """
+    _refuse_like_torchrls_vec(gamma, lmbda, done, terminated, rolling_gamma)
+    return td_lambda_return_estimate(gamma, lmbda, next_state_value, reward, done, terminated, rolling_gamma, time_dim=time_dim)
+
+
+def vec_td_lambda_advantage_estimate(
+    gamma: float | Tensor,
+    lmbda: float | Tensor,
+    state_value: Tensor,
+    next_state_value: Tensor,
+    reward: Tensor,
+    done: Tensor,
+    terminated: Tensor | None = None,
+    rolling_gamma: bool | None = None,
+    time_dim: int = -2,
+) -> Tensor:
+    """:func:`td_lambda_advantage_estimate` under TorchRL's vectorized name, signature and refusal."""
+    _refuse_like_torchrls_vec(gamma, lmbda, done, terminated, rolling_gamma)
+    return td_lambda_advantage_estimate(
+        gamma, lmbda, state_value, next_state_value, reward, done, terminated, rolling_gamma, time_dim
+    )
 
 
 def vec_td1_return_estimate(
@@ -748,11 +806,27 @@ def vec_td1_return_estimate(
     rolling_gamma: bool | None = None,
     time_dim: int = -2,
 ) -> Tensor:
-    """:func:`td1_return_estimate` under TorchRL's vectorized name and signature.
+    """:func:`td1_return_estimate` under TorchRL's vectorized name, signature and refusal.
 
     Example:
         >>> next_value, reward = torch.zeros(1, 2, 1), torch.ones(1, 2, 1)
         >>> vec_td1_return_estimate(0.5, next_value, reward, torch.zeros(1, 2, 1, dtype=torch.bool)).squeeze(-1)
         tensor([[1.5000, 1.0000]])
     """
+    _refuse_like_torchrls_vec(gamma, 1, done, terminated, rolling_gamma)
     return td1_return_estimate(gamma, next_state_value, reward, done, terminated, rolling_gamma, time_dim=time_dim)
+
+
+def vec_td1_advantage_estimate(
+    gamma: float | Tensor,
+    state_value: Tensor,
+    next_state_value: Tensor,
+    reward: Tensor,
+    done: Tensor,
+    terminated: Tensor | None = None,
+    rolling_gamma: bool | None = None,
+    time_dim: int = -2,
+) -> Tensor:
+    """:func:`td1_advantage_estimate` under TorchRL's vectorized name, signature and refusal."""
+    _refuse_like_torchrls_vec(gamma, 1, done, terminated, rolling_gamma)
+    return td1_advantage_estimate(gamma, state_value, next_state_value, reward, done, terminated, rolling_gamma, time_dim)

@@ -332,3 +332,23 @@ def test_torchrls_vec_names_have_its_signatures_and_numbers(name, shape):
         got if isinstance(got, tuple) else (got,), expected if isinstance(expected, tuple) else (expected,), strict=True
     ):
         close(a, b, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", [n for n in VEC if "td" in n])
+def test_torchrls_vec_names_refuse_what_torchrls_refuse(name):
+    """A time-dependent gamma with ``rolling_gamma=False``: TorchRL's vectorized TD(1)/TD(lambda)
+    raise NotImplementedError (its loop versions compute it); ours under the vec_ names raise the
+    same, and the plain names compute TorchRL's loop numbers."""
+    t, _ = batch((3, 20))
+    gamma = 0.5 + torch.rand(t["reward"].shape, generator=torch.Generator().manual_seed(0)) / 2
+    values = {"gamma": gamma, "lmbda": 0.9, **t}
+    args = [values[key] for key in VEC[name]] + [t["done"], t["terminated"]]
+    for fn in (getattr(torchrl_functional, name), getattr(ours, name)):
+        with pytest.raises(NotImplementedError, match="rolling_gamma=False"):
+            fn(*args, rolling_gamma=False)
+    plain = name.removeprefix("vec_")
+    close(
+        getattr(ours, plain)(*args, rolling_gamma=False),
+        getattr(torchrl_functional, plain)(*args, rolling_gamma=False),
+        atol=1e-4,
+    )
