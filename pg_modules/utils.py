@@ -52,7 +52,9 @@ def with_params(module: nn.Module, params: TensorDictBase | None):
     """
     if params is None or params_installed(module, params):
         return nullcontext()
-    return params.to_module(module)
+    # the tensors as they are (TorchRL's losses' call): no Parameter built around a detached copy,
+    # which a compiled graph could not do either
+    return params.to_module(module, preserve_module_state=False)
 
 
 def params_installed(module: nn.Module, params: TensorDictBase) -> bool:

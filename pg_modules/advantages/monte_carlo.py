@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
+from torch.compiler import is_dynamo_compiling
 from torchrl.objectives.value import ValueEstimatorBase
 
 from pg_modules.advantages.functional import bootstrap_steps, discounted_return, masked_mean, standardize
@@ -175,8 +176,8 @@ class MonteCarloReturn(ValueEstimatorBase):
         if self.baseline == "batch_mean":
             return batch_mean
         # running mean: subtract the average of *past* batches, then fold this one in
-        if torch.isnan(self.running_mean):
-            self.running_mean.copy_(batch_mean)
+        # the first batch starts the mean (branchless: a compiled graph cannot test the buffer)
+        self.running_mean.copy_(torch.where(torch.isnan(self.running_mean), batch_mean, self.running_mean))
         baseline = self.running_mean.clone()
         self.running_mean.mul_(self.running_mean_decay).add_((1 - self.running_mean_decay) * batch_mean)
         return baseline
@@ -189,6 +190,12 @@ class MonteCarloReturn(ValueEstimatorBase):
         """``V(s_{t+1})`` at the steps in ``needs``, zeros elsewhere: only those go through the critic."""
         needs = needs.reshape(tensordict.batch_size)
         next_value = torch.zeros(*tensordict.batch_size, 1, dtype=torch.get_default_dtype(), device=needs.device)
+        if is_dynamo_compiling():  # no data-dependent shapes in a compiled graph: every next state, kept where needed
+            with with_params(self.value_network, params):
+                values = self.value_network(tensordict.get("next").select(*self.value_network.in_keys)).get(
+                    self.tensor_keys.value
+                )
+            return torch.where(needs.unsqueeze(-1), values.to(next_value.dtype), next_value)
         if needs.any():
             next_td = tensordict.get("next")[needs].select(*self.value_network.in_keys)
             with with_params(self.value_network, params):

@@ -36,6 +36,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, dispatch, skip_existing
 from tensordict.utils import NestedKey
 from torch import Tensor
+from torch.compiler import is_dynamo_compiling
 from torchrl.objectives.utils import hold_out_net
 from torchrl.objectives.value import GAE as TorchRLGAE
 from torchrl.objectives.value import TD0Estimator, TD1Estimator, TDLambdaEstimator, ValueEstimatorBase
@@ -75,7 +76,7 @@ def _same_parameters(params, target_params) -> bool:
     target params that are the same tensors (a loss without ``delay_value`` passes a detached view)."""
     if target_params is None or target_params is params:
         return True
-    if params is None:
+    if params is None or is_dynamo_compiling():  # no storage comparison in a compiled graph: two passes
         return False
     mine, theirs = params.values(True, True), target_params.values(True, True)
     return all(a.data_ptr() == b.data_ptr() and a.shape == b.shape for a, b in zip(mine, theirs, strict=True))

@@ -12,6 +12,10 @@ any such block the actor returns its deterministic action (the greedy action, th
 the clipped mean). TorchRL's collectors run the policy under
 ``ExplorationType.RANDOM``, so collected actions are sampled.
 
+Every head builder takes ``params_key``: where the network writes the distribution's
+parameters (``None``: at the root, ``"logits"`` or ``"loc"`` / ``"scale"``; a composite
+actor of :mod:`pg_modules.modules.factory` nests each head's under ``("params", part)``).
+
 Action specs may be one env's (``env.action_spec_unbatched``) or a batched env's
 (``env.action_spec``): the leading dims beyond the action's own (none for ``Categorical``,
 the last one for ``OneHot``, ``Bounded`` and ``Unbounded``) are batch dims, dropped.
@@ -35,7 +39,7 @@ from collections.abc import Callable
 
 import torch
 from tensordict.nn import InteractionType, NormalParamExtractor, TensorDictModule, TensorDictModuleBase, interaction_type
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import distributions as D
 from torch import nn
 from torch.distributions import constraints
@@ -306,10 +310,14 @@ class GaussianScale(nn.Module):
 
 
 # ----------------------------------------------------------------------------- heads
-def _actor(module, param_keys, distribution_class, spec, in_key, action_key, log_prob_key, distribution_kwargs=None):
+def _actor(
+    module, param_keys, distribution_class, spec, in_key, action_key, log_prob_key, distribution_kwargs=None, params_key=None
+):
+    # params_key nests the distribution's parameters (a composite actor's heads each have their own)
+    stored = list(param_keys) if params_key is None else [unravel_key((params_key, key)) for key in param_keys]
     return ProbabilisticActor(
-        TensorDictModule(module, in_keys=[in_key], out_keys=list(param_keys)),
-        in_keys=list(param_keys),
+        TensorDictModule(module, in_keys=[in_key], out_keys=stored),
+        in_keys=list(param_keys) if params_key is None else dict(zip(param_keys, stored, strict=True)),
         out_keys=[action_key],
         spec=spec,
         distribution_class=distribution_class,
@@ -326,6 +334,7 @@ def categorical_actor(
     *,
     action_key: NestedKey = "action",
     log_prob_key: NestedKey | None = None,
+    params_key: NestedKey | None = None,
 ) -> ProbabilisticActor:
     """Softmax policy over ``n`` discrete actions; ``net`` outputs ``n`` logits.
 
@@ -342,8 +351,9 @@ def categorical_actor(
     """
     spec, one_hot = _discrete_spec(spec, "categorical")
     if one_hot:
-        return _actor(net, ["logits"], OneHotCategoricalAction, spec, in_key, action_key, log_prob_key, {"dtype": spec.dtype})
-    return _actor(net, ["logits"], D.Categorical, spec, in_key, action_key, log_prob_key)
+        kwargs = {"dtype": spec.dtype}
+        return _actor(net, ["logits"], OneHotCategoricalAction, spec, in_key, action_key, log_prob_key, kwargs, params_key)
+    return _actor(net, ["logits"], D.Categorical, spec, in_key, action_key, log_prob_key, params_key=params_key)
 
 
 def bernoulli_actor(
@@ -353,6 +363,7 @@ def bernoulli_actor(
     *,
     action_key: NestedKey = "action",
     log_prob_key: NestedKey | None = None,
+    params_key: NestedKey | None = None,
 ) -> ProbabilisticActor:
     """Single-sigmoid policy for two actions (Karpathy's Pong UP/DOWN); ``net`` outputs 1 logit.
 
@@ -369,7 +380,7 @@ def bernoulli_actor(
     if int(spec.space.n) != 2:
         raise ValueError(f"head=bernoulli chooses between two actions; this env has {int(spec.space.n)}")
     kwargs = {"one_hot": one_hot, "dtype": spec.dtype}
-    return _actor(net, ["logits"], BernoulliAction, spec, in_key, action_key, log_prob_key, kwargs)
+    return _actor(net, ["logits"], BernoulliAction, spec, in_key, action_key, log_prob_key, kwargs, params_key)
 
 
 def gaussian_actor(
@@ -382,6 +393,7 @@ def gaussian_actor(
     in_key: NestedKey = "observation",
     action_key: NestedKey = "action",
     log_prob_key: NestedKey | None = None,
+    params_key: NestedKey | None = None,
 ) -> ProbabilisticActor:
     """Diagonal Gaussian policy for continuous actions.
 
@@ -421,8 +433,8 @@ def gaussian_actor(
         module = nn.Sequential(net, GaussianScale(action_dim, init_sigma, learned=sigma == "learned"))
     if clip and isinstance(spec, Bounded):
         bounds = {"low": spec.space.low, "high": spec.space.high}
-        return _actor(module, ["loc", "scale"], ClippedNormal, spec, in_key, action_key, log_prob_key, bounds)
-    return _actor(module, ["loc", "scale"], IndependentNormal, spec, in_key, action_key, log_prob_key)
+        return _actor(module, ["loc", "scale"], ClippedNormal, spec, in_key, action_key, log_prob_key, bounds, params_key)
+    return _actor(module, ["loc", "scale"], IndependentNormal, spec, in_key, action_key, log_prob_key, params_key=params_key)
 
 
 def tanh_normal_actor(
@@ -432,6 +444,7 @@ def tanh_normal_actor(
     *,
     action_key: NestedKey = "action",
     log_prob_key: NestedKey | None = None,
+    params_key: NestedKey | None = None,
 ) -> ProbabilisticActor:
     """Tanh-squashed Gaussian, bounded by the (``Bounded``) action spec; ``net`` outputs ``2 * action_dim``.
 
@@ -446,9 +459,8 @@ def tanh_normal_actor(
     if not isinstance(spec, Bounded):
         raise ValueError("head=tanh_normal squashes into the action bounds: it needs a Bounded action spec")
     kwargs = {"low": spec.space.low, "high": spec.space.high}
-    return _actor(
-        nn.Sequential(net, NormalParamExtractor()), ["loc", "scale"], TanhNormal, spec, in_key, action_key, log_prob_key, kwargs
-    )
+    module = nn.Sequential(net, NormalParamExtractor())
+    return _actor(module, ["loc", "scale"], TanhNormal, spec, in_key, action_key, log_prob_key, kwargs, params_key)
 
 
 def head_output_features(head: str, spec: TensorSpec, sigma: str = "learned") -> int:

@@ -44,12 +44,12 @@ import math
 
 import torch
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, TensorDictModuleBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
-from torchrl.data import Categorical, Composite, TensorSpec
+from torchrl.data import Categorical, Composite, MultiCategorical, MultiOneHot, TensorSpec
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
-from pg_modules.modules.actors import HEAD_BUILDERS, gaussian_actor, head_output_features, unbatch_action_spec
+from pg_modules.modules.actors import DISCRETE_HEADS, HEAD_BUILDERS, gaussian_actor, head_output_features, unbatch_action_spec
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
 from pg_modules.modules.deterministic import deterministic_actor
 from pg_modules.modules.networks import (
@@ -135,7 +135,7 @@ def build_actor(
     """
     batch_shape, action_spec = _action_spec(action_spec, action_key)
     observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
-    out_features = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
+    out_features = _head_features(head_cfg, action_spec)
     net = autocast(build_network(network_cfg, observation_shape, out_features, output_gain=POLICY_GAIN), precision)
     return _head(head_cfg, net, action_spec, in_key=in_key, action_key=action_key, log_prob_key=log_prob_key)
 
@@ -279,7 +279,7 @@ def build_actor_critic(
     batch_shape, action_spec = _action_spec(action_spec, action_key)
     observation_shape = _observation_shape(observation_spec, in_key, batch_shape)
     out_features, extra_in = _critic_features(critic_kind, action_spec)
-    actor_outputs = head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
+    actor_outputs = _head_features(head_cfg, action_spec)
     net = build_network(network_cfg, observation_shape, actor_outputs, output_gain=POLICY_GAIN)
     trunk, actor_layer = split_output_layer(net)
     critic_layer = nn.Linear(actor_layer.in_features + extra_in, out_features)
@@ -290,21 +290,73 @@ def build_actor_critic(
         _head(head_cfg, actor_layer, action_spec, in_key=hidden_key, action_key=action_key, log_prob_key=log_prob_key),
         _critic(critic_kind, critic_layer, in_key=hidden_key, action_key=action_key, out_key=critic_out_key),
     )
-    return operator.get_policy_operator(), operator.get_value_operator()
+    policy = operator.get_policy_operator()
+    if isinstance(action_spec, Composite):  # TorchRL's operator keeps a composite head's distribution only as a plain sequence
+        trunk_module, heads = operator.module[0], operator.module[1]
+        policy = ProbabilisticTensorDictSequential(trunk_module, *heads.module, return_composite=True)
+    return policy, operator.get_value_operator()
 
 
 # ----------------------------------------------------------------------------- helpers
 def _action_spec(action_spec: TensorSpec, action_key: NestedKey) -> tuple[torch.Size, TensorSpec]:
-    """(batch shape, the action's leaf spec) of an action spec (leaf or ``Composite``), batched or not."""
-    if isinstance(action_spec, Composite):
+    """(batch shape, the action's spec) of an action spec, batched or not: a leaf, or a
+    ``Composite`` of several parts (a gymnasium ``Dict`` action space: one head per part).
+
+    A ``Composite`` (``env.full_action_spec``, or ``env.action_spec`` of a ``Dict`` action
+    space) says the batch shape: its own. A leaf's is inferred
+    (:func:`~pg_modules.modules.actors.unbatch_action_spec`), which cannot tell a ``Box``
+    of shape ``(2, 2)`` from two envs' ``(2,)``: a ``Composite`` can."""
+    if not isinstance(action_spec, Composite):
+        batch_shape, _ = unbatch_action_spec(action_spec)
+        return batch_shape, action_spec
+    batch_shape = action_spec.shape
+    if action_key in action_spec.keys(True):
         action_spec = action_spec[action_key]
-    batch_shape, _ = unbatch_action_spec(action_spec)
+    if isinstance(action_spec, Composite):  # several actions: each part is checked as one
+        parts = list(action_spec.keys(True, True))
+        if not parts:
+            raise ValueError("the action spec is an empty Composite: no action to act in")
+        for part in parts:
+            _check_event_shape(action_spec[part], batch_shape, part)
+        return batch_shape, action_spec
+    _check_event_shape(action_spec, batch_shape, action_key)
     return batch_shape, action_spec
+
+
+def _check_event_shape(spec: TensorSpec, batch_shape: torch.Size, key: NestedKey) -> None:
+    """One line naming the space when an action is not what a head produces: a scalar index
+    (``Categorical``), a vector (``OneHot``, float ``Bounded`` / ``Unbounded``)."""
+    if isinstance(spec, (MultiOneHot, MultiCategorical)):
+        nvec = [int(n) for n in spec.nvec] if hasattr(spec, "nvec") else None
+        raise ValueError(
+            f"action {key!r}: a MultiDiscrete action space ({type(spec).__name__}, nvec {nvec}) is not supported: "
+            "the heads sample one Categorical / OneHot action or a float vector (a Dict action space of Discrete parts "
+            "gets one head per part)"
+        )
+    event_shape = tuple(spec.shape[len(batch_shape) :])
+    if tuple(spec.shape[: len(batch_shape)]) != tuple(batch_shape):
+        raise ValueError(
+            f"action {key!r}: spec shape {tuple(spec.shape)} does not start with the batch shape {tuple(batch_shape)}"
+        )
+    expected_ndim = 0 if isinstance(spec, Categorical) else 1
+    if len(event_shape) != expected_ndim:
+        raise ValueError(
+            f"action {key!r}: a {type(spec).__name__} action of shape {event_shape} is not supported: the heads "
+            f"act in a {'scalar index' if expected_ndim == 0 else 'vector of shape (n,)'}; flatten the action space"
+        )
 
 
 def _observation_shape(observation_spec: TensorSpec, in_key: NestedKey, batch_shape: torch.Size) -> tuple[int, ...]:
     """One observation's shape: ``observation_spec``'s without the leading ``batch_shape``."""
     if isinstance(observation_spec, Composite):
+        if in_key not in observation_spec.keys(True):
+            leaves = list(observation_spec.keys(True, True))
+            raise ValueError(
+                f"the observation spec has no {in_key!r} entry but {leaves} (a gymnasium Dict observation space): "
+                f"the networks read one observation tensor; concatenate the entries into one "
+                f"(torchrl.envs.CatTensors(in_keys={leaves}, out_key={in_key!r}), or gymnasium's FlattenObservation) "
+                "or pass in_key"
+            )
         batch_shape, observation_spec = observation_spec.shape, observation_spec[in_key]
     shape = tuple(observation_spec.shape)
     if shape[: len(batch_shape)] != tuple(batch_shape):
@@ -323,6 +375,11 @@ def _critic_features(kind: str, action_spec: TensorSpec | None) -> tuple[int, in
         return 1, 0
     if action_spec is None:
         raise ValueError(f"a {kind} critic needs the action_spec")
+    if isinstance(action_spec, Composite):
+        raise ValueError(
+            f"a {kind} critic of a composite action ({list(action_spec.keys(True, True))}) is not supported: "
+            "use kind='state_value'"
+        )
     _, action_spec = unbatch_action_spec(action_spec)
     if kind == "action_value":
         if action_spec.domain != "discrete":
@@ -333,8 +390,76 @@ def _critic_features(kind: str, action_spec: TensorSpec | None) -> tuple[int, in
     return 1, action_spec.shape[-1]
 
 
-def _head(head_cfg, net: nn.Module, action_spec: TensorSpec, **keys) -> ProbabilisticActor:
-    name = head_cfg.name  # checked by head_output_features, which sized net
+def _part_head(head_cfg, spec: TensorSpec) -> str:
+    """The head of one part of a composite action: ``head.name`` where it fits the part,
+    else ``categorical`` for a discrete part and ``gaussian`` for a continuous one."""
+    discrete = spec.domain == "discrete"
+    if (head_cfg.name in DISCRETE_HEADS) == discrete:
+        return head_cfg.name
+    return "categorical" if discrete else "gaussian"
+
+
+def _parts(head_cfg, action_spec: Composite) -> list[tuple[NestedKey, str, TensorSpec, int]]:
+    """``(key, head, spec, network outputs)`` of each part of a composite action."""
+    parts = []
+    for key in action_spec.keys(True, True):
+        spec = action_spec[key]
+        head = _part_head(head_cfg, spec)
+        parts.append((key, head, spec, head_output_features(head, spec, head_cfg.get("sigma", "learned"))))
+    return parts
+
+
+def _head_features(head_cfg, action_spec: TensorSpec) -> int:
+    """Network outputs the head (or the composite action's heads together) needs."""
+    if isinstance(action_spec, Composite):
+        return sum(features for *_, features in _parts(head_cfg, action_spec))
+    return head_output_features(head_cfg.name, action_spec, head_cfg.get("sigma", "learned"))
+
+
+class SplitOutputs(nn.Module):
+    """The network's last dim cut into consecutive chunks of ``sizes`` (one per head).
+
+    Example:
+        >>> [chunk.shape[-1] for chunk in SplitOutputs([2, 3])(torch.zeros(4, 5))]
+        [2, 3]
+    """
+
+    def __init__(self, sizes):
+        super().__init__()
+        self.sizes = list(sizes)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return tuple(x.split(self.sizes, dim=-1))
+
+
+def _composite_head(
+    head_cfg, net: nn.Module, action_spec: Composite, *, in_key: NestedKey, log_prob_key: NestedKey | None = None, **_
+) -> ProbabilisticTensorDictSequential:
+    """One head per part of a composite action on one network: ``net``'s outputs are split
+    (:class:`SplitOutputs`) into each part's ``("params", part, "net")``, from which the part's
+    head (:func:`_part_head`) writes its action at the part's own key and ``<part>_log_prob``.
+    The heads form one :class:`~tensordict.nn.ProbabilisticTensorDictSequential` whose
+    ``get_dist`` is a :class:`~tensordict.nn.CompositeDistribution` (``return_composite``),
+    as pg_modules' and TorchRL's A2C, PPO and Reinforce losses take it."""
+    if log_prob_key is not None:
+        raise ValueError("log_prob_key names one action's log-probability: a composite action has one per part")
+    parts = _parts(head_cfg, action_spec)
+    inputs = [unravel_key(("params", key, "net")) for key, *_ in parts]
+    split = TensorDictModule(nn.Sequential(net, SplitOutputs([f for *_, f in parts])), in_keys=[in_key], out_keys=inputs)
+    heads = [
+        _head(head_cfg, nn.Identity(), spec, name=head, in_key=inp, action_key=key, params_key=unravel_key(("params", key)))
+        for (key, head, spec, _), inp in zip(parts, inputs, strict=True)
+    ]
+    return ProbabilisticTensorDictSequential(split, *heads, return_composite=True)
+
+
+def _head(
+    head_cfg, net: nn.Module, action_spec: TensorSpec, name: str | None = None, **keys
+) -> ProbabilisticTensorDictSequential:
+    """The head ``name`` (default ``head_cfg.name``) on ``net``, or one per part of a composite action."""
+    if isinstance(action_spec, Composite):
+        return _composite_head(head_cfg, net, action_spec, **keys)
+    name = head_cfg.name if name is None else name  # checked by head_output_features, which sized net
     if name == "gaussian":
         return gaussian_actor(
             net,

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
+from tensordict.utils import NestedKey
 from torchrl.modules.value_norm import ValueNorm
 from torchrl.objectives.utils import ValueEstimators
 
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff
+from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff, sum_heads
 
 __all__ = ["A2CLoss"]
 
@@ -44,7 +47,8 @@ class A2CLoss(PolicyGradientLoss):
 
     Keyword Args:
         entropy_bonus: add ``loss_entropy = -entropy_coeff * H``. Default ``True``.
-        entropy_coeff: default ``0.01`` (``None``); ``0`` turns the bonus off.
+        entropy_coeff: default ``0.01`` (``None``); ``0`` turns the bonus off; a mapping
+            gives each head of a composite action its own (keys: the heads' entropy keys).
         critic_coeff: weight of ``loss_critic`` (``1.0``); ``None`` drops the critic loss.
         advantage_norm: a :class:`~torchrl.modules.ValueNorm` dividing the advantage by
             its ``scale()`` (updated with the estimator's value targets in training mode).
@@ -84,7 +88,7 @@ class A2CLoss(PolicyGradientLoss):
         *,
         entropy_bonus: bool = True,
         samples_mc_entropy: int = 1,
-        entropy_coeff: float | None = None,
+        entropy_coeff: float | Mapping[NestedKey, float] | None = None,
         critic_coeff: float = 1.0,
         loss_critic_type: str = "smooth_l1",
         advantage_norm: ValueNorm | None = None,
@@ -100,12 +104,14 @@ class A2CLoss(PolicyGradientLoss):
         **kwargs,
     ):
         actor_network, critic_network = self._resolve_networks(actor_network, critic_network, actor, critic, kwargs)
-        entropy_coeff = check_entropy_coeff(entropy_coeff)
+        entropy_coeff, entropy_coeff_map = check_entropy_coeff(entropy_coeff)
         if actor_network is None or critic_network is None:
             raise TypeError("Missing positional arguments actor_network or critic_network.")
         super().__init__(actor_network, critic_network, **self.shared_options(locals()))
+        self._entropy_coeff_map = entropy_coeff_map
         self.samples_mc_entropy = samples_mc_entropy
-        self.entropy_bonus = entropy_bonus and entropy_coeff  # TorchRL keeps the truthy value
+        # TorchRL keeps the truthy value
+        self.entropy_bonus = entropy_bonus and (entropy_coeff or bool(entropy_coeff_map))
         device = self._default_device
         self.register_coeff_buffer("entropy_coeff", entropy_coeff, device=device)
         self.register_coeff_buffer("critic_coeff", critic_coeff, device=device)
@@ -123,23 +129,24 @@ class A2CLoss(PolicyGradientLoss):
         return keys + (self._entropy_out_keys() if self.entropy_bonus else [])
 
     def get_entropy_bonus(self, dist) -> torch.Tensor:
-        """``H(pi(.|s))`` with a trailing singleton (TorchRL's method)."""
-        return self._entropy(dist)
+        """``H(pi(.|s))`` with a trailing singleton (TorchRL's method; the heads' sum for a composite action)."""
+        return sum_heads(self._entropy(dist))
 
     def _log_probs(self, tensordict: TensorDictBase):
         """``(log pi(a|s)`` with a trailing singleton``, pi(.|s))`` (TorchRL's method)."""
         log_prob, dist = self._policy(tensordict, isolate=True)
-        return log_prob.unsqueeze(-1), dist
+        return sum_heads(log_prob).unsqueeze(-1), dist
 
     @dispatch()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
         advantage = self._advantage(tensordict)
         log_prob, dist = self._policy(tensordict, isolate=True, need_dist=bool(self.entropy_bonus))
-        log_prob = log_prob.unsqueeze(-1)
+        # a composite action: the heads' joint log-probability (per agent for grouped heads)
+        log_prob = sum_heads(log_prob, advantage.shape[:-1]).unsqueeze(-1)
         out = TensorDict({self.loss_names["actor"]: -(log_prob * advantage)}, batch_size=[])
         if self.entropy_bonus:
-            self._add_entropy(out, dist)
+            self._add_entropy(out, dist, advantage.shape[:-1])
         if self.critic_coeff is not None:
             self._add_critic_loss(out, tensordict)
         return self._reduce_losses(out, tensordict)

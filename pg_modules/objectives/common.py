@@ -45,16 +45,18 @@ from dataclasses import dataclass
 from typing import cast
 
 import torch
-from tensordict import TensorDictBase, TensorDictParams, unravel_key
+from tensordict import TensorDictBase, TensorDictParams, is_tensor_collection, unravel_key
 from tensordict.nn import (
     CompositeDistribution,
     ProbabilisticTensorDictModule,
     TensorDictModule,
     TensorDictSequential,
     composite_lp_aggregate,
+    set_composite_lp_aggregate,
 )
 from tensordict.utils import NestedKey
-from torchrl.modules.distributions.utils import has_analytic_entropy, sample_and_log_prob
+from torch.compiler import is_dynamo_compiling
+from torchrl.modules.distributions.utils import composite_entropy, has_analytic_entropy, sample_and_log_prob
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import (
     _GAMMA_LMBDA_DEPREC_ERROR,
@@ -78,6 +80,8 @@ __all__ = [
     "total_loss",
     "estimator_class",
     "check_entropy_coeff",
+    "key_list",
+    "sum_heads",
     "LOSS_PREFIX",
     "LOSS_NAMES",
     "OUR_ESTIMATORS",
@@ -115,6 +119,37 @@ def total_loss(losses: TensorDictBase) -> torch.Tensor:
     """Sum of the ``loss_*`` entries of a loss module's output."""
     # the loss_* entries are tensors, and every loss writes one: the sum is never sum()'s int 0
     return cast(torch.Tensor, sum(cast(torch.Tensor, value) for key, value in losses.items() if key.startswith(LOSS_PREFIX)))
+
+
+def key_list(keys: NestedKey | list[NestedKey]) -> list[NestedKey]:
+    """A key, or a list of keys (a composite action's heads), as a list of unravelled keys.
+
+    Example:
+        >>> key_list(("action",)), key_list([("agents", "action"), "mode"])
+        (['action'], [('agents', 'action'), 'mode'])
+    """
+    return [unravel_key(keys)] if isinstance(keys, (str, tuple)) else [unravel_key(key) for key in keys]
+
+
+def sum_heads(value: torch.Tensor | TensorDictBase, batch_shape: torch.Size | None = None) -> torch.Tensor:
+    """A composite action's per-head values (log-probabilities, entropies: a tensordict)
+    summed over the heads and their feature dimensions, down to ``batch_shape`` (default:
+    the tensordict's batch shape; the advantage's, ``[*B, n_agents]``, keeps a grouped
+    head's agent dimension); a tensor as it is.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> heads = TensorDict({"move": torch.ones(3, 2), ("grip", "open"): torch.ones(3)}, [3])
+        >>> sum_heads(heads)
+        tensor([3., 3., 3.])
+        >>> sum_heads(TensorDict({("agents", "move"): torch.ones(3, 2)}, [3]), torch.Size([3, 2])).shape
+        torch.Size([3, 2])
+    """
+    if not isinstance(value, TensorDictBase):
+        return value
+    if batch_shape is not None and value.batch_size != batch_shape:
+        value.batch_size = batch_shape  # a fresh tensordict of the loss's own (a log-prob, a selection)
+    return cast(torch.Tensor, value.sum(dim="feature", reduce=True))  # type: ignore[call-overload]  # tensordict's "feature" dim
 
 
 def estimator_class(value_type: ValueEstimators) -> type[ValueEstimatorBase]:
@@ -317,12 +352,10 @@ class PolicyGradientLoss(LossModule):
             log_prob_keys, action_keys = self.actor_network.log_prob_keys, self.actor_network.dist_sample_keys
         except AttributeError:
             return
-        if len(log_prob_keys) > 1:
-            raise NotImplementedError(
-                f"actor_network samples several actions ({action_keys}): composite action distributions "
-                "are not supported by pg_modules losses (use torchrl.objectives for them)"
-            )
-        self.set_keys(sample_log_prob=log_prob_keys[0], action=action_keys[0])
+        if len(log_prob_keys) > 1:  # a composite action: one key per head
+            self.set_keys(sample_log_prob=list(log_prob_keys), action=list(action_keys))
+        else:
+            self.set_keys(sample_log_prob=log_prob_keys[0], action=action_keys[0])
 
     @property
     def functional(self) -> bool:
@@ -384,13 +417,15 @@ class PolicyGradientLoss(LossModule):
         keys = self.tensor_keys
         actor_keys = self.actor_network.in_keys
         in_keys = [
-            keys.action,
+            *key_list(keys.action),
             *[("next", key) for key in (keys.reward, keys.done, keys.terminated)],
             *actor_keys,
             *[("next", key) for key in actor_keys],
             *self._extra_in_keys(),
         ]
-        self._in_keys = list(dict.fromkeys(unravel_key(key) for key in in_keys))
+        # an entry may be a list of keys (a composite action's sample_log_prob)
+        flat = [key for entry in in_keys for key in (entry if isinstance(entry, list) else [entry])]
+        self._in_keys = list(dict.fromkeys(unravel_key(key) for key in flat))
 
     @property
     def in_keys(self):
@@ -538,12 +573,11 @@ class PolicyGradientLoss(LossModule):
         """``(log pi(a|s), pi(.|s))`` for the stored action, under the current parameters
         (or ``params``). The actor writes its intermediate outputs into ``tensordict``
         unless ``isolate`` (TorchRL's A2C runs it on a copy of its inputs). Without
-        ``need_dist`` a categorical_actor's distribution may come back as ``None``."""
+        ``need_dist`` a categorical_actor's distribution may come back as ``None``. For a
+        :class:`~tensordict.nn.CompositeDistribution` the log-probability is a tensordict
+        of one ``<head>_log_prob`` per head (see :func:`sum_heads`)."""
         actor = self.actor_network
         observation = tensordict.get(actor.in_keys[0], None) if is_lean_categorical(actor) else None
-        action = tensordict.get(self.tensor_keys.action)
-        if action.requires_grad:
-            raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
         if observation is not None:
             # a categorical_actor (integer actions): its network on the observation and the
             # log-probability its Categorical would give (the same operations as
@@ -551,13 +585,14 @@ class PolicyGradientLoss(LossModule):
             # checks or the tensordict round trip), the distribution itself only when asked for:
             # ~-0.2 ms of A2C's ~0.8 ms loss forward on CartPole
             # is_lean_categorical: a ProbabilisticActor of a plain TensorDictModule and its Categorical module
+            action = self._stored_action(tensordict)
             modules = cast(TensorDictSequential, actor).module
             params_module = cast(TensorDictModule, modules[0])
             with self._params("actor_network", params):
                 logits = params_module.module(observation)
             if not isolate:
                 tensordict.set(params_module.out_keys[0], logits)
-            if action.is_floating_point() and (action != action.round()).any():
+            if not is_dynamo_compiling() and action.is_floating_point() and (action != action.round()).any():
                 raise ValueError(f"{self.tensor_keys.action} holds non-integer actions for a categorical actor")
             if need_dist:
                 dist = cast(ProbabilisticTensorDictModule, modules[1]).distribution_class(logits=logits)
@@ -575,28 +610,83 @@ class PolicyGradientLoss(LossModule):
         if trunk is not None and params is None:  # the critic's head may start from it (_critic_value)
             self.__dict__["_trunk_output"] = source.get(trunk[0], None)
         if isinstance(dist, CompositeDistribution):
-            raise NotImplementedError(
-                "actor_network returns a CompositeDistribution: composite action distributions are not "
-                "supported by pg_modules losses (use torchrl.objectives for them)"
-            )
-        return dist.log_prob(action), dist
+            # every head's stored sample, scored head by head (TorchRL's composite_lp_aggregate(False))
+            action = tensordict.select(*dist.dists.keys())
+            self._check_no_grad(action)
+            with set_composite_lp_aggregate(False):
+                return dist.log_prob(action), dist
+        return dist.log_prob(self._stored_action(tensordict)), dist
 
-    def _entropy(self, dist) -> torch.Tensor:
+    def _stored_action(self, tensordict: TensorDictBase) -> torch.Tensor:
+        action = tensordict.get(self.tensor_keys.action)
+        self._check_no_grad(action)
+        return action
+
+    def _check_no_grad(self, action: torch.Tensor | TensorDictBase) -> None:
+        if action.requires_grad:
+            raise RuntimeError(f"tensordict stored {self.tensor_keys.action} requires grad.")
+
+    def _entropy(self, dist, batch_shape: torch.Size | None = None) -> torch.Tensor | TensorDictBase:
         """``H(pi(.|s))`` with a trailing singleton: the closed form where there is a finite
         one, else TorchRL's Monte-Carlo estimate ``-mean log pi(a~)`` over
         ``samples_mc_entropy`` fresh samples (reparameterised when possible, so that the
-        estimate carries the entropy's gradient)."""
+        estimate carries the entropy's gradient). A composite distribution gives a
+        tensordict of one entropy per head (each head's closed form or estimate, as
+        :func:`torchrl.modules.distributions.utils.composite_entropy`), over ``batch_shape``
+        (the advantage's) when given."""
+        if isinstance(dist, CompositeDistribution):
+            with set_composite_lp_aggregate(False):
+                if all(has_analytic_entropy(head) or head.has_rsample for head in dist.dists.values()):
+                    entropy = composite_entropy(dist, self.samples_mc_entropy)
+                else:  # a head with neither: the joint estimate from scored samples
+                    _, log_prob = sample_and_log_prob(dist, (self.samples_mc_entropy,), reparameterize=False)
+                    entropy = -log_prob.select(*key_list(self.tensor_keys.sample_log_prob)).mean(0)
+            if batch_shape is not None and entropy.batch_size != batch_shape:
+                entropy.batch_size = batch_shape
+            return entropy.unsqueeze(-1)
         if has_analytic_entropy(dist):
             entropy = dist.entropy()
+            if is_dynamo_compiling():
+                # no data-dependent branch in a compiled graph: the estimate where the closed form is not finite
+                _, log_prob = sample_and_log_prob(dist, (self.samples_mc_entropy,), reparameterize=dist.has_rsample)
+                return torch.where(entropy.isfinite(), entropy, -log_prob.mean(0)).unsqueeze(-1)
             if entropy.isfinite().all():
                 return entropy.unsqueeze(-1)
         _, log_prob = sample_and_log_prob(dist, (self.samples_mc_entropy,), reparameterize=dist.has_rsample)
         return -log_prob.mean(0).unsqueeze(-1)
 
-    def _add_entropy(self, out: TensorDictBase, dist) -> None:
-        entropy = self._entropy(dist)
-        out.set("entropy", entropy.detach().mean())
-        out.set(self.loss_names["entropy"], -self.entropy_coeff * entropy)
+    #: whether the output reports each head's entropy under ``composite_entropy`` (TorchRL's PPO does)
+    reports_head_entropy = False
+
+    def _add_entropy(self, out: TensorDictBase, dist, batch_shape: torch.Size | None = None) -> None:
+        entropy = self._entropy(dist, batch_shape)
+        if is_tensor_collection(entropy) and self.reports_head_entropy:
+            out.set("composite_entropy", entropy.detach())
+        out.set("entropy", sum_heads(entropy).detach().mean())
+        out.set(self.loss_names["entropy"], self._entropy_loss(entropy))
+
+    def _entropy_loss(self, entropy: torch.Tensor | TensorDictBase) -> torch.Tensor:
+        """``-c * H``: one coefficient for the sum of the heads' entropies, or, given
+        ``entropy_coeff`` as a mapping, each head's own (keyed by the entropy's nested
+        key, e.g. ``("action", "move_entropy")``; a head without one raises)."""
+        coefficients = getattr(self, "_entropy_coeff_map", None)
+        if coefficients is None:
+            return -self.entropy_coeff * sum_heads(entropy)
+        if not isinstance(entropy, TensorDictBase):
+            raise ValueError(
+                f"entropy_coeff is a mapping {coefficients}, but the actor's distribution has a single head: pass one number"
+            )
+        loss = None
+        for head, head_entropy in entropy.items(include_nested=True, leaves_only=True):
+            if head not in coefficients:
+                raise KeyError(f"Missing entropy coeff for head '{head}'")
+            # the head's own feature dims summed (a Normal head's event dims), as for one coefficient
+            head_entropy = (
+                head_entropy.flatten(entropy.batch_dims).sum(-1) if head_entropy.ndim > entropy.batch_dims else head_entropy
+            )
+            term = -coefficients[head] * head_entropy
+            loss = term if loss is None else loss + term
+        return cast(torch.Tensor, loss)
 
     # --------------------------------------------------------------- critic
     def _critic_value(self, tensordict: TensorDictBase, *, isolated: bool) -> torch.Tensor:
@@ -630,7 +720,8 @@ class PolicyGradientLoss(LossModule):
         """The input's ``value`` (the collector's ``V(s)``) that ``clip_value`` clips around, read
         before the critic runs (a critic run on ``tensordict`` overwrites it); ``None`` without
         ``clip_value``, and a ``KeyError`` (TorchRL's) when it is set and the entry is missing."""
-        if not self.clip_value:
+        # a 0 coefficient is no clipping, as in TorchRL; a compiled graph cannot test a buffer's value (it then clips at 0)
+        if self.clip_value is None or (not is_dynamo_compiling() and not self.clip_value):
             return None
         old_value = tensordict.get(self.tensor_keys.value, None)
         if old_value is None:
@@ -703,14 +794,19 @@ class PolicyGradientLoss(LossModule):
         )
 
 
-def check_entropy_coeff(entropy_coeff):
-    """``0.01`` for ``None`` (TorchRL's default); a per-head mapping needs composite action
-    distributions, which pg_modules losses do not support."""
+def check_entropy_coeff(entropy_coeff) -> tuple[float, dict | None]:
+    """``(scalar coefficient, per-head mapping or None)``: ``0.01`` for ``None`` (TorchRL's
+    default); a mapping (one coefficient per head of a composite action, keyed by the
+    head's entropy key) gives ``(0.0, {key: float})``, as TorchRL's PPO stores it.
+
+    Example:
+        >>> check_entropy_coeff(None), check_entropy_coeff({("action", "move_entropy"): 0.1})
+        ((0.01, None), (0.0, {('action', 'move_entropy'): 0.1}))
+    """
     if entropy_coeff is None:
-        return 0.01
+        return 0.01, None
     if isinstance(entropy_coeff, Mapping):
-        raise NotImplementedError(
-            "entropy_coeff as a mapping (one coefficient per action head) needs composite action "
-            "distributions, which pg_modules losses do not support: pass one number"
-        )
-    return entropy_coeff
+        return 0.0, {unravel_key(key): float(value) for key, value in entropy_coeff.items()}
+    if not isinstance(entropy_coeff, (float, int, torch.Tensor)):
+        raise TypeError(f"entropy_coeff must be a float or a Mapping[str, float], got {type(entropy_coeff).__name__}")
+    return float(entropy_coeff), None

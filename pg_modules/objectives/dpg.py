@@ -19,6 +19,7 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams, unravel_key
 from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torch import nn
+from torch.compiler import is_dynamo_compiling
 from torchrl.modules import Actor, ValueOperator
 from torchrl.modules.tensordict_module.actors import ActorCriticWrapper
 from torchrl.objectives import SoftUpdate as TorchRLSoftUpdate
@@ -296,6 +297,8 @@ class DPGLoss(PolicyGradientLoss):
         if f"target_{name}_params" not in self._modules:
             return network, getattr(self, f"{name}_params")
         target = getattr(self, f"target_{name}_params")
+        if is_dynamo_compiling():  # a compiled graph swaps the target parameters in (no copy, no storage checks)
+            return network, target
         copies = self.__dict__.setdefault("_cache_target_networks", {})  # dropped by .to() (LossModule._apply)
         copy = copies.get(name)
         if copy is False:  # a layout the copy cannot take: the target parameters are swapped in at each call
@@ -323,7 +326,7 @@ class DPGLoss(PolicyGradientLoss):
 
     def _run(self, module, inputs: dict, params=None) -> torch.Tensor:
         """``module`` on the tensors of ``inputs`` (the lean path), under ``params``."""
-        if params is None or _runs_as_is(module, params):
+        if params is None or (not is_dynamo_compiling() and _runs_as_is(module, params)):
             return module.module(*[inputs[key] for key in module.in_keys])
         with with_params(module, params):
             return module.module(*[inputs[key] for key in module.in_keys])
@@ -405,7 +408,7 @@ class DPGLoss(PolicyGradientLoss):
         grad for this one forward (the same graph as detached copies give, without swapping
         them in and out; the lean path only, where the actor shares none of them)."""
         params = self.value_network_params
-        if not _runs_as_is(self.value_network, params):
+        if is_dynamo_compiling() or not _runs_as_is(self.value_network, params):
             return self._run(self.value_network, inputs, self._cached_detached_value_params)
         leaves = [p for p in params.values(True, True) if p.requires_grad]
         try:

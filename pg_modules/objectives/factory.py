@@ -73,18 +73,21 @@ def critic_kind(cfg, action_space: str) -> str | None:
 
 def build_model(cfg, env, device: torch.device | str = "cpu", precision: torch.dtype | None = None):
     """``(actor, critic)`` for a run config on a (batched) env; the critic may be ``None``.
-    The networks compute in ``precision``, by default :func:`model_precision`'s."""
+    The networks compute in ``precision``, by default :func:`model_precision`'s. The builders get
+    ``env.full_action_spec``, whose shape is the env's batch shape: an action's own shape is then
+    known (a ``Box`` of shape ``(2, 2)`` is refused by name rather than read as two envs)."""
+    action_spec = env.full_action_spec
     kind = critic_kind(cfg.algo, cfg.env.action_space)
     precision = model_precision(cfg, device) if precision is None else precision
     if cfg.algo.name in OFF_POLICY_ALGOS:  # DPG: mu(s) bounded to the action spec, and Q(s, a)
-        observation_spec, action_spec = env.observation_spec, env.action_spec
+        observation_spec = env.observation_spec
         assert kind is not None  # critic_kind: Q(s, a) for every off-policy algo
         actor = build_deterministic_actor(cfg.network, observation_spec, action_spec, precision=precision)
         critic = build_critic(cfg.network, observation_spec, kind=kind, action_spec=action_spec, precision=precision)
         return actor, critic
     if kind is None:
-        return build_actor(cfg.network, cfg.head, env.observation_spec, env.action_spec, precision=precision), None
-    return build_actor_critic(cfg.network, cfg.head, env.observation_spec, env.action_spec, critic_kind=kind, precision=precision)
+        return build_actor(cfg.network, cfg.head, env.observation_spec, action_spec, precision=precision), None
+    return build_actor_critic(cfg.network, cfg.head, env.observation_spec, action_spec, critic_kind=kind, precision=precision)
 
 
 def model_precision(cfg, device: torch.device | str = "cpu") -> torch.dtype:

@@ -4,17 +4,43 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping
+from typing import cast
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.modules.value_norm import ValueNorm
 from torchrl.objectives.utils import ValueEstimators
 
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff
+from pg_modules.objectives.common import (
+    LOSS_NAMES,
+    PolicyGradientKeys,
+    PolicyGradientLoss,
+    check_entropy_coeff,
+    key_list,
+    sum_heads,
+)
 
 __all__ = ["PPOLoss", "ClipPPOLoss"]
+
+
+def _explained_variance(target: torch.Tensor, prediction: torch.Tensor) -> torch.Tensor:
+    """``1 - Var[target - prediction] / Var[target]`` over the first batch dim; ``nan`` where
+    the targets' variance is zero up to their rounding (a single row, constant targets), as
+    SB3 and CleanRL report it, where dividing by ``eps`` gives ``1.0`` or ``-1e7``.
+
+    Example:
+        >>> _explained_variance(torch.tensor([[1.0], [3.0]]), torch.tensor([[1.0], [3.0]]))
+        tensor([1.])
+        >>> _explained_variance(torch.tensor([[1.0]]), torch.tensor([[0.0]]))
+        tensor([nan])
+    """
+    total = torch.var(target, correction=0, dim=0)
+    residual = torch.var(target - prediction, correction=0, dim=0)
+    eps = torch.finfo(total.dtype).eps
+    explained = 1.0 - residual / (total + eps)  # TorchRL's numbers where the variance is not 0
+    return torch.where(total > eps * target.pow(2).mean(0), explained, torch.full_like(total, float("nan")))
 
 
 class PPOLoss(PolicyGradientLoss):
@@ -77,6 +103,7 @@ class PPOLoss(PolicyGradientLoss):
     loss_names = LOSS_NAMES["PPOLoss"]
     _schedulable_buffers = frozenset({"entropy_coeff", "critic_coeff", "clip_value", "max_importance_ratio"})
     _message_name = "PPO"
+    reports_head_entropy = True
 
     def __init__(
         self,
@@ -124,8 +151,9 @@ class PPOLoss(PolicyGradientLoss):
             )
         if max_importance_ratio is not None and max_importance_ratio <= 0:
             raise ValueError(f"max_importance_ratio must be > 0, got {max_importance_ratio}.")
-        entropy_coeff = check_entropy_coeff(entropy_coeff)
+        entropy_coeff, entropy_coeff_map = check_entropy_coeff(entropy_coeff)
         super().__init__(actor_network, critic_network, delay_actor=delay_actor, **self.shared_options(locals()))
+        self._entropy_coeff_map = entropy_coeff_map
         self.delay_actor = delay_actor
         self.log_explained_variance = log_explained_variance
         self.samples_mc_entropy = samples_mc_entropy
@@ -204,12 +232,17 @@ class PPOLoss(PolicyGradientLoss):
         return advantage
 
     # ------------------------------------------------------------------ ratio
-    def _log_weight(self, tensordict: TensorDictBase):
+    def _log_weight(self, tensordict: TensorDictBase, batch_shape: torch.Size | None = None):
         """``log(pi / pi_prox)``, the policy, ``kl_approx = log(pi_prox / pi)`` and the
         gradient-free correction ``log(pi_prox / pi_behav)`` (``None`` when the proximal
-        policy is the behaviour policy and no ratio cap is set)."""
-        key = self.tensor_keys.sample_log_prob
-        behaviour = tensordict.get(key, None)
+        policy is the behaviour policy and no ratio cap is set). A composite action's heads
+        are summed down to ``batch_shape`` (the advantage's)."""
+        key = cast(NestedKey | list, self.tensor_keys.sample_log_prob)  # set by SampleLogProbDefault
+        if isinstance(key, (str, tuple)):
+            behaviour = tensordict.get(key, None)
+        else:  # a composite action's per-head log-probabilities
+            behaviour = tensordict.select(*key_list(key), strict=False)
+            behaviour = None if behaviour.is_empty() else behaviour
         if behaviour is None:
             raise KeyError(f"Couldn't find the log-prob {key} in the input data.")
         if behaviour.requires_grad:
@@ -219,6 +252,17 @@ class PPOLoss(PolicyGradientLoss):
         if self.delay_actor:
             with torch.no_grad():
                 proximal, _ = self._policy(tensordict, params=self.target_actor_network_params, need_dist=False)
+        if is_tensor_collection(log_prob) and not is_tensor_collection(behaviour) and len(log_prob.keys(True, True)) > 1:
+            # one tensor for several heads: an aggregate, which the per-head sums below must match
+            warnings.warn(
+                "You are using a composite distribution, yet your log-probability is a tensor. Make sure you have "
+                "called tensordict.nn.set_composite_lp_aggregate(False).set() at the beginning of your script to "
+                "get a proper composite log-prob.",
+                UserWarning,
+                stacklevel=3,
+            )
+        # per head, then summed over the heads: the joint ratio of a composite action
+        log_prob, proximal, behaviour = (sum_heads(value, batch_shape) for value in (log_prob, proximal, behaviour))
         log_weight = (log_prob - proximal).unsqueeze(-1)
         kl_approx = (proximal - log_prob).unsqueeze(-1)
         log_is_weight = (proximal - behaviour).unsqueeze(-1) if self.delay_actor else None
@@ -250,12 +294,12 @@ class PPOLoss(PolicyGradientLoss):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
         advantage = self._normalized_advantage(tensordict)
-        log_weight, dist, kl_approx, log_is_weight = self._log_weight(tensordict)
+        log_weight, dist, kl_approx, log_is_weight = self._log_weight(tensordict, advantage.shape[:-1])
         self._check_broadcast(advantage, log_weight)
         out = self._objective(advantage, log_weight, log_is_weight)
         out.set("kl_approx", kl_approx.detach().mean())
         if self.entropy_bonus:
-            self._add_entropy(out, dist)
+            self._add_entropy(out, dist, advantage.shape[:-1])
         if self._has_critic:
             self._add_critic_loss(out, tensordict)
         return self._reduce_losses(out, tensordict)
@@ -271,9 +315,10 @@ class PPOLoss(PolicyGradientLoss):
         explained_variance = None
         if self.log_explained_variance:
             with torch.no_grad():
-                eps = torch.finfo(target.dtype).eps
-                residual = torch.var(target - value, correction=0, dim=0)
-                explained_variance = 1.0 - residual / (torch.var(target, correction=0, dim=0) + eps)
+                if is_tensor_collection(target):  # a composite value: one per entry
+                    explained_variance = target.apply(_explained_variance, value)
+                else:
+                    explained_variance = _explained_variance(target, value)
         return loss, clip_fraction, explained_variance
 
 
@@ -390,8 +435,14 @@ class ClipPPOLoss(PPOLoss):
             and name not in buffers
             and any(other in buffers for other in self._CLIP_EPSILON_BUFFERS)
         ):
-            schedule = "'clip_epsilon_low' / 'clip_epsilon_high'" if self._asymmetric_clip else "'clip_epsilon'"
-            raise AttributeError(f"Cannot schedule {name!r} on this {type(self).__name__}: schedule {schedule} instead.")
+            built, schedule = (
+                ("an asymmetric clip_epsilon tuple", "'clip_epsilon_low' / 'clip_epsilon_high'")
+                if self._asymmetric_clip
+                else ("a symmetric float clip_epsilon", "'clip_epsilon'")
+            )
+            raise AttributeError(
+                f"Cannot schedule {name!r}: this {type(self).__name__} was built with {built}; schedule {schedule} instead."
+            )
         super().__setattr__(name, value)
 
     @property

@@ -331,6 +331,8 @@ class QActorCriticLoss(PolicyGradientLoss):
         self.samples_mc_entropy = samples_mc_entropy
         self.register_buffer("gamma", torch.tensor(float(gamma)))
         self.register_coeff_buffer("entropy_coeff", float(entropy_coeff))
+        # a config flag, not a test of the buffer: no data-dependent branch under torch.compile
+        self.entropy_bonus = float(entropy_coeff) != 0
         self.register_coeff_buffer("critic_coeff", float(critic_coeff))
 
     def _extra_in_keys(self) -> list:
@@ -339,7 +341,7 @@ class QActorCriticLoss(PolicyGradientLoss):
 
     def _default_out_keys(self) -> list:
         keys = [self.loss_names["actor"], self.loss_names["critic"]]
-        return keys + (self._entropy_out_keys() if self.entropy_coeff != 0 else [])
+        return keys + (self._entropy_out_keys() if self.entropy_bonus else [])
 
     def _estimator_kwargs(self, value_type: type, hyperparams: dict) -> dict:
         """The loss's ``gamma``; the actor and the critic for :class:`SarsaTarget`. No
@@ -372,7 +374,7 @@ class QActorCriticLoss(PolicyGradientLoss):
             self._estimate(tensordict)
             target = tensordict.get(self.tensor_keys.value_target)
         q_value = self._q_value(tensordict)
-        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_coeff != 0)
+        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_bonus)
         critic_loss = distance_loss(target.detach(), q_value, loss_function=self.loss_critic_type)
         out = TensorDict(
             {
@@ -381,6 +383,6 @@ class QActorCriticLoss(PolicyGradientLoss):
             },
             batch_size=[],
         )
-        if self.entropy_coeff != 0:
+        if self.entropy_bonus:
             self._add_entropy(out, dist)
         return self._reduce_losses(out, tensordict)

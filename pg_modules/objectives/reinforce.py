@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
+from tensordict.utils import NestedKey
 from torchrl.objectives.utils import ValueEstimators
 
 from pg_modules.advantages import MonteCarloReturn
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss
+from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff, sum_heads
 
 __all__ = ["ReinforceLoss"]
 
@@ -36,7 +39,9 @@ class ReinforceLoss(PolicyGradientLoss):
         delay_value: keep target critic parameters (``target_critic_network_params``) for
             the estimator's bootstrap. Needs ``functional``.
         entropy_coeff: ours: weight of an entropy bonus (``loss_entropy``); ``0`` (default)
-            writes none, as TorchRL.
+            writes none, as TorchRL; a mapping weighs each head of a composite action
+            (keys: the heads' entropy keys). Whether the term exists is fixed here: a
+            scheduler may change a nonzero coefficient, not turn it on from ``0``.
         critic_coeff: ours: weight of ``loss_value`` (``1.0``, TorchRL's implicit weight).
         others: TorchRL's, described in :class:`~pg_modules.objectives.common.PolicyGradientLoss`
             (``loss_critic_type``, ``separate_losses``, ``functional``, ``reduction``,
@@ -88,7 +93,7 @@ class ReinforceLoss(PolicyGradientLoss):
         critic: TensorDictModule | None = None,
         reduction: str | None = None,
         clip_value: float | None = None,
-        entropy_coeff: float = 0.0,
+        entropy_coeff: float | Mapping[NestedKey, float] = 0.0,
         critic_coeff: float = 1.0,
         samples_mc_entropy: int = 1,
     ) -> None:
@@ -106,7 +111,10 @@ class ReinforceLoss(PolicyGradientLoss):
         # ours alone (TorchRL's ReinforceLoss has neither): buffers, so that they follow .to(device)
         # and schedulers, but not persistent, so that state_dict() keys are TorchRL's and a
         # checkpoint loads strictly into either class
+        entropy_coeff, self._entropy_coeff_map = check_entropy_coeff(entropy_coeff)
         self.register_buffer("entropy_coeff", torch.tensor(float(entropy_coeff)), persistent=False)
+        # a config flag, not a test of the buffer: no data-dependent branch under torch.compile
+        self.entropy_bonus = bool(entropy_coeff != 0 or self._entropy_coeff_map)
         self.register_buffer("critic_coeff", torch.tensor(float(critic_coeff)), persistent=False)
         self.value_type = self._default_value_type()
 
@@ -123,18 +131,20 @@ class ReinforceLoss(PolicyGradientLoss):
         keys = [self.loss_names["actor"]]
         if self.critic_network is not None:
             keys.append(self.loss_names["critic"])
-        return keys + (self._entropy_out_keys() if self.entropy_coeff != 0 else [])
+        return keys + (self._entropy_out_keys() if self.entropy_bonus else [])
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         advantage = self._advantage(tensordict)  # estimates stay in the input, as in TorchRL
         tensordict = tensordict.copy()
-        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_coeff != 0)
+        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_bonus)
+        # a composite action: the heads' joint log-probability (per agent for grouped heads)
+        log_prob = sum_heads(log_prob, advantage.shape[:-1])
         if log_prob.shape == advantage.shape[:-1]:
             log_prob = log_prob.unsqueeze(-1)
         out = TensorDict({self.loss_names["actor"]: -log_prob * advantage.detach()}, batch_size=[])
-        if self.entropy_coeff != 0:
-            self._add_entropy(out, dist)
+        if self.entropy_bonus:
+            self._add_entropy(out, dist, advantage.shape[:-1])
         if self.critic_network is not None:
             self._add_critic_loss(out, tensordict)
         return self._reduce_losses(out, tensordict)

@@ -1,13 +1,18 @@
+import gymnasium as gym
+import numpy as np
 import pytest
 import torch
+from gymnasium import spaces
 from omegaconf import OmegaConf
 from tensordict import TensorDict
+from tensordict.nn import CompositeDistribution, set_composite_lp_aggregate
 from torch import nn
 from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
-from torchrl.envs import ExplorationType, GymEnv, SerialEnv, set_exploration_type
+from torchrl.envs import CatTensors, ExplorationType, GymEnv, GymWrapper, SerialEnv, TransformedEnv, set_exploration_type
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
 from pg_modules.modules import ClippedNormal, build_actor, build_actor_critic, build_critic
+from pg_modules.objectives import A2CLoss
 
 RANDOM = ExplorationType.RANDOM
 DETERMINISTIC = ExplorationType.DETERMINISTIC
@@ -298,3 +303,89 @@ def test_head_and_spec_mismatch_is_one_line(name, spec, match):
     with pytest.raises(ValueError, match=match) as err:
         build_actor(mlp_cfg(), head(name), Unbounded((4,)), spec)
     assert "\n" not in str(err.value)
+
+
+class _SpacesEnv(gym.Env):
+    """A gymnasium env with the action and observation space asked for: a Dict of a Box and a
+    Discrete, a Box of shape (2, 2), a MultiDiscrete; a Dict or a Box observation. Reward: the
+    "grip" choice 2 and a "move" near (0.5, -0.5) pay, so a policy's parts matter."""
+
+    ACTIONS = {
+        "dict": lambda: spaces.Dict(move=spaces.Box(-1, 1, (2,), np.float32), grip=spaces.Discrete(3)),
+        "box22": lambda: spaces.Box(-1, 1, (2, 2), np.float32),
+        "multidiscrete": lambda: spaces.MultiDiscrete([3, 2]),
+    }
+
+    def __init__(self, action="dict", observation="box"):
+        self.action_space = self.ACTIONS[action]()
+        box = spaces.Box(-5, 5, (3,), np.float32)
+        self.observation_space = spaces.Dict(pos=box, vel=spaces.Box(-5, 5, (2,), np.float32)) if observation == "dict" else box
+        self.steps = 0
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.steps = 0
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        self.steps += 1
+        reward = 0.0
+        if isinstance(action, dict):
+            reward = float(action["grip"] == 2) - float(np.abs(action["move"] - [0.5, -0.5]).sum())
+        return self.observation_space.sample(), reward, False, self.steps >= 8, {}
+
+
+def _spaces_env(action="dict", observation="box"):
+    return GymWrapper(_SpacesEnv(action, observation), categorical_action_encoding=True)
+
+
+@pytest.mark.parametrize("shared_trunk", [False, True])
+@pytest.mark.parametrize("head_name", ["gaussian", "tanh_normal", "categorical"])
+def test_a_dict_action_space_gets_one_head_per_part(head_name, shared_trunk):
+    env = _spaces_env("dict")
+    actor, critic = build_actor_critic(
+        mlp_cfg((16,), shared_trunk=shared_trunk), head(head_name), env.observation_spec, env.full_action_spec
+    )
+    with set_exploration_type(RANDOM), torch.no_grad():
+        rollout = env.rollout(8, actor)
+    assert env.full_action_spec.is_in(rollout.select("move", "grip"))
+    assert rollout["grip"].shape == (8,) and rollout["move"].shape == (8, 2)
+    dist = actor.get_dist(rollout)
+    assert isinstance(dist, CompositeDistribution) and set(dist.dists) == {"move", "grip"}
+    assert type(dist.dists["grip"]) is torch.distributions.Categorical  # the discrete part: categorical whatever head.name
+    with set_composite_lp_aggregate(False):
+        stored = actor.log_prob(rollout)  # the collector's log-probabilities are the loss's
+    torch.testing.assert_close(stored["grip_log_prob"], rollout["grip_log_prob"])
+    torch.testing.assert_close(stored["move_log_prob"], rollout["move_log_prob"])
+    loss = A2CLoss(actor, critic)
+    assert sorted(loss.tensor_keys.action) == ["grip", "move"]
+    out = loss(rollout)
+    (out["loss_objective"] + out["loss_entropy"]).backward()
+    trunk = actor.module[0].module
+    output_layer = [m for m in trunk.modules() if isinstance(m, nn.Linear)][-1]
+    sizes = {"move": 2, "grip": 3}
+    move_rows = output_layer.weight.grad[: sizes["move"]]
+    grip_rows = output_layer.weight.grad[sizes["move"] : sizes["move"] + sizes["grip"]]
+    assert move_rows.abs().sum() > 0 and grip_rows.abs().sum() > 0, "each part's outputs learn"
+
+
+@pytest.mark.parametrize(
+    "action, observation, match",
+    [
+        ("box22", "box", r"action 'action': a BoundedContinuous action of shape \(2, 2\) is not supported"),
+        ("multidiscrete", "box", r"a MultiDiscrete action space \(MultiCategorical, nvec \[3, 2\]\)"),
+        ("dict", "dict", r"no 'observation' entry but \['pos', 'vel'\] \(a gymnasium Dict observation space\).*CatTensors"),
+    ],
+)
+def test_spaces_no_head_acts_in_are_refused_in_one_line(action, observation, match):
+    env = _spaces_env(action, observation)
+    with pytest.raises(ValueError, match=match) as err:
+        build_actor_critic(mlp_cfg(), head("gaussian"), env.observation_spec, env.full_action_spec)
+    assert "\n" not in str(err.value)
+
+
+def test_a_dict_observation_concatenated_with_torchrl_cat_tensors_builds():
+    env = TransformedEnv(_spaces_env("dict", "dict"), CatTensors(["pos", "vel"], "observation"))
+    actor, _ = build_actor_critic(mlp_cfg(), head("gaussian"), env.observation_spec, env.full_action_spec)
+    with torch.no_grad():
+        assert env.rollout(3, actor)["move"].shape == (3, 2)

@@ -45,7 +45,7 @@ def test_entropy_coeff_zero_turns_the_bonus_off():
         ({"gamma": 0.9}, TypeError, "make_value_estimator"),
         ({"advantage_key": "adv"}, RuntimeError, "set_keys"),
         ({"clip_value": True}, ValueError, "clip_value must be a float"),
-        ({"entropy_coeff": {"head": 0.1}}, NotImplementedError, "entropy_coeff"),
+        ({"entropy_coeff": [0.1]}, TypeError, "entropy_coeff must be a float or a Mapping"),
     ],
 )
 def test_bad_arguments_fail_as_in_torchrl(kwargs, error, match):

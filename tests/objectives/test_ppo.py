@@ -1,14 +1,7 @@
-import functools
-
 import pytest
 import torch
-from tensordict import TensorDict
-from tensordict.nn import CompositeDistribution, NormalParamExtractor, TensorDictModule
-from torch import nn
-from torchrl.data import Bounded, Composite
-from torchrl.modules import ProbabilisticActor, TanhNormal
 
-from pg_modules.objectives import A2CLoss, ClipPPOLoss, PPOLoss, ReinforceLoss
+from pg_modules.objectives import ClipPPOLoss, PPOLoss
 from tests.objectives.contract import LossContract, run
 from tests.objectives.models import OBS, continuous_actor, discrete_actor, state_value
 
@@ -109,7 +102,7 @@ def test_ratio_cap_bounds_the_behaviour_ratio():
         ({"gamma": 0.9}, TypeError, "make_value_estimator"),
         ({"clip_epsilon": (0.1, 0.2, 0.3)}, ValueError, "length 2"),
         ({"clip_epsilon": (1.0, 0.2)}, ValueError, "low must be < 1"),
-        ({"entropy_coeff": {"head": 0.1}}, NotImplementedError, "entropy_coeff"),
+        ({"entropy_coeff": "0.1"}, TypeError, "entropy_coeff must be a float or a Mapping"),
     ],
 )
 def test_bad_arguments_fail_as_in_torchrl(kwargs, error, match):
@@ -123,31 +116,19 @@ def test_missing_behaviour_log_prob_raises():
         loss(_batch().exclude("action_log_prob"))
 
 
-@pytest.mark.parametrize("loss_class", [ClipPPOLoss, A2CLoss, ReinforceLoss])
-def test_composite_action_distributions_are_refused_by_name(loss_class):
-    """Out of reach for now: a clear NotImplementedError, not a wrong number."""
-    net = nn.Sequential(nn.Linear(OBS, 4), NormalParamExtractor())
-    module = TensorDictModule(net, ["observation"], [("params", "a1", "loc"), ("params", "a1", "scale")])
-    dist = functools.partial(CompositeDistribution, distribution_map={"a1": TanhNormal}, name_map={"a1": ("action", "a1")})
-    actor = ProbabilisticActor(
-        module,
-        in_keys=["params"],
-        out_keys=[("action", "a1")],
-        distribution_class=dist,
-        return_log_prob=True,
-        spec=Composite(action=Composite(a1=Bounded(-1.0, 1.0, (2,)))),
-    )
-    loss = loss_class(actor, state_value())
-    batch = TensorDict(
-        {
-            "observation": torch.randn(5, OBS),
-            ("action", "a1"): torch.rand(5, 2) - 0.5,
-            "advantage": torch.randn(5, 1),
-            "value_target": torch.randn(5, 1),
-            ("action", "a1_log_prob"): torch.zeros(5),
-            "action_log_prob": torch.zeros(5),
-        },
-        [5],
-    )
-    with pytest.raises(NotImplementedError, match="composite action distributions"):
-        loss(batch)
+def test_explained_variance_is_undefined_not_extreme_on_degenerate_batches():
+    """A batch of one row, or constant targets: the targets' variance is 0 and dividing by eps
+    reports 1.0 or about -1e7 (TorchRL's formula); ours says nan, as SB3 and CleanRL do."""
+    critic = state_value()
+    loss = ClipPPOLoss(discrete_actor(), critic)
+    data = _batch()
+    data["advantage"], data["value_target"] = torch.randn(*data.shape, 1), torch.randn(*data.shape, 1)
+    ev = loss(data)["explained_variance"]
+    value = critic(data.select("observation"))["state_value"]
+    target = data["value_target"]
+    expected = 1 - (target - value).var(0, correction=0) / target.var(0, correction=0)
+    torch.testing.assert_close(ev, expected.detach())
+    assert torch.isnan(loss(data[:1])["explained_variance"]).all()
+    constant = data.clone()
+    constant["value_target"] = torch.full_like(target, 3.0)
+    assert torch.isnan(loss(constant)["explained_variance"]).all()
