@@ -123,6 +123,7 @@ def test_another_seed_gives_other_metrics(tmp_path):
     assert any(not torch.equal(weights0[name], weights1[name]) for name in weights0 if weights0[name].is_floating_point())
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_cli_runs_are_identical(tmp_path, monkeypatch):
     """The whole ``train.py`` path, in two fresh processes with different string-hash seeds."""
     overrides = (*CASES["a2c"], *COMMON)

@@ -155,6 +155,7 @@ def test_joblib_jobs_run_pinned_to_their_own_cores(tmp_path):
 
 
 @needs("hydra_plugins.hydra_submitit_launcher")
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_submitit_local_sweep(tmp_path):
     done, folder = sweep(tmp_path, "hydra/launcher=submitit_local", "algo=reinforce,a2c")
     assert done.returncode == 0, done.stderr[-2000:]

@@ -316,7 +316,7 @@ class PPOLoss(PolicyGradientLoss):
         if self.log_explained_variance:
             with torch.no_grad():
                 if is_tensor_collection(target):  # a composite value: one per entry
-                    explained_variance = target.apply(_explained_variance, value)
+                    explained_variance = target.apply(_explained_variance, value, batch_size=[])  # dim 0 reduced
                 else:
                     explained_variance = _explained_variance(target, value)
         return loss, clip_fraction, explained_variance

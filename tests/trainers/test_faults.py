@@ -195,6 +195,7 @@ def test_a_second_sigterm_stops_at_once_with_sigterms_code(tmp_path):
 
 
 # ------------------------------------------------------------------ non-finite steps
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_an_update_that_overflows_the_weights_stops_the_run_and_saves_nothing(tmp_path):
     """optim.lr=3e38: finite losses and gradients, then an RMSprop step to infinite weights."""
     assert run_cli(*A2C, "total_frames=1600", f"hydra.run.dir={tmp_path}").returncode == 0

@@ -103,6 +103,7 @@ def test_resume_goes_on_in_its_folder_with_the_new_learning_rate(tmp_path):
     assert load_checkpoint(run)["frames"] == 2400 and load_checkpoint(run)["config"]["optim"]["lr"] == 0.0123
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_resume_into_another_folder_leaves_the_first_one_alone(tmp_path):
     first, second = tmp_path / "first", tmp_path / "second"
     assert run_cli(*A2C, "total_frames=800", f"hydra.run.dir={first}").returncode == 0
@@ -113,6 +114,7 @@ def test_resume_into_another_folder_leaves_the_first_one_alone(tmp_path):
     assert rows(second, "train/fps")[0, 0] > 800 and not list((first / ".hydra").glob("config.*.yaml"))
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_a_refused_resume_keeps_the_run_and_its_record(tmp_path):
     """A change the checkpoint cannot honour is refused in one line; the checkpoint, logs and
     status.json of the run stay as they were."""
@@ -159,6 +161,7 @@ def test_resuming_an_older_checkpoint_makes_it_the_latest_before_cutting_logs(tm
     assert rows(tmp_path, "eval/reward_mean")[:, 0].max() <= 1200
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_a_refused_resume_leaves_the_runs_hydra_record(tmp_path):
     run = tmp_path / "run"
     done = run_cli(*A2C, "total_frames=400", f"hydra.run.dir={run}")

@@ -84,6 +84,7 @@ def test_reward_clipping_reaches_the_loss_only(tmp_path):
     torch.testing.assert_close(metrics["train/episode_reward"], float(raw.sum(1).mean()), rtol=1e-4, atol=1e-3)
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_resume_refuses_another_env(tmp_path):
     assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
     result = run_cli(
@@ -94,6 +95,7 @@ def test_resume_refuses_another_env(tmp_path):
     assert lines[-1].startswith("config error: resume = ") and "env=cartpole" in lines[-1]
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_resume_refuses_a_different_model(tmp_path):
     assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
     result = run_cli(*TINY_CARTPOLE, "network.hidden=[16]", f"resume={tmp_path / 'a'}", f"hydra.run.dir={tmp_path / 'b'}")
@@ -248,6 +250,7 @@ def test_actor_critics_reward_rises_on_cartpole(tmp_path, algo, overrides):
     assert late > 2 * early and late > 60, (early, late)
 
 
+@pytest.mark.slow  # a CLI subprocess run (10-20 s): pytest -m slow, which .ci/run runs
 def test_a_fresh_run_into_a_folder_with_logs_is_refused_and_the_old_logs_kept(tmp_path):
     assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={tmp_path}").returncode == 0
     before = (tmp_path / "logs" / "scalars" / "train" / "fps.csv").read_bytes()
