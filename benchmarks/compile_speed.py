@@ -4,8 +4,9 @@ Builds one actor and one critic, hands deep copies (same weights) to our loss an
 TorchRL's loss of the same name, compiles both with ``fullgraph=True`` (a graph break
 fails the run) and times ``loss(batch)``, the sum of its ``loss_*`` entries and
 ``backward()`` on the same minibatch, advantage precomputed (an epoch loop's call).
-The two take turns over rounds, the first alternating; medians are printed with the ratio ours / TorchRL's and
-the largest difference between their losses (the same numbers, or the run fails).
+The two take turns step by step (the first alternating); the medians are printed with
+their ratio ours / TorchRL's, the median and quartiles of the step-by-step ratios, and the
+largest difference between their losses (the same numbers, or the run fails).
 
 Cases (``--case``): ``atari`` is a PPO minibatch of 256 stacked 4x84x84 uint8 frames
 through the Nature CNN (actor and critic each their own, 6 actions); ``cartpole`` is a
@@ -114,15 +115,18 @@ def main(argv=None):
         )
         times: dict[str, list[float]] = {name: [] for name in runs}
         for round_ in range(args.rounds):
-            order = list(runs.items()) if round_ % 2 == 0 else list(runs.items())[::-1]  # who goes first alternates
-            for name, run in order:
+            for run in runs.values():
                 step(run)  # warm-up after the other one ran
-                for _ in range(args.repeats):
+            for repeat in range(args.repeats):
+                # step by step in turn, the first alternating: a load change hits both alike
+                order = list(runs.items()) if (round_ + repeat) % 2 == 0 else list(runs.items())[::-1]
+                for name, run in order:
                     start = time.perf_counter()
                     step(run)
                     times[name].append(time.perf_counter() - start)
-                for loss in losses.values():
-                    loss.zero_grad(set_to_none=True)
+            for loss in losses.values():
+                loss.zero_grad(set_to_none=True)
+        paired = sorted(mine / theirs for mine, theirs in zip(times["ours"], times["torchrl"], strict=True))
         median = {name: statistics.median(ts) for name, ts in times.items()}
         size, shape, dtype, _ = CASES[case]
         mode = "eager" if args.eager else "torch.compile(fullgraph=True)"
@@ -132,6 +136,10 @@ def main(argv=None):
         for name in runs:
             print(f"  {name:<8s} {median[name] * 1e3:9.3f} ms   (first call, compile included: {compile_seconds[name]:.1f} s)")
         print(f"  max |loss difference| ours vs torchrl: {diff:.2e}")
+        quartiles = statistics.quantiles(paired, n=4)
+        print(
+            f"  step-by-step ratios ours / torchrl: median {statistics.median(paired):.3f}, quartiles {quartiles[0]:.3f}-{quartiles[2]:.3f}"
+        )
         print(f"ratio ours / torchrl ({case}): {median['ours'] / median['torchrl']:.3f}")
         if diff > 1e-4:
             raise SystemExit(f"the losses differ by {diff:.2e}: not the same computation")
