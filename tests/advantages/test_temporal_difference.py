@@ -479,3 +479,14 @@ def test_skip_existing_keeps_the_stored_values(name, skip):
         assert torch.equal(ours.get(key) == 7.0, theirs.get(key) == 7.0)
     assert bool((ours.get("state_value") == 7.0).all()) is bool(skip)
     torch.testing.assert_close(ours.get("advantage"), theirs.get("advantage"), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("module", ["gru", "lstm"])
+def test_nstep_with_a_recurrent_critic_restarts_at_episode_ends_too(module):
+    """NStep has no TorchRL twin: its values come from the same pass as TD0's, which restarts
+    the hidden state where an episode begins (test above)."""
+    td, value_net = recurrent_rollout(module)
+    td0 = TD0(gamma=0.9, value_network=value_net)(td.clone())
+    nstep = NStep(gamma=0.9, n=3, value_network=value_net)(td.clone())
+    torch.testing.assert_close(nstep["next", "state_value"], td0["next", "state_value"])
+    torch.testing.assert_close(nstep["state_value"], td0["state_value"])

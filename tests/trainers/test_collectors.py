@@ -54,10 +54,14 @@ def test_workers_act_with_the_trainers_latest_weights(tmp_path, kind):
             if kind == "multi_sync":  # the very next batch is collected with the new weights
                 assert acts(next(batches), action)
                 return
-            stale = 0
-            while not acts(next(batches), action):
-                stale += 1
-                assert stale < 50, f"the async worker still acts with the old weights after {stale} batches"
+            # the new weights reach the worker by TorchRL's background receiver thread: under load a
+            # batch of the new policy may still be followed by one of the old (seen in 3 of 4 full-suite
+            # runs), so the check is that it acts with the new weights for 3 batches in a row, soon
+            run, seen = 0, 0
+            while run < 3:
+                run = run + 1 if acts(next(batches), action) else 0
+                seen += 1
+                assert seen < 50, f"the async worker does not act with the new weights for 3 batches in a row after {seen}"
 
         switch_to(1)
         for _ in range(3 if kind == "multi_async" else 0):  # past any stale rollout of the random policy
@@ -65,7 +69,8 @@ def test_workers_act_with_the_trainers_latest_weights(tmp_path, kind):
         assert acts(next(batches), 1)
         for action in (0, 1, 0):
             switch_to(action)
-            assert acts(next(batches), action) and acts(next(batches), action)  # and the switch stays
+            if kind == "multi_sync":
+                assert acts(next(batches), action) and acts(next(batches), action)  # and the switch stays
     finally:
         trainer.collector.shutdown()
 
