@@ -423,9 +423,7 @@ class PolicyGradientLoss(LossModule):
             *[("next", key) for key in actor_keys],
             *self._extra_in_keys(),
         ]
-        # an entry may be a list of keys (a composite action's sample_log_prob)
-        flat = [key for entry in in_keys for key in (entry if isinstance(entry, list) else [entry])]
-        self._in_keys = list(dict.fromkeys(unravel_key(key) for key in flat))
+        self._in_keys = list(dict.fromkeys(unravel_key(key) for key in in_keys))
 
     @property
     def in_keys(self):

@@ -174,8 +174,14 @@ class PPOLoss(PolicyGradientLoss):
         self._has_critic = bool(self.critic_coeff is not None and self.critic_coeff > 0)
         self._keys_from_actor()
 
+    @property
+    def _sample_log_prob_key(self) -> NestedKey | list[NestedKey]:
+        """The behaviour log-probability's key, or one key per head of a composite action
+        (never ``None``: :class:`~pg_modules.objectives.common.SampleLogProbDefault` sets it)."""
+        return cast(NestedKey | list, self.tensor_keys.sample_log_prob)
+
     def _extra_in_keys(self) -> list:
-        return [*super()._extra_in_keys(), self.tensor_keys.sample_log_prob]
+        return [*super()._extra_in_keys(), *key_list(self._sample_log_prob_key)]
 
     def _default_out_keys(self) -> list:
         keys = [self.loss_names["actor"], *self._objective_stats()]
@@ -237,7 +243,7 @@ class PPOLoss(PolicyGradientLoss):
         gradient-free correction ``log(pi_prox / pi_behav)`` (``None`` when the proximal
         policy is the behaviour policy and no ratio cap is set). A composite action's heads
         are summed down to ``batch_shape`` (the advantage's)."""
-        key = cast(NestedKey | list, self.tensor_keys.sample_log_prob)  # set by SampleLogProbDefault
+        key = self._sample_log_prob_key
         if isinstance(key, (str, tuple)):
             behaviour = tensordict.get(key, None)
         else:  # a composite action's per-head log-probabilities

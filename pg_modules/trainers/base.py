@@ -540,10 +540,8 @@ class Trainer:
                 )
         # the run's config is authoritative for hyperparameters the loss and optimizer also
         # keep in their state (resume=... algo.entropy_coeff=0.01 optim.lr=1e-4 means what it says)
-        configured = {
-            key: value.clone() for key, value in self.loss.state_dict().items() if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS
-        }
         own = self.loss.state_dict()
+        configured = {key: value.clone() for key, value in own.items() if key.rsplit(".", 1)[-1] in CONFIG_BUFFERS}
         # a config buffer the loss no longer keeps in its state (ReinforceLoss's coefficients, saved
         # before they became non-persistent) is the config's anyway: an older checkpoint still loads
         saved_loss = {
