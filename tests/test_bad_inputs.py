@@ -130,6 +130,9 @@ CASES = [
     (["optim.eps=0"], "optim.eps", "> 0.0"),
     (["optim.max_grad_norm=0"], "optim.max_grad_norm", "or null"),
     (["optim.anneal_lr=yes"], "optim.anneal_lr", "true or false"),
+    (["optim.anneal_frames=0"], "optim.anneal_frames", ">= 1"),
+    (["network.init=xavier"], "network.init", "default, orthogonal"),
+    (["algo=ddpg", "env=pendulum", "algo.policy_frequency=0"], "algo.policy_frequency", ">= 1"),
     (["optim.name=adagrad"], "optim.name", "adam, rmsprop, sgd"),
     (["+optim.alpha=0.9"], "optim.alpha", "does not use it"),  # a key added with + that the option does not use
     (["+algo.gama=0.9"], "algo.gama", "did you mean algo.gamma?"),  # + lets an unknown key past Hydra

@@ -3,8 +3,9 @@
 # pg_modules.objectives.DPGLoss in the off-policy trainer (pg_modules.trainers.OffPolicyTrainer).
 # Defaults are CleanRL's ddpg_continuous_action: Adam lr 3e-4 for actor and critic, batch 256,
 # tau 0.005, gamma 0.99, Gaussian noise 0.1 (x the action half-range), buffer 1e6, 25k uniform
-# random steps before learning, one update per env step, ReLU 256-256 networks, target actor and
-# critic. Each env's recipe is in conf/tuned/ddpg_<env>.yaml (one env, and rl-zoo's Pendulum).
+# random steps before learning, one critic update per env step and one actor and target update
+# every 2nd (policy_frequency), ReLU 256-256 networks, target actor and critic. Each env's
+# recipe is in conf/tuned/ddpg_<env>.yaml (one env, and rl-zoo's Pendulum).
 defaults:
   - override /optim: adam       # CleanRL's; optim=<other> on the command line wins
 algo:
@@ -22,7 +23,8 @@ algo:
   save_buffer: true          # save the buffer with each checkpoint (<run>/replay_buffer/): a resume goes on with it
   init_random_frames: 25000  # uniform random actions for the first frames of the run
   learning_starts: 25000     # updates start after the buffer holds this many transitions (< buffer_size)
-  updates_per_frame: 1.0     # gradient steps per collected frame once learning (the update-to-data ratio)
+  updates_per_frame: 1.0     # critic updates per collected frame once learning (the update-to-data ratio)
+  policy_frequency: 2        # CleanRL's order: critic step, then every 2nd update the actor through the updated critic and the targets; null: one joint step of both losses and the targets every update
   noise: gaussian            # exploration noise on mu(s): gaussian | ou (Ornstein-Uhlenbeck) | none
   noise_sigma: 0.1           # its scale, in units of the action half-range
   noise_sigma_end: null      # annealed linearly to this (null: constant) ...

@@ -1,4 +1,5 @@
 name: sgd                 # plain stochastic gradient descent (the lecture notes' updates)
 lr: 0.001
 max_grad_norm: null       # gradient clipping by global norm; null: off
-anneal_lr: false          # decay the learning rate linearly to 0 over total_frames
+anneal_lr: false          # decay the learning rate linearly to 0 over anneal_frames
+anneal_frames: null       # the frames at which an annealed rate reaches 0; null: total_frames

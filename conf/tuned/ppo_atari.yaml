@@ -1,10 +1,21 @@
 # @package _global_
-# CleanRL's ppo_atari on the standard Atari setup (env=atari: 84x84x4, frame skip 4, noop 30,
-# episodic life, sticky actions 0.25 as ALE v5; rewards clipped in the loss only): Nature CNN
-# with one trunk for policy and value, 8 envs x 128 steps, 4 epochs of 4 minibatches, Adam
-# lr 2.5e-4 (eps 1e-5) annealed to 0, gamma 0.99, GAE lambda 0.95, clip 0.1 (CleanRL anneals
-# nothing but the lr), value clipping 0.1, entropy 0.01, value 0.5, grad norm 0.5. CleanRL
-# reaches ~20 on Pong within 10M agent steps; budget here 10M frames = 2.5M agent steps.
+# CleanRL's ppo_atari.py (Args, field for field; tests/test_recipes.py checks each against a
+# table of CleanRL's values): Nature CNN with one trunk for policy and value (orthogonal init,
+# policy gain 0.01, value gain 1), 8 envs x 128 steps, 4 epochs of 4 minibatches (256), Adam
+# lr 2.5e-4 (eps 1e-5) annealed to 0 over CleanRL's 10M agent steps, gamma 0.99, GAE lambda 0.95,
+# advantages normalised per minibatch, clip 0.1, value clipping 0.1 (CleanRL's clip_vloss uses
+# clip_coef), entropy 0.01, value 0.5 x CleanRL's 0.5 x MSE = critic_coeff 0.25 with l2, grad norm
+# 0.5. Env as CleanRL's *NoFrameskip-v4 + wrappers: no sticky actions, noop 30, frame skip 4 with
+# the max of the last two frames, episodic life, fire reset, rewards clipped (in the loss here:
+# logs and evaluation see the raw score), 84x84 grey, 4 frames stacked, 108k-frame limit.
+# Deliberate differences:
+# - total_frames: 2.5M agent steps (10M emulator frames), CleanRL runs 10M agent steps; the lr
+#   schedule is CleanRL's all the same (optim.anneal_frames), so every update's lr is CleanRL's;
+# - the ALE's native vector env greys then resizes; CleanRL resizes RGB then greys (cv2);
+# - a truncated episode (108k frames) is bootstrapped; CleanRL's `dones` treats it as terminal;
+# - evaluation: 10 episodes every 100k agent steps, deterministic (CleanRL reports training
+#   episodes); eval.stop_when_solved stops the run at the env's solved_reward.
+# CleanRL's Pong: 20.36 +- 0.20 after 10M agent steps.
 network:
   name: nature_cnn
   hidden: 512
@@ -17,20 +28,24 @@ optim:
   eps: 1.0e-05
   max_grad_norm: 0.5
   anneal_lr: true
+  anneal_frames: 10000000  # CleanRL's total_timesteps
 algo:
   gamma: 0.99
+  estimator: gae
   lmbda: 0.95
   clip_epsilon: 0.1
   clip_value: 0.1
   normalize_advantage: true
   entropy_coeff: 0.01
-  critic_coeff: 0.5
+  critic_coeff: 0.25
+  loss_critic_type: l2
   epochs: 4
   minibatch_size: 256
 collector:
   steps_per_env: 128
 env:
   num_envs: 8
+  repeat_action_probability: 0.0   # *NoFrameskip-v4: no sticky actions (ALE v5's 0.25 otherwise)
 total_frames: 2500000      # agent steps (10M emulator frames)
 eval:
   interval_frames: 100000

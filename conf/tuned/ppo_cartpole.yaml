@@ -1,8 +1,11 @@
 # @package _global_
-# rl-baselines3-zoo's tuned PPO for CartPole-v1: 8 envs, n_steps 32, batch 256, 20 epochs,
-# gamma 0.98, gae_lambda 0.8, lr 1e-3 annealed linearly, clip 0.2, ent 0 (rl-zoo anneals the clip
-# range too, lin_0.2: held constant here, there is no clip schedule); vf 0.5 and max_grad_norm 0.5
-# are SB3's defaults. Measured (benchmarks/learning.py ppo_cartpole, evaluation every 2048 frames,
+# rl-baselines3-zoo's tuned PPO for CartPole-v1 (hyperparams/ppo.yml; tests/test_recipes.py
+# checks each field): 8 envs, n_steps 32, batch 256, 20 epochs, gamma 0.98, gae_lambda 0.8, lr 1e-3
+# annealed linearly over the 1e5 steps, clip 0.2, ent 0; SB3's PPO defaults for the rest: vf 0.5 x
+# MSE, max_grad_norm 0.5, advantages normalised per minibatch, no value clipping, Adam eps 1e-5,
+# MlpPolicy: separate 64-64 tanh actor and critic, orthogonal init (ortho_init).
+# Deliberate differences:
+# - algo.clip_epsilon: rl-zoo anneals the clip range too (lin_0.2); held at 0.2 here (no clip schedule). Measured (benchmarks/learning.py ppo_cartpole, evaluation every 2048 frames,
 # total_frames 100k as rl-zoo's n_timesteps, so the same lr schedule): 500 first reached at a
 # median 16384 frames over seeds 0-4 (10240-20480)
 env:
@@ -17,8 +20,11 @@ algo:
   clip_epsilon: 0.2
   entropy_coeff: 0.0
   critic_coeff: 0.5
+network:
+  init: orthogonal
 optim:
   lr: 0.001
+  eps: 1.0e-05
   anneal_lr: true
   max_grad_norm: 0.5
 total_frames: 100000

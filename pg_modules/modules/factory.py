@@ -61,6 +61,7 @@ from pg_modules.modules.networks import (
     mlp,
     nature_cnn,
     orthogonal_init_,
+    orthogonal_mlp_,
     split_output_layer,
 )
 from pg_modules.modules.precision import autocast
@@ -84,9 +85,11 @@ _GAIN_NETWORKS = ("nature_cnn",)
 def build_network(cfg, observation_shape, out_features: int, *, output_gain: float = VALUE_GAIN) -> nn.Module:
     """A float32 network from ``cfg.name`` in :data:`NETWORKS` for one observation's shape.
 
-    ``output_gain``: the orthogonal-init gain of ``nature_cnn``'s output layer
-    (:func:`build_actor` passes :data:`~pg_modules.modules.networks.POLICY_GAIN`, critics
-    :data:`~pg_modules.modules.networks.VALUE_GAIN`); the other networks keep their own init.
+    ``output_gain``: the orthogonal-init gain of the output layer of ``nature_cnn`` and of an
+    ``mlp`` with ``init: orthogonal`` (:func:`build_actor` passes
+    :data:`~pg_modules.modules.networks.POLICY_GAIN`, critics
+    :data:`~pg_modules.modules.networks.VALUE_GAIN`); the other networks keep their own init
+    (an ``mlp`` with ``init: default``: PyTorch's).
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -96,6 +99,8 @@ def build_network(cfg, observation_shape, out_features: int, *, output_gain: flo
     """
     if cfg.name == "mlp":
         net = mlp(math.prod(observation_shape), out_features, hidden=cfg.hidden, activation=cfg.activation)
+        if cfg.get("init", "default") == "orthogonal":
+            orthogonal_mlp_(net, output_gain)
         # frames (e.g. Pong's [1, 80, 80]) are flattened first
         return nn.Sequential(ToFloat(), nn.Flatten(-len(observation_shape)), net) if len(observation_shape) > 1 else net
     if cfg.name == "karpathy":
@@ -283,7 +288,7 @@ def build_actor_critic(
     net = build_network(network_cfg, observation_shape, actor_outputs, output_gain=POLICY_GAIN)
     trunk, actor_layer = split_output_layer(net)
     critic_layer = nn.Linear(actor_layer.in_features + extra_in, out_features)
-    if network_cfg.name in _GAIN_NETWORKS:
+    if network_cfg.name in _GAIN_NETWORKS or network_cfg.get("init") == "orthogonal":
         orthogonal_init_(critic_layer, VALUE_GAIN)
     operator = ActorValueOperator(
         TensorDictModule(autocast(trunk, precision), in_keys=[in_key], out_keys=[hidden_key]),

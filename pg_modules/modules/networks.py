@@ -20,7 +20,9 @@ __all__ = [
     "ACTIVATIONS",
     "POLICY_GAIN",
     "VALUE_GAIN",
+    "MLP_INITS",
     "mlp",
+    "orthogonal_mlp_",
     "karpathy_net",
     "atari_cnn",
     "nature_cnn",
@@ -52,6 +54,27 @@ def mlp(in_features: int, out_features: int, hidden: Sequence[int] = (64, 64), a
         num_cells=list(hidden),
         activation_class=ACTIVATIONS[activation],
     )
+
+
+#: ``network.init`` of an ``mlp``
+MLP_INITS = ("default", "orthogonal")
+
+
+def orthogonal_mlp_(net: nn.Module, output_gain: float) -> nn.Module:
+    """SB3's ``ortho_init`` and CleanRL's ``layer_init`` on an MLP, in place: orthogonal weights
+    with gain ``sqrt(2)`` on the hidden layers and ``output_gain`` on the output layer, zero
+    biases. Returns ``net``.
+
+    Example:
+        >>> net = orthogonal_mlp_(mlp(4, 2, hidden=[8]), POLICY_GAIN)
+        >>> float(net[-1].weight.abs().max()) < 0.01
+        True
+    """
+    layers = [m for m in net.modules() if isinstance(m, nn.Linear)]
+    for layer in layers[:-1]:
+        orthogonal_init_(layer, math.sqrt(2))
+    orthogonal_init_(layers[-1], output_gain)
+    return net
 
 
 def karpathy_net(out_features: int = 1, hidden: int = 200, in_shape: Sequence[int] = (1, 80, 80)) -> nn.Module:

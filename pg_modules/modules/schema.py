@@ -21,7 +21,7 @@ import math
 from pg_modules.config import Bool, Choice, Int, IntList, Options, Real, Schema, fail
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, SIGMA_MODES
 from pg_modules.modules.factory import NETWORKS
-from pg_modules.modules.networks import ACTIVATIONS
+from pg_modules.modules.networks import ACTIVATIONS, MLP_INITS
 
 __all__ = ["NETWORK", "HEAD", "IMAGE_NETWORKS"]
 
@@ -57,6 +57,7 @@ NETWORK = Options(
             (
                 IntList("hidden", 1, math.inf, allowed="must be a list of positive layer widths, e.g. [64, 64]"),
                 Choice("activation", tuple(ACTIVATIONS)),
+                Choice("init", MLP_INITS, if_present=True),
                 Bool("shared_trunk"),
             ),
             (_trunk_has_a_layer,),

@@ -146,6 +146,7 @@ ALGO = Options(
                 Int("init_random_frames", 0),
                 Int("learning_starts", 0),
                 Real("updates_per_frame", 0.0, low_open=True),
+                Int("policy_frequency", 1, optional=True, if_present=True),
                 Choice("noise", NOISES),
                 Real("noise_sigma", 0.0),
                 Real("noise_sigma_end", 0.0, optional=True),

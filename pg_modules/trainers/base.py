@@ -131,6 +131,7 @@ class Trainer:
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.total_frames = cfg.total_frames  # read once: an OmegaConf lookup costs tens of us
         self.anneal_lr = cfg.optim.anneal_lr  # read once: an OmegaConf lookup per update costs ~50 us
+        self.anneal_frames = cfg.optim.get("anneal_frames") or cfg.total_frames
         # frames between CSV rows and progress-bar refreshes (0: every batch); see log_due. Rows
         # are means since the last one: TorchRL's CSV logger checks and flushes its file for
         # every scalar, ~0.1 ms per batch of A2C's 40 frames on CartPole when written every batch
@@ -309,11 +310,16 @@ class Trainer:
         )
 
     # --------------------------------------------------------------- updates
-    def _gradient_step(self, batch: TensorDictBase, grad_norm: bool = True) -> tuple[TensorDictBase, torch.Tensor | None]:
-        """One optimizer step on the loss of ``batch``: ``(detached losses, grad norm)``;
-        :class:`NonFiniteLossError` (nothing stepped) on a NaN or infinite loss. Without
-        ``grad_norm`` and without ``optim.max_grad_norm`` the norm is not computed (``None``)."""
-        losses = self.loss(batch)
+    def _gradient_step(
+        self, batch: TensorDictBase, grad_norm: bool = True, losses: TensorDictBase | None = None
+    ) -> tuple[TensorDictBase, torch.Tensor | None]:
+        """One optimizer step on the loss of ``batch`` (or on ``losses``, the loss terms the
+        caller computed from it): ``(detached losses, grad norm)``; :class:`NonFiniteLossError`
+        (nothing stepped) on a NaN or infinite loss. Parameters the loss does not reach keep no
+        gradient and are not stepped. Without ``grad_norm`` and without ``optim.max_grad_norm``
+        the norm is not computed (``None``)."""
+        if losses is None:
+            losses = self.loss(batch)
         loss = total_loss(losses)
         if not torch.isfinite(loss):
             raise NonFiniteLossError(
@@ -390,9 +396,10 @@ class Trainer:
 
     def _anneal_learning_rate(self, frames_before_batch: int) -> None:
         """``optim.anneal_lr``: each group's learning rate falls linearly towards 0 at
-        ``total_frames`` (CleanRL's rule: the first batch is trained with the full rate)."""
+        ``optim.anneal_frames`` (``total_frames`` when null; CleanRL's rule: the first batch is
+        trained with the full rate)."""
         if self.anneal_lr:
-            remaining = max(0.0, 1.0 - frames_before_batch / self.cfg.total_frames)
+            remaining = max(0.0, 1.0 - frames_before_batch / self.anneal_frames)
             for group, lr in zip(self.optimizer.param_groups, self._configured_lrs(), strict=True):
                 group["lr"] = lr * remaining
 

@@ -226,10 +226,32 @@ def clip_grad_norm(params: list[torch.nn.Parameter], max_norm: float) -> torch.T
     if len(params) != 1 or params[0].grad is None:
         return torch.nn.utils.clip_grad_norm_(params, max_norm).detach()
     grad = params[0].grad
-    norm = torch.linalg.vector_norm(grad)
+    norm = _vector_norm(grad.view(-1))
     if max_norm != math.inf:
         grad.mul_((max_norm / (norm + 1e-6)).clamp_(max=1.0))
     return norm
+
+
+#: elements per partial norm of :func:`_vector_norm`
+NORM_CHUNK = 4096
+
+
+def _vector_norm(flat: torch.Tensor) -> torch.Tensor:
+    """The 2-norm of a 1-d tensor: the norm of the norms of its chunks of :data:`NORM_CHUNK`
+    elements when it has more than 16 of them, which keeps float32 accurate on millions of
+    entries (docs/design.md, "Gradient norm of a flat parameter").
+
+    Example:
+        >>> flat = torch.full((100_000,), 0.5)
+        >>> round(float(_vector_norm(flat)), 3)
+        158.114
+    """
+    chunks = flat.numel() // NORM_CHUNK
+    if chunks <= 16:
+        return torch.linalg.vector_norm(flat)
+    whole = chunks * NORM_CHUNK
+    partial = torch.linalg.vector_norm(flat[:whole].view(chunks, NORM_CHUNK), dim=1)
+    return torch.linalg.vector_norm(torch.cat([partial, torch.linalg.vector_norm(flat[whole:]).view(1)]))
 
 
 @torch.no_grad()

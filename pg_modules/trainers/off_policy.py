@@ -44,6 +44,7 @@ import math
 import os
 import shutil
 from pathlib import Path
+from typing import cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -137,6 +138,11 @@ class OffPolicyTrainer(Trainer):
         self.learning = False  # whether the buffer has held more than learning_starts transitions
         self.buffer_keys: list[NestedKey] | None = None  # the entries the loss reads, found on the first batch
         self.update_credit = 0.0  # updates earned by collected frames, not yet taken
+        # algo.policy_frequency: CleanRL's order (the critic steps, then every k-th update the
+        # actor on the updated critic, then the targets); null: one joint step of both losses
+        self.policy_frequency = algo.get("policy_frequency")
+        self.critic_updates = 0  # critic steps so far (the actor's turn: every policy_frequency-th)
+        self._actor_since_log: list[TensorDictBase] = []  # the actor steps' losses since the last row
 
     def _configured_lrs(self) -> list[float]:
         """``[actor, critic]``: ``algo.actor_lr`` (``null``: ``optim.lr``) and ``optim.lr``."""
@@ -194,14 +200,41 @@ class OffPolicyTrainer(Trainer):
         for i in range(steps):
             # the gradient norm (a pass over every gradient) only for the last update of a logged
             # batch, unless optim.max_grad_norm clips (then every update computes it)
-            self._since_log.append(self._gradient_step(sample(), grad_norm=due and i == steps - 1))
-            updater.step()
+            grad_norm = due and i == steps - 1
+            if self.policy_frequency is None:
+                self._since_log.append(self._gradient_step(sample(), grad_norm=grad_norm))
+                updater.step()
+            else:
+                self._critic_then_actor(sample(), grad_norm)
         self.updates += steps
         if steps and self.remote_policy:  # the workers' copies of the actor (and noise) get the new weights
             self.collector.update_policy_weights_()
         if not due:
             return None
         return self._row()
+
+    def _critic_then_actor(self, batch: TensorDictBase, grad_norm: bool) -> None:
+        """CleanRL's ddpg_continuous_action update: a critic step on ``batch``; every
+        ``policy_frequency``-th one, an actor step on the same batch through the updated critic,
+        then the target networks' Polyak step (SB3's DDPG: ``policy_frequency=1``)."""
+        loss_value, metrics = self.loss.loss_value(batch)
+        critic = TensorDict({"loss_value": loss_value, **metrics}, batch_size=[])
+        self._since_log.append(self._gradient_step(batch, grad_norm=grad_norm, losses=critic))
+        self.critic_updates += 1
+        if self.critic_updates % self.policy_frequency == 0:
+            loss_actor, _ = self.loss.loss_actor(batch)
+            losses, _ = self._gradient_step(batch, grad_norm=False, losses=TensorDict({"loss_actor": loss_actor}, batch_size=[]))
+            self._actor_since_log.append(losses)
+            self.target_updater.step()
+
+    def _row(self) -> dict:
+        actor_steps, self._actor_since_log = self._actor_since_log, []
+        row = super()._row()
+        if actor_steps:  # policy_frequency: the actor's losses are means over its own steps
+            # torch.stack of tensordicts: a tensordict (TensorDict's __torch_function__); torch types it Tensor
+            means = cast(TensorDictBase, torch.stack(cast(list, actor_steps)).mean(dim=0))
+            row.update({f"train/{key}": float(cast(torch.Tensor, value)) for key, value in means.items()})
+        return row
 
     def _log_extra(self) -> dict:
         metrics = {"train/lr": self.optimizer.param_groups[1]["lr"]}  # the critic's
@@ -229,6 +262,7 @@ class OffPolicyTrainer(Trainer):
         return {
             "exploration": None if self.noise is None else self.noise.state_dict(),
             "update_credit": self.update_credit,
+            "critic_updates": self.critic_updates,
             "replay_buffer": {
                 "saved": bool(self.cfg.algo.save_buffer),
                 "folder": BUFFER_DIR,
@@ -241,6 +275,7 @@ class OffPolicyTrainer(Trainer):
         if self.noise is not None and state.get("exploration") is not None:
             self.noise.load_state_dict(state["exploration"])
         self.update_credit = state.get("update_credit", 0.0)
+        self.critic_updates = state.get("critic_updates", 0)
         info = state.get("replay_buffer") or {}
         folder = find_checkpoint(self.cfg.resume).parent / info.get("folder", BUFFER_DIR)
         if info.get("saved") and (folder.is_dir() or _old(folder).is_dir()):

@@ -178,7 +178,11 @@ def _no_alpha(cfg):
 
 _LR = Real("lr", 0.0, low_open=True)
 _EPS = Real("eps", 0.0, low_open=True)
-_COMMON_OPTIM = (Real("max_grad_norm", 0.0, low_open=True, optional=True), Bool("anneal_lr"))
+_COMMON_OPTIM = (
+    Real("max_grad_norm", 0.0, low_open=True, optional=True),
+    Bool("anneal_lr"),
+    Int("anneal_frames", 1, optional=True, if_present=True),
+)
 OPTIM = Options(
     "optim",
     "name",

@@ -389,3 +389,33 @@ def test_a_dict_observation_concatenated_with_torchrl_cat_tensors_builds():
     actor, _ = build_actor_critic(mlp_cfg(), head("gaussian"), env.observation_spec, env.full_action_spec)
     with torch.no_grad():
         assert env.rollout(3, actor)["move"].shape == (3, 2)
+
+
+def _linears(module):
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+def _orthogonal_with_gain(layer, gain) -> bool:
+    weight = layer.weight.detach()
+    rows, cols = weight.shape
+    gram = weight @ weight.T if rows <= cols else weight.T @ weight
+    return torch.allclose(gram, gain**2 * torch.eye(min(rows, cols)), atol=1e-5) and not layer.bias.detach().any()
+
+
+@pytest.mark.parametrize("shared_trunk", [False, True])
+def test_mlp_orthogonal_init_is_sb3s(shared_trunk):
+    # SB3's ortho_init (CleanRL's layer_init): sqrt 2 on the hidden layers, 0.01 on the policy's
+    # output, 1 on the value's, zero biases; PyTorch's init otherwise
+    cfg = mlp_cfg((16, 8), init="orthogonal", shared_trunk=shared_trunk)
+    actor, critic = build_actor_critic(cfg, head("categorical"), Unbounded((4,)), Categorical(3))
+    actor_layers, critic_layers = _linears(actor), _linears(critic)
+    assert all(_orthogonal_with_gain(layer, 2**0.5) for layer in actor_layers[:-1] + critic_layers[:-1])
+    assert _orthogonal_with_gain(actor_layers[-1], 0.01) and _orthogonal_with_gain(critic_layers[-1], 1.0)
+    default, _ = build_actor_critic(mlp_cfg((16, 8)), head("categorical"), Unbounded((4,)), Categorical(3))
+    assert not any(_orthogonal_with_gain(layer, gain) for layer in _linears(default) for gain in (2**0.5, 0.01))
+
+
+def test_gaussian_mean_layer_gets_the_policy_gain():
+    actor = build_actor(mlp_cfg((16,), init="orthogonal"), head("gaussian"), Unbounded((4,)), Bounded(-1.0, 1.0, (2,)))
+    layers = _linears(actor)
+    assert _orthogonal_with_gain(layers[0], 2**0.5) and _orthogonal_with_gain(layers[-1], 0.01)

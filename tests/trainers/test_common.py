@@ -106,6 +106,17 @@ def test_clip_grad_norm_on_one_tensor_is_torchs():
         assert torch.equal(norm, expected) and torch.equal(mine.grad, theirs.grad)
 
 
+def test_clip_grad_norm_of_a_large_flat_tensor_is_summed_in_chunks():
+    # 1.7M entries (the Nature CNN's): one float32 reduction is off by ~2e-5, the chunked one ~1e-8
+    grads = torch.randn(1_686_693, generator=torch.Generator().manual_seed(0)) * 1e-3
+    exact = float(grads.double().norm())
+    mine = nn.Parameter(torch.zeros_like(grads))
+    mine.grad = grads.clone()
+    norm = clip_grad_norm([mine], 0.5)
+    assert abs(float(norm) / exact - 1) < 1e-6
+    assert abs(float(mine.grad.double().norm()) - 0.5 * exact / (exact + 1e-6)) < 1e-6
+
+
 def test_make_optimizer_runs_one_tensor_on_the_plain_kernel():
     cfg = OmegaConf.create({"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5})
     assert make_optimizer(cfg, [nn.Parameter(torch.zeros(3))]).defaults["foreach"] is False

@@ -243,7 +243,9 @@ def test_a_non_finite_off_policy_step_keeps_checkpoint_and_buffer(tmp_path):
                 next(iter(trainer.loss.value_network_params.values(True, True))).data.view(-1)[0] = float("inf")
 
     trainer.optimizer.step = overflowing_step
-    with pytest.raises(NonFiniteLossError, match=r"non-finite parameter after update 230 at frame 330 .*value_network_params"):
+    # tuned/ddpg_pendulum.yaml: two optimizer steps per update (critic, then actor), so the 30th
+    # step is update 215's, at frame 315
+    with pytest.raises(NonFiniteLossError, match=r"non-finite parameter after update 215 at frame 315 .*value_network_params"):
         trainer.train()
     assert {str(p): sha(p) for p in files} == before
     resumed = OffPolicyTrainer(compose_cfg(*DDPG, "total_frames=400", f"resume={tmp_path}"), tmp_path)

@@ -147,6 +147,26 @@ def test_updates_per_frame_and_target_updates_every_step(tmp_path, ratio, expect
         assert not torch.equal(value, initial.get(key)) and not torch.equal(value, live.detach())
 
 
+def _steps(trainer, params) -> set[int]:
+    return {int(trainer.optimizer.state[p]["step"]) for p in params.values(True, True) if p.requires_grad}
+
+
+def test_policy_frequency_steps_the_actor_every_kth_update_and_resumes_its_turn(tmp_path):
+    # CleanRL's order (tests/trainers/test_parity.py checks the weights): a critic step per update,
+    # the actor every 2nd; 199 updates, then a resume for 101 more continues the count (200-300:
+    # 51 actor steps; a count restarted at 1 would give 50)
+    overrides = (*TINY, "algo.policy_frequency=2", "algo.learning_starts=101", "eval.interval_frames=0")
+    first = OffPolicyTrainer(compose_cfg(*overrides), tmp_path / "first")
+    assert first.train()["updates"] == 199
+    assert _steps(first, first.loss.value_network_params) == {199}
+    assert _steps(first, first.loss.actor_network_params) == {99}
+    assert len(scalars(tmp_path / "first", "train/loss_actor")) >= 1
+    resumed = OffPolicyTrainer(compose_cfg(*overrides, "total_frames=401", f"resume={tmp_path / 'first'}"), tmp_path / "second")
+    assert resumed.train()["updates"] == 300
+    assert _steps(resumed, resumed.loss.value_network_params) == {300}
+    assert _steps(resumed, resumed.loss.actor_network_params) == {150}
+
+
 def test_collector_takes_uniform_random_then_noisy_policy_actions(tmp_path):
     trainer = OffPolicyTrainer(compose_cfg(*TINY, "algo.noise_sigma=0.0"), tmp_path)  # noise 0: a' = mu(s)
     assert isinstance(trainer.collection_policy, GaussianExplorationSampler)

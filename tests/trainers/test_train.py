@@ -230,6 +230,15 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path):
     np.testing.assert_allclose(lr[:, 1], 0.01 * (1 - (lr[:, 0] - 64) / 640), rtol=1e-6)
 
 
+def test_anneal_frames_sets_the_schedules_length(tmp_path):
+    # CleanRL's schedule over its 10M steps in a shorter run: the rate at the end is not 0
+    cfg = compose_cfg("algo=a2c", *TINY_STEPS, "optim.anneal_lr=true", "optim.lr=0.01", "optim.anneal_frames=1280")
+    OnPolicyTrainer(cfg, tmp_path).train()
+    lr = scalars(tmp_path, "train/lr")
+    np.testing.assert_allclose(lr[:, 1], 0.01 * (1 - (lr[:, 0] - 64) / 1280), rtol=1e-6)
+    assert lr[-1, 1] > 0.004
+
+
 @pytest.mark.slow  # learning runs, ~30 s together: .ci/run runs -m slow
 @pytest.mark.parametrize(
     "algo, overrides",
