@@ -2,7 +2,7 @@
 # CleanRL's ppo_atari.py (Args, field for field; tests/test_recipes.py checks each against a
 # table of CleanRL's values): Nature CNN with one trunk for policy and value (orthogonal init,
 # policy gain 0.01, value gain 1), 8 envs x 128 steps, 4 epochs of 4 minibatches (256), Adam
-# lr 2.5e-4 (eps 1e-5) annealed to 0 over CleanRL's 10M agent steps, gamma 0.99, GAE lambda 0.95,
+# lr 2.5e-4 (eps 1e-5) annealed to 0 over CleanRL's 9765 iterations of 1024 (10M agent steps), gamma 0.99, GAE lambda 0.95,
 # advantages normalised per minibatch, clip 0.1, value clipping 0.1 (CleanRL's clip_vloss uses
 # clip_coef), entropy 0.01, value 0.5 x CleanRL's 0.5 x MSE = critic_coeff 0.25 with l2, grad norm
 # 0.5. Env as CleanRL's *NoFrameskip-v4 + wrappers: no sticky actions, noop 30, frame skip 4 with
@@ -28,7 +28,7 @@ optim:
   eps: 1.0e-05
   max_grad_norm: 0.5
   anneal_lr: true
-  anneal_frames: 10000000  # CleanRL's total_timesteps
+  anneal_frames: 9999360   # CleanRL's schedule: num_iterations = 10M // 1024 = 9765 batches of 1024
 algo:
   gamma: 0.99
   estimator: gae

@@ -5,9 +5,11 @@
 # MSE, max_grad_norm 0.5, advantages normalised per minibatch, no value clipping, Adam eps 1e-5,
 # MlpPolicy: separate 64-64 tanh actor and critic, orthogonal init (ortho_init).
 # Deliberate differences:
-# - algo.clip_epsilon: rl-zoo anneals the clip range too (lin_0.2); held at 0.2 here (no clip schedule). Measured (benchmarks/learning.py ppo_cartpole, evaluation every 2048 frames,
-# total_frames 100k as rl-zoo's n_timesteps, so the same lr schedule): 500 first reached at a
-# median 16384 frames over seeds 0-4 (10240-20480)
+# - algo.clip_epsilon: rl-zoo anneals the clip range too (lin_0.2); held at 0.2 here (no clip schedule);
+# - the lr schedule's timing: the first batch trains at the full rate (CleanRL's rule); SB3 updates
+#   its progress before training, so each of its updates runs one batch (256 frames) further down.
+# Measured (benchmarks/learning.py ppo_cartpole, evaluation every 2048 frames, 2026-12-20, AMD EPYC,
+# one pinned core): 500 first reached at a median 18432 frames over seeds 0-4 (8192-20480).
 env:
   num_envs: 8
 collector:

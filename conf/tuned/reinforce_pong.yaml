@@ -2,9 +2,10 @@
 # Karpathy's "Pong from Pixels" recipe (pg-pong.py, 2016; tests/test_recipes.py checks each
 # field): REINFORCE on 80x80 difference frames (env=pong), 6400-200-1 ReLU net, the probability of
 # UP as a Bernoulli over UP/DOWN, gamma 0.99 with the return restarted at every point, returns
-# standardised over the batch, no baseline, an update every 10 episodes, RMSprop lr 1e-4
-# (decay 0.99, eps 1e-5).
+# standardised, no baseline, an update every 10 episodes, RMSprop lr 1e-4 (decay 0.99, eps 1e-5).
 # Deliberate differences:
+# - algo.standardize: over the batch's 10 episodes together; pg-pong.py standardises each
+#   episode's returns on its own before adding its gradient to the batch's;
 # - env.id: ALE/Pong-v5, frame skip 4 with sticky actions 0.25; Karpathy's Pong-v0 draws a frame
 #   skip of 2-4 each step (also sticky 0.25);
 # - total_frames: 20M agent steps; pg-pong.py runs until stopped (its blog post: ~8,000 episodes);

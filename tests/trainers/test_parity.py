@@ -14,6 +14,7 @@ import copy
 import tempfile
 
 import numpy as np
+import pytest
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -197,6 +198,9 @@ def test_ppo_iterations_end_on_cleanrl_ppo_atari_weights():
             # V(s) of the rollout and of its last next state, as the update's value estimator saw them
             values = ours_batch["state_value"].squeeze(-1)
             next_value = ours_batch["next", "state_value"][:, -1].squeeze(-1)
+            with torch.no_grad():  # the same V(s) as CleanRL's agent gives, up to float32 rounding
+                torch.testing.assert_close(values, agent.get_value(batch["observation"].flatten(0, 1).float()).view(envs, steps))
+                torch.testing.assert_close(next_value, agent.get_value(batch["next", "observation"][:, -1].float()).view(-1))
             # the minibatch order our buffer drew: TorchRL's SamplerWithoutReplacement, one
             # torch.randperm of the batch per epoch from the global generator
             torch.manual_seed(iteration)
@@ -265,8 +269,11 @@ def sb3_a2c_update(pi, vf, optimizer, batch, args) -> None:
 SB3_A2C = dict(learning_rate=7e-4, gamma=0.99, gae_lambda=1.0, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5, rms_prop_eps=1e-5)
 
 
-def test_a2c_updates_end_on_sb3_a2c_weights():
-    cfg = compose_cfg("algo=a2c", "env=cartpole", *CPU)  # tuned/a2c_cartpole.yaml: SB3's defaults, 8 envs x 5 steps
+@pytest.mark.parametrize("ent_coef", [0.0, 0.01])  # SB3's default; rl-zoo's Atari entry's
+def test_a2c_updates_end_on_sb3_a2c_weights(ent_coef):
+    # tuned/a2c_cartpole.yaml: SB3's defaults, 8 envs x 5 steps
+    cfg = compose_cfg("algo=a2c", "env=cartpole", f"algo.entropy_coeff={ent_coef}", *CPU)
+    args = {**SB3_A2C, "ent_coef": ent_coef}
     trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp())
     pi, vf = sb3_mlp([4, 64, 64], 2), sb3_mlp([4, 64, 64], 1)
     initial = _ours(trainer)
@@ -287,8 +294,8 @@ def test_a2c_updates_end_on_sb3_a2c_weights():
             assert not batch["next", "truncated"].any()
             ends += int(batch["next", "done"].sum())
             trainer._update(batch.clone(), frames_before_batch=0)
-            sb3_a2c_update(pi, vf, optimizer, batch, SB3_A2C)
-            sb3_a2c_update(control_pi, control_vf, control_optimizer, batch, {**SB3_A2C, "vf_coef": 0.25})
+            sb3_a2c_update(pi, vf, optimizer, batch, args)
+            sb3_a2c_update(control_pi, control_vf, control_optimizer, batch, {**args, "vf_coef": 0.25})
     finally:
         trainer.collector.shutdown()
     assert ends >= 5
@@ -352,15 +359,17 @@ def cleanrl_ddpg_update(nets, optimizers, data, global_step, args) -> None:
 CLEANRL_DDPG = dict(learning_rate=3e-4, gamma=0.99, tau=0.005, batch_size=32, policy_frequency=2)
 
 
-def test_ddpg_updates_end_on_cleanrl_ddpg_weights():
+@pytest.mark.parametrize("policy_frequency", [2, 1])  # CleanRL's (algo=ddpg's default); SB3's DDPG (tuned/ddpg_pendulum)
+def test_ddpg_updates_end_on_cleanrl_ddpg_weights(policy_frequency):
     # InvertedPendulum-v5 (action bounds +-3: the tanh rescaling counts) under algo=ddpg's
-    # defaults, CleanRL's; a short random start and small batches for a quick test
+    # defaults, CleanRL's; a short random start and small batches for a quick test. CleanRL's
+    # loop with policy_frequency 1 is SB3's DDPG update (its TD3 with policy_delay 1).
     start, updates = 64, 40
     cfg = compose_cfg(
         "algo=ddpg", "env=inverted_pendulum", f"algo.init_random_frames={start}", f"algo.learning_starts={start}",
-        f"algo.batch_size={CLEANRL_DDPG['batch_size']}", *CPU,
+        f"algo.batch_size={CLEANRL_DDPG['batch_size']}", f"algo.policy_frequency={policy_frequency}", *CPU,
     )  # fmt: skip
-    assert cfg.algo.policy_frequency == CLEANRL_DDPG["policy_frequency"]
+    args = {**CLEANRL_DDPG, "policy_frequency": policy_frequency}
     trainer = OffPolicyTrainer(cfg, tempfile.mkdtemp())
     spec = trainer.env.action_spec
     low, high = spec.space.low.flatten().numpy(), spec.space.high.flatten().numpy()
@@ -400,8 +409,8 @@ def test_ddpg_updates_end_on_cleanrl_ddpg_weights():
             for update in range(before + 1, trainer.updates + 1):
                 idx = torch.randint(0, len(stored["rewards"]), (CLEANRL_DDPG["batch_size"],))
                 data = {key: value[idx] for key, value in stored.items()}
-                cleanrl_ddpg_update(nets, optimizers, data, update, CLEANRL_DDPG)
-                cleanrl_ddpg_update(control, control_optimizers, data, update, {**CLEANRL_DDPG, "policy_frequency": 1})
+                cleanrl_ddpg_update(nets, optimizers, data, update, args)
+                cleanrl_ddpg_update(control, control_optimizers, data, update, {**args, "policy_frequency": 3 - policy_frequency})
     finally:
         trainer.collector.shutdown()
     assert terminations >= 2, "no transition ended an episode: the (1 - done) bootstrap was not compared"
