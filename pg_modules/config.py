@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import importlib.resources
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Real as _RealNumber
@@ -65,6 +66,7 @@ __all__ = [
     "IntList",
     "Schema",
     "Options",
+    "refuse_unknown_keys",
     "schemas",
     "hydra_error_line",
     "override_error",
@@ -289,8 +291,12 @@ class Schema:
     rules: tuple[Rule, ...] = ()
     #: keys only the rules check (no field of their own)
     also: tuple[str, ...] = ()
+    #: refuse keys of the group that the schema does not declare (``+eval.episode=3``)
+    strict: bool = False
 
     def check(self, cfg) -> None:
+        if self.strict:
+            refuse_unknown_keys(cfg, self.group, self.keys(), f"is not a key of {self.group}")
         for entry in self.fields:
             entry.check(cfg, self.group)
         for rule in self.rules:
@@ -353,19 +359,9 @@ class Options:
             ...     print(error)
             optim.lrr = 0.2: is not a key of optim with optim.name=sgd (it would be ignored); did you mean optim.lr?
         """
-        import difflib
-
-        declared = self.keys(cfg)
-        node = _get(cfg, self.group)
-        for key in node:
-            if key not in declared:
-                close = difflib.get_close_matches(str(key), declared, n=1)
-                hint = f"; did you mean {self.group}.{close[0]}?" if close else f"; its keys: {', '.join(declared)}"
-                _fail(
-                    f"{self.group}.{key}",
-                    node[key],
-                    f"is not a key of {self.group} with {self.group}.{self.key}={self.choice(cfg)} (it would be ignored){hint}",
-                )
+        refuse_unknown_keys(
+            cfg, self.group, self.keys(cfg), f"is not a key of {self.group} with {self.group}.{self.key}={self.choice(cfg)}"
+        )
 
     def keys(self, cfg) -> tuple[str, ...]:
         """The keys ``cfg``'s option declares: the name key, ``common``'s and the option's."""
@@ -381,6 +377,22 @@ class Options:
         self.options[name].check(cfg)
 
 
+def refuse_unknown_keys(cfg, group: str, declared, what: str) -> None:
+    """Refuse a key of ``group`` (``""``: the top level) outside ``declared`` (it would be
+    ignored), naming a close match or the declared keys."""
+    import difflib
+
+    node = _get(cfg, group) if group else cfg
+    if not isinstance(node, DictConfig):
+        return
+    for key in node:
+        if key not in declared:
+            close = difflib.get_close_matches(str(key), declared, n=1)
+            prefix = f"{group}." if group else ""
+            hint = f"; did you mean {prefix}{close[0]}?" if close else f"; its keys: {', '.join(declared)}"
+            _fail(f"{prefix}{key}", node[key], f"{what} (it would be ignored){hint}")
+
+
 def fail(field, value, allowed):
     """Raise the one-line :class:`ConfigError` ``field = value: allowed`` (for schema rules)."""
     _fail(field, value, allowed)
@@ -392,14 +404,14 @@ def fail(field, value, allowed):
 def schemas() -> tuple:
     """The groups' schemas in the order :func:`validate` checks them: the top-level keys, the
     collector, evaluation, checkpoint and logger; the env (the algo's rules use
-    ``env.num_envs``), the algo, network, head, optimizer; last the resume checkpoint (the
-    only check that reads a file)."""
+    ``env.num_envs``), the algo, network, head, optimizer, the budget against a batch; last the
+    resume checkpoint (the only check that reads a file)."""
     from pg_modules.envs.schema import ENV
     from pg_modules.modules.schema import HEAD, NETWORK
     from pg_modules.objectives.schema import ALGO
-    from pg_modules.trainers.schema import CHECKPOINT, COLLECTOR, EVAL, LOGGER, OPTIM, RESUME, RUN
+    from pg_modules.trainers.schema import BUDGET, CHECKPOINT, COLLECTOR, EVAL, LOGGER, OPTIM, RESUME, RUN
 
-    return (RUN, COLLECTOR, EVAL, CHECKPOINT, LOGGER, ENV, ALGO, NETWORK, HEAD, OPTIM, RESUME)
+    return (RUN, COLLECTOR, EVAL, CHECKPOINT, LOGGER, ENV, ALGO, NETWORK, HEAD, OPTIM, BUDGET, RESUME)
 
 
 def validate(cfg: DictConfig) -> None:
@@ -480,7 +492,6 @@ def hydra_error_line(error: BaseException) -> str:
         ...     print(hydra_error_line(error))
         env=doom: no such option; env is one of atari, cartpole, halfcheetah, hopper, inverted_pendulum, pendulum, pong
     """
-    import re
 
     text = str(error)
     cause = error.__cause__
@@ -508,12 +519,77 @@ def hydra_error_line(error: BaseException) -> str:
     )
 
 
+def folder_problem(path) -> str | None:
+    """Why ``path`` cannot be a folder this run writes to (empty, a file, not writable: a
+    read-only file system, no permission), else ``None``; probed by creating and removing a
+    temporary folder in its nearest existing ancestor (nothing else is touched).
+
+    Example:
+        >>> folder_problem("")
+        'is empty: give a folder path'
+        >>> folder_problem("/proc/new_run")
+        'cannot be created: /proc is not writable (No such file or directory)'
+    """
+    import errno
+    import os
+    import tempfile
+
+    text = "" if path is None else str(path)
+    if not text.strip():
+        return "is empty: give a folder path"
+    folder = Path(text).expanduser()
+    if folder.exists() and not folder.is_dir():
+        return "is a file, not a folder"
+    ancestor = folder
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        return f"cannot be created: {ancestor} is a file"
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=ancestor, prefix=".pg-write-check-"))
+    except OSError as error:
+        where = "is on a read-only file system" if error.errno == errno.EROFS else "is not writable"
+        return f"cannot be {'written' if ancestor == folder else 'created'}: {ancestor} {where} ({error.strerror})"
+    return None
+
+
+#: the run's folders Hydra creates before the run starts
+HYDRA_FOLDER_KEYS = ("hydra.run.dir", "hydra.sweep.dir")
+
+
+def _parse_problem(override: str, error: BaseException) -> str:
+    """What is wrong with an override Hydra cannot parse, in one line."""
+    if "=" not in override and not override.startswith("~"):
+        return "not a Hydra override: give key=value (e.g. algo=ppo)"
+    if not override.isascii():
+        key, _, value = override.partition("=")
+        return f"not a Hydra override: a value with non-ASCII characters needs quotes, {key}='{value}'"
+    return f"not a Hydra override ({hydra_error_line(error)})"
+
+
+def _options_with_key(config_dir, group: str, key: str) -> list[str]:
+    """The options of config group ``group`` whose yaml sets ``group.key`` (for an unknown key's hint)."""
+    import yaml
+
+    found = []
+    for path in sorted(Path(config_dir, group).glob("*.yaml")):
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        node = data.get(group, data) if isinstance(data, dict) else {}
+        if isinstance(node, dict) and key in node:
+            found.append(path.stem)
+    return found
+
+
 def override_error(argv, config_dir, config_name: str = "config") -> str | None:
-    """The one line (``config error: ...``) of a command line whose overrides Hydra cannot
-    compose (an unknown key or option, a bad override), else ``None``; for a script's
-    ``__main__`` to print and exit 2 before ``hydra.main`` prints Hydra's multi-line message.
-    Command lines with flags (``-m``, ``--cfg``, ...) or ``hydra.`` overrides are left to Hydra
-    (``None``): sweeps' comma lists and the launcher's keys are not plain compose overrides.
+    """The one line (``config error: ...``) of a command line Hydra would refuse (an unknown
+    key or option, a malformed override, a group removed with ``~``, an unknown ``tuned``
+    recipe, a run or sweep folder that cannot be written), else ``None``; for a script's
+    ``__main__`` to print and exit 2 before ``hydra.main`` prints Hydra's multi-line message or
+    creates a folder. With ``-m``, every value of each swept key is composed (the other keys at
+    their first value). Other flags (``--cfg``, ``--help``, ...) are left to Hydra (``None``).
 
     Example:
         >>> from tests.helpers import CONF
@@ -521,29 +597,68 @@ def override_error(argv, config_dir, config_name: str = "config") -> str | None:
         config error: algo.gama = 0.9: is not a key of this config (Key 'gama' is not in struct)
         >>> print(override_error(["algo=ppo", "seed=[1"], CONF))
         config error: seed=[1: not a Hydra override (no viable alternative at input '[1')
+        >>> print(override_error(["-m", "algo=ppo,sac"], CONF))
+        config error: algo=sac: no such option; algo is one of a2c, ddpg, online_ac, ppo, qac, reinforce
         >>> override_error(["algo=ppo", "seed=3"], CONF) is None
         True
     """
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import ChoiceSweep
     from hydra.errors import HydraException
 
-    overrides = list(argv)
-    if any(arg.startswith("-") or arg.lstrip("+~").startswith(("hydra.", "hydra/")) for arg in overrides):
-        return None
-    if GlobalHydra.instance().is_initialized():
-        return None  # inside a Hydra app already
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
+    flags = [arg for arg in argv if arg.startswith("-")]
+    if any(flag not in ("-m", "--multirun") for flag in flags) or GlobalHydra.instance().is_initialized():
+        return None  # Hydra's own flags; or inside a Hydra app already
+    multirun = bool(flags)
     parser = OverridesParser.create()
-    for override in overrides:  # a malformed one: Hydra's parse error does not say which
-        try:
-            parser.parse_override(override)
+    plain: list[str] = []  # the overrides to compose, sweeps at their first value
+    sweeps: list[tuple[int, list[str]]] = []  # (index in plain, each value's override)
+    for text in (arg for arg in argv if not arg.startswith("-")):
+        try:  # a malformed one: Hydra's parse error does not say which
+            override = parser.parse_override(text)
         except HydraException as error:  # parse_override raises the plain HydraException
-            return f"config error: {override}: not a Hydra override ({hydra_error_line(error)})"
-    try:
-        with initialize_config_dir(config_dir=str(config_dir), version_base=None):
-            compose(config_name, overrides=overrides)
-    except HydraException as error:
-        return f"config error: {hydra_error_line(error)}"
+            return f"config error: {text}: {_parse_problem(text, error)}"
+        key = override.key_or_group
+        if key.startswith(("hydra.", "hydra/")):
+            if key in HYDRA_FOLDER_KEYS and key == ("hydra.sweep.dir" if multirun else "hydra.run.dir"):
+                value = override.value()
+                problem = folder_problem(None if isinstance(value, (list, dict)) else value)
+                if problem is not None:
+                    return f"config error: {key} = {value!r}: {problem}"
+            continue  # the launcher's and Hydra's keys are not compose overrides
+        if override.is_delete() and Path(config_dir, key).is_dir():
+            return f"config error: {text}: every run needs an {key} option; choose one with {key}=<name>"
+        if key == "tuned" and not override.is_delete() and not override.is_sweep_override():
+            recipes = sorted(p.stem for p in Path(config_dir, "tuned").glob("*.yaml"))
+            if str(override.value()) not in recipes and override.value() is not None:
+                return f"config error: tuned={override.value()}: no such recipe; tuned is one of {', '.join(recipes)}"
+        if multirun and override.is_sweep_override():
+            if not isinstance(override.value(), ChoiceSweep):
+                continue  # range()/interval(): left to Hydra
+            element = override.get_key_element()
+            values = [f"{element}={value}" for value in override.sweep_string_iterator()]
+            sweeps.append((len(plain), values))
+            plain.append(values[0])
+        else:
+            plain.append(text)
+    combos = [plain] + [plain[:i] + [value] + plain[i + 1 :] for i, values in sweeps for value in values[1:]]
+    for combo in combos:
+        try:
+            with initialize_config_dir(config_dir=str(config_dir), version_base=None):
+                cfg = compose(config_name, overrides=combo)
+            if multirun:  # a sweep's jobs are checked before the first one starts
+                validate(cfg)
+        except ConfigError as error:
+            return f"config error: {error} (in the sweep's job {' '.join(combo)})"
+        except HydraException as error:
+            line = hydra_error_line(error)
+            unknown = re.match(r"([\w-]+)\.([\w-]+)( = .*)?: is not a key of this config", line)
+            if unknown:
+                group, key = unknown.group(1), unknown.group(2)
+                options = _options_with_key(config_dir, group, key)
+                if options:
+                    line += f"; {group}.{key} is a key of {group}={', '.join(options)}"
+            return f"config error: {line}"
     return None

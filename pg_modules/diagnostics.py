@@ -54,7 +54,7 @@ from pathlib import Path
 from typing import Any, cast
 
 import torch
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
 from torch import Tensor
 
 from pg_modules.advantages.functional import (
@@ -922,7 +922,10 @@ def run(cfg: DictConfig, out_dir: str | Path, log=print) -> dict:
     """Validates ``cfg`` (a composed ``diagnostics`` config), diagnoses its snapshots and
     writes the outputs to ``out_dir``; returns ``{snapshot name: diagnose() result}``.
     A bad value raises :class:`~pg_modules.config.ConfigError` before anything is built."""
-    validate(cfg)
+    run_cfg = cfg.copy()
+    with open_dict(run_cfg):  # the run config's keys, without this tool's own group
+        run_cfg.pop("diagnostics")
+    validate(run_cfg)
     validate_diagnostics(cfg)
     if cfg.algo.name in OFF_POLICY_ALGOS and cfg.diagnostics.fresh:
         raise ConfigError("algo.name = 'ddpg': a deterministic policy has no score-function gradient: use an on-policy algo")

@@ -26,13 +26,16 @@ Run folder layout read here (written by :class:`pg_modules.trainers.common.RunLo
     <run>/logs/scalars/eval/reward_mean.csv   "frame,value" rows, one per evaluation
     <run>/logs/scalars/eval/wall_time.csv     training wall-time seconds at each evaluation
     <run>/logs/scalars/train/wall_time.csv    the same per training row (used when eval's is missing)
-    <run>/status.json                     optional: {"status": "failed", "error": ...} marks a failed run
-    <sweep>/sweep_summary.csv             optional: job,overrides,status,result,error,run_dir
+    <run>/status.json                     optional: {"status": "completed" | "failed" | "interrupted", "error": ...}
+    <sweep>/sweep_summary.csv             optional: job,overrides,status,result,error,run_dir[,invocation]
 
 A run is reported as failed (counted per group, never a crash) when its ``status.json`` says
-``failed``, when a ``sweep_summary.csv`` above it lists it ``failed``, or when it has no
-evaluation rows. A failed job of a ``sweep_summary.csv`` whose folder is missing is counted too,
-in the group of the summary's ``overrides``.
+anything but ``completed`` (or is not a status record: not JSON, not an object, an unknown
+status), when the latest row of a ``sweep_summary.csv`` above it for its folder does (a sweep
+run again into its folder appends rows), when it has no evaluation rows, or when a scalar CSV it
+needs is unreadable (binary, NUL bytes). A job of a ``sweep_summary.csv`` whose folder is
+missing and whose latest row is not ``completed`` is counted too, in the group of the summary's
+``overrides``.
 
 Example:
     >>> iqm([1, 2, 3, 4, 100])
@@ -45,6 +48,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import math
 import os
@@ -98,6 +102,9 @@ CSV_COLUMNS = (
     "wall_time_min_mean",
 )
 
+#: what a ``status.json`` or a summary row may say (``pg_modules.sweeps.STATUSES``; not imported:
+#: it would load torch); all but ``completed`` count as failed
+STATUSES = ("completed", "failed", "interrupted")
 SCALARS = Path("logs") / "scalars"
 REPS = 2000  # bootstrap resamples (rliable's default is 50,000; 2,000 keeps a report instant)
 SEED = 0
@@ -279,17 +286,35 @@ def find_runs(*folders) -> list[Path]:
     return sorted(found, key=_natural)
 
 
-def _read_csv(path: Path) -> np.ndarray | None:
-    """``[rows, (frame, value)]`` of a scalar CSV (a header row, if any, skipped), None when absent or empty."""
+class Unreadable(ValueError):
+    """A run's file that cannot be read as what it should be; the message is the run's reason."""
+
+
+def _read_csv(path: Path, name: str = "") -> np.ndarray | None:
+    """``[rows, (frame, value)]`` of a scalar CSV (a header row, if any, skipped), None when absent
+    or empty; :class:`Unreadable` (``"<name> unreadable (...)"``) when it is not a text CSV."""
     if not path.is_file() or path.stat().st_size == 0:
         return None
+    name = name or str(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise Unreadable(f"{name} unreadable ({error.strerror or error})") from None
+    if b"\0" in data:
+        raise Unreadable(f"{name} unreadable (NUL bytes: not a text CSV)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise Unreadable(f"{name} unreadable (binary: not UTF-8 text)") from None
     rows = []
-    with open(path, newline="") as file:
-        for row in csv.reader(file):
+    try:
+        for row in csv.reader(io.StringIO(text, newline="")):
             try:
                 rows.append((float(row[0]), float(row[1])))
             except (ValueError, IndexError):
                 continue  # a header or a half-written last line
+    except csv.Error as error:
+        raise Unreadable(f"{name} unreadable (not a CSV: {error})") from None
     return np.asarray(rows, dtype=float).reshape(-1, 2) if rows else None
 
 
@@ -298,7 +323,7 @@ def _yaml(path: Path):
 
     try:
         return yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError):
+    except (OSError, ValueError, yaml.YAMLError):  # UnicodeDecodeError (binary) is a ValueError
         return None
 
 
@@ -320,33 +345,62 @@ def load_run(path, status: dict | None = None) -> Run:
     seed = config.get("seed") if isinstance(config, dict) else None
     run = Run(path=path, overrides=overrides, seed=seed)
 
-    rewards = _read_csv(path / SCALARS / "eval" / "reward_mean.csv")
-    if rewards is not None:
-        run.frames, run.rewards = rewards[:, 0], rewards[:, 1]
-        clock = _read_csv(path / SCALARS / "eval" / "wall_time.csv")
-        if clock is None:
-            clock = _read_csv(path / SCALARS / "train" / "wall_time.csv")
-        if clock is not None:  # the wall time at each evaluation's frame count
-            order = np.argsort(clock[:, 0], kind="stable")
-            run.wall_times = np.interp(run.frames, clock[order, 0], clock[order, 1])
-
     reasons = []
-    state = _json(path / "status.json")
-    if isinstance(state, dict) and str(state.get("status", "")).lower() == "failed":
-        reasons.append("status.json: failed" + (f" ({state['error']})" if state.get("error") else ""))
-    if status is not None and str(status.get("status", "")).lower() == "failed":
-        reasons.append("sweep_summary.csv: failed" + (f" ({status['error']})" if status.get("error") else ""))
-    if rewards is None:
-        reasons.append("no eval rows")
+    state = path / "status.json"
+    if state.exists():
+        reasons += _status_file(state)
+    if status is not None:
+        reasons += _status_problem(status, "sweep_summary.csv")
+    try:
+        rewards = _read_csv(path / SCALARS / "eval" / "reward_mean.csv", "logs/scalars/eval/reward_mean.csv")
+        if rewards is not None:
+            run.frames, run.rewards = rewards[:, 0], rewards[:, 1]
+            clock = _read_csv(path / SCALARS / "eval" / "wall_time.csv", "logs/scalars/eval/wall_time.csv")
+            if clock is None:
+                clock = _read_csv(path / SCALARS / "train" / "wall_time.csv", "logs/scalars/train/wall_time.csv")
+            if clock is not None:  # the wall time at each evaluation's frame count
+                order = np.argsort(clock[:, 0], kind="stable")
+                run.wall_times = np.interp(run.frames, clock[order, 0], clock[order, 1])
+        else:
+            reasons.append("no eval rows")
+    except Unreadable as error:
+        reasons.append(str(error))
     run.failed, run.reason = bool(reasons), "; ".join(reasons)
     return run
 
 
-def _json(path: Path):
+def _status_problem(record, where: str) -> list[str]:
+    """Why a ``status.json``'s record or a summary row says the run did not complete: ``[]`` when
+    it says ``completed``.
+
+    >>> _status_problem({"status": "interrupted", "error": "SIGINT"}, "status.json")
+    ['status.json: interrupted (SIGINT)']
+    >>> _status_problem([1], "status.json"), _status_problem({"status": "ok"}, "status.json")
+    (['status.json unreadable (not a status record: a JSON list)'], ["status.json: unknown status 'ok'"])
+    """
+    if not isinstance(record, dict):
+        return [f"{where} unreadable (not a status record: a JSON {_JSON_TYPES.get(type(record), type(record).__name__)})"]
+    status = record.get("status")
+    if status == "completed":
+        return []
+    if status not in STATUSES:
+        return [f"{where}: unknown status {status!r}" if status else f"{where}: no status"]
+    error = record.get("error")
+    return [f"{where}: {status}" + (f" ({error})" if error else "")]
+
+
+_JSON_TYPES = {list: "list", str: "string", int: "number", float: "number", bool: "boolean", type(None): "null"}
+
+
+def _status_file(path: Path) -> list[str]:
+    """:func:`_status_problem` of a ``status.json``, or why it cannot be read."""
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
+        record = json.loads(path.read_bytes())
+    except OSError as error:
+        return [f"{path.name} unreadable ({error.strerror or error})"]
+    except ValueError:  # not UTF-8 (binary), not JSON
+        return [f"{path.name} unreadable (not JSON)"]
+    return _status_problem(record, path.name)
 
 
 def _summary_rows(folders) -> list[tuple[Path, dict, bool]]:
@@ -369,9 +423,9 @@ def _summary_rows(folders) -> list[tuple[Path, dict, bool]]:
         if not summary.is_file():
             continue
         try:
-            with open(summary, newline="") as file:
+            with open(summary, newline="", errors="replace") as file:
                 rows += [(summary.parent, row, inside) for row in csv.DictReader(file)]
-        except (OSError, csv.Error):
+        except (OSError, ValueError, csv.Error):
             continue
     return rows
 
@@ -415,24 +469,30 @@ def _yaml_text(text: str):
 
 def load_runs(*folders) -> list[Run]:
     """:func:`load_run` of every run :func:`find_runs` finds, with the status that a
-    ``sweep_summary.csv`` gives it (the one of a run's own sweep too), plus one failed
-    :class:`Run` for each failed job whose folder is missing, of a summary at or under ``folders``."""
+    ``sweep_summary.csv`` gives it (the one of a run's own sweep too; a job's latest row, as a
+    sweep run again into its folder appends), plus one failed :class:`Run` for each job whose
+    folder is missing and whose latest row is not ``completed``, of a summary at or under ``folders``."""
     paths = find_runs(*folders)
     statuses: dict[Path, dict] = {}
-    missing: list[Run] = []
-    for sweep, row, inside in _summary_rows(folders):
+    gone: dict[tuple[Path, str], tuple[dict, bool]] = {}
+    for sweep, row, inside in _summary_rows(folders):  # in the order written: the last row of a job wins
         path = _summary_path(sweep, row, paths)
         if path is not None:
             statuses[path] = row
-        elif inside and str(row.get("status", "")).lower() == "failed":
-            name = (row.get("run_dir") or "").strip() or f"job {row.get('job', '?')}"
-            error = f" ({row['error']})" if row.get("error") else ""
+        else:
+            run_dir = (row.get("run_dir") or "").strip()
+            name = os.path.normpath(run_dir) if run_dir else f"job {row.get('job') or '?'}"
+            gone[(sweep, name)] = (row, inside)
+    missing = []
+    for (sweep, name), (row, inside) in gone.items():
+        problems = _status_problem(row, "sweep_summary.csv")
+        if inside and problems:
             missing.append(
                 Run(
                     path=sweep / name,
-                    overrides=_parse_overrides(row.get("overrides", "")),
+                    overrides=_parse_overrides(row.get("overrides") or ""),
                     failed=True,
-                    reason=f"sweep_summary.csv: failed{error}; no run folder",
+                    reason=f"{problems[0]}; no run folder",
                 )
             )
     return [load_run(path, statuses.get(path)) for path in paths] + missing
@@ -649,12 +709,16 @@ def write_report(*folders, out=None, reps: int = REPS, seed: int = SEED) -> dict
     if not folders:
         raise ValueError("give at least one run or sweep folder")
     for folder in folders:
-        if not Path(folder).is_dir():
+        if not str(folder).strip() or not Path(folder).exists():
             raise FileNotFoundError(f"no such folder: {folder}")
+        if not Path(folder).is_dir():
+            raise NotADirectoryError(f"not a folder: {folder} (give a run or sweep folder)")
     runs = load_runs(*folders)
     if not runs:
         raise LookupError(f"no runs found under {', '.join(str(folder) for folder in folders)} (no .hydra/config.yaml)")
     out = Path(out if out is not None else folders[0])
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out}: not a folder")
     out.mkdir(parents=True, exist_ok=True)
     rows = aggregate(runs, reps=reps, seed=seed)
     _, shared = _short_labels(group_runs(runs))
@@ -668,21 +732,52 @@ def write_report(*folders, out=None, reps: int = REPS, seed: int = SEED) -> dict
     return paths
 
 
+USAGE = "report: give one or more run or sweep folders, e.g. python -m pg_modules.report multirun/2026-12-21/10-00-00"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``report: <what>``, exit 2 (``--help`` stays argparse's own)."""
+
+    def error(self, message: str):
+        if "required: folders" in message:
+            line = USAGE
+        else:
+            line = f"report: {message} (python -m pg_modules.report --help)"
+        print(line, file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _count(least: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < least:
+            raise argparse.ArgumentTypeError(f"{value}: must be at least {least}")
+        return value
+
+    return parse
+
+
 def main(argv=None) -> int:
-    """The command line; returns the exit status (2 with one ``report: ...`` line on stderr
-    for a missing folder or no runs)."""
-    parser = argparse.ArgumentParser(
+    """The command line; returns the exit status (2 with one ``report: ...`` line on stderr for
+    no folder or a bad argument, a missing folder, no runs, or a report that cannot be written)."""
+    parser = _Parser(
         prog="python -m pg_modules.report",
         description="Aggregate run or sweep folders over seeds: report.md, report.csv and curves.png.",
     )
     parser.add_argument("folders", nargs="+", help="run folders, sweep folders (multirun/<date>/<time>) or any folder above them")
     parser.add_argument("--out", default=None, help="where to write the report (default: the first folder)")
-    parser.add_argument("--reps", type=int, default=REPS, help=f"bootstrap resamples (default {REPS})")
-    parser.add_argument("--seed", type=int, default=SEED, help=f"bootstrap RNG seed (default {SEED})")
-    args = parser.parse_args(argv)
+    parser.add_argument("--reps", type=_count(1), default=REPS, help=f"bootstrap resamples (default {REPS})")
+    parser.add_argument("--seed", type=_count(0), default=SEED, help=f"bootstrap RNG seed (default {SEED})")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exit_info:  # --help (0) or one line printed (2)
+        return exit_info.code if isinstance(exit_info.code, int) else 2
     try:
         paths = write_report(*args.folders, out=args.out, reps=args.reps, seed=args.seed)
-    except (FileNotFoundError, LookupError) as error:
+    except (OSError, LookupError) as error:  # FileNotFoundError, NotADirectoryError, a report that cannot be written
         print(f"report: {error}", file=sys.stderr)
         return 2
     print(f"report: {paths['md']}, {paths['csv']}, {paths['png']}")

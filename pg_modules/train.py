@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -26,6 +27,7 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
     from omegaconf import DictConfig, OmegaConf
 
     from pg_modules.config import CONF_DIR, ConfigError, validate
+    from pg_modules.run_folder import disk_problem, lock_run_folder, machine_fault_line
     from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
 except KeyboardInterrupt:
     print("interrupted before training started: nothing saved", file=sys.stderr)
@@ -51,46 +53,77 @@ if not OmegaConf.has_resolver("resume_dir"):
 @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
     """One run; in a sweep (``-m``) a failed run is recorded (``status.json``, the sweep's
-    ``sweep_summary.csv``) and returns NaN so that the other jobs go on."""
+    ``sweep_summary.csv``) and returns NaN so that the other jobs go on. Outside a sweep, an
+    error no check foresaw (a bug) is one line too, its traceback in ``<run>/error.log``."""
     hydra_cfg = HydraConfig.get()
     run_dir = hydra_cfg.runtime.output_dir
     in_sweep = hydra_cfg.mode == RunMode.MULTIRUN
     try:
+        busy = lock_run_folder(run_dir)
+        if busy is not None:
+            raise FolderBusy(f"config error: {busy}", 2)
         result = run(cfg, run_dir, hydra_cfg if in_sweep else None)
     except Interrupted as error:  # SIGINT / SIGTERM: one line, no traceback; a sweep stops too
         print(error, file=sys.stderr)
-        write_status(run_dir, "interrupted", error=str(error), exit_code=error.exit_code)
+        _record(run_dir, "interrupted", error=str(error), exit_code=error.exit_code)
         sys.exit(error.exit_code)
     except RunFailed as error:
         print(error, file=sys.stderr)
-        refused = error.exit_code == 2 and read_status(run_dir) is not None  # a run already in this folder
-        if refused:  # its record stays its own: .hydra as it was, status.json untouched
+        # a run already in this folder, or another process's: its record stays its own
+        refused = isinstance(error, FolderBusy) or (error.exit_code == 2 and read_status(run_dir) is not None)
+        if refused:  # .hydra as it was, status.json untouched
             from pg_modules.trainers.common import restore_hydra_files
 
             restore_hydra_files(run_dir)
-        else:
-            write_status(run_dir, "failed", error=str(error), exit_code=error.exit_code)
-        record_job("failed", error=str(error), exit_code=error.exit_code)  # the sweep summary's row
+        _record(run_dir, "failed", error=str(error), exit_code=error.exit_code, status_file=not refused)
         if in_sweep:
             return math.nan
         sys.exit(error.exit_code)
     except Exception as error:
-        write_status(run_dir, "failed", error=f"{type(error).__name__}: {error}", exit_code=1)
-        record_job("failed", error=f"{type(error).__name__}: {error}", exit_code=1)
-        if not in_sweep:
+        line = f"{type(error).__name__}: {(str(error).strip().splitlines() or [''])[0]}"
+        _record(run_dir, "failed", error=line, exit_code=1)
+        if in_sweep:
+            log.exception("job failed")  # the traceback goes to the job's own log
+            return math.nan
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
-        log.exception("job failed")  # the traceback goes to the job's own log
-        return math.nan
+        where = _write_traceback(run_dir)
+        print(
+            f"error: {line} (not a known fault: the traceback is in {where}; HYDRA_FULL_ERROR=1 shows it here)", file=sys.stderr
+        )
+        sys.exit(1)
     finally:
         release_job_cores()
-    write_status(run_dir, "completed", result=result["eval_reward"])
-    record_job("completed", result=result["eval_reward"])
+    _record(run_dir, "completed", result=result["eval_reward"])
     return result["eval_reward"]
+
+
+def _record(run_dir: str, status: str, *, status_file: bool = True, **fields) -> None:
+    """The run's ``status.json`` (unless ``status_file`` is false) and the sweep summary's row; a
+    disk that cannot take them (full, read-only) does not hide the run's own one-line message."""
+    try:
+        if status_file:
+            write_status(run_dir, status, **fields)
+        record_job(status, **fields)
+    except OSError:
+        pass
+
+
+def _write_traceback(run_dir: str) -> str:
+    import traceback
+
+    path = Path(run_dir) / "error.log"
+    try:
+        path.write_text(traceback.format_exc())
+    except OSError:
+        return "(not written: the run folder is not writable)"
+    return str(path)
 
 
 class RunFailed(RuntimeError):
     """A run that ended with one clear line (a bad config, a resume that cannot go on, a
-    non-finite loss) and the exit code of a single run: 2 for bad input, 1 for training."""
+    non-finite loss, a fault of the machine) and the exit code of a single run: 2 for bad
+    input, 1 for training and the machine."""
 
     def __init__(self, message: str, exit_code: int):
         super().__init__(message)
@@ -99,6 +132,15 @@ class RunFailed(RuntimeError):
 
 class Interrupted(RunFailed):
     """SIGINT or SIGTERM ended the run after a checkpoint was written (exit 128 + the signal)."""
+
+
+class FolderBusy(RunFailed):
+    """Another process holds the run folder's lock: nothing is written."""
+
+
+def _out_of_memory(error: BaseException) -> bool:
+    text = str(error)
+    return isinstance(error, MemoryError) or "can't allocate memory" in text or "out of memory" in text.lower()
 
 
 def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
@@ -118,8 +160,10 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
 
         try:
             trainer = trainer_class(cfg.algo.name)(cfg, run_dir)
-        except ResumeError as error:
+        except (ResumeError, ConfigError) as error:  # a resume that cannot go on; an env the config does not fit
             raise RunFailed(f"config error: {error}", 2) from None
+        except NonFiniteLossError as error:  # a resumed checkpoint with NaN weights
+            raise RunFailed(f"config error: resume = {cfg.resume!r}: {error}", 2) from None
         if cfg.resume:  # the run goes on (in this folder, by default): no longer completed, failed or interrupted
             (Path(run_dir) / STATUS_FILE).unlink(missing_ok=True)
         try:
@@ -133,6 +177,17 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
         raise Interrupted(
             f"interrupted at once: nothing saved; the last checkpoint in {run_dir}, if any, stays", 128 + signum
         ) from None
+    except OSError as error:  # disk full, read-only, no permission: the machine's fault
+        raise RunFailed(machine_fault_line(error, run_dir), 1) from None
+    except (MemoryError, RuntimeError) as error:
+        if not _out_of_memory(error):
+            raise
+        first = (str(error).strip().splitlines() or ["MemoryError"])[0]
+        raise RunFailed(
+            f"machine error: out of memory ({first}): use smaller networks, batches or buffers; "
+            f"the last checkpoint in {run_dir}, if any, is intact",
+            1,
+        ) from None
     log.info(
         "done: %d frames, %d updates, eval reward %s, running reward %s, %.0f frames/s; run folder %s",
         result["frames"],
@@ -145,8 +200,35 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
     return result
 
 
+def _given_run_folder(argv) -> str | None:
+    """The run folder a single run's command line names, if any: ``hydra.run.dir=``, else the
+    folder of a ``resume=`` checkpoint (read with Hydra's parser: quotes and all)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    folder = resume = None
+    for text in argv:
+        if text.startswith("-"):
+            return None  # a sweep, or Hydra's flags
+        try:
+            override = parser.parse_override(text)
+        except Exception:  # noqa: BLE001 - override_error has said what is wrong already
+            return None
+        if override.key_or_group == "hydra.run.dir":
+            folder = override.value()
+        elif override.key_or_group == "resume":
+            resume = override.value()
+    if folder is None and resume not in (None, ""):
+        path = Path(str(resume)).expanduser()
+        folder = str(path if path.is_dir() else path.parent)
+        if not Path(folder, ".hydra").is_dir():
+            return None
+    return None if folder is None else str(folder)
+
+
 def cli() -> None:
-    """``python -m pg_modules.train`` and ``python train.py``: :func:`main` with one-line errors."""
+    """``python -m pg_modules.train`` and ``python train.py``: :func:`main` with one-line errors,
+    and the run folder's lock taken before Hydra writes into it."""
     try:
         # an unknown key or option, or a malformed override: one line and exit 2 (Hydra's own
         # message spans several lines and exits 1)
@@ -156,6 +238,19 @@ def cli() -> None:
         if line is not None:
             print(line, file=sys.stderr)
             sys.exit(2)
+        folder = _given_run_folder(sys.argv[1:])
+        if folder is not None:  # a read-only or full disk: one line before Hydra writes .hydra/ there
+            from pg_modules.config import folder_problem
+
+            problem = folder_problem(folder)
+            problem = disk_problem(folder) if problem is None else f"machine error: run folder {folder} {problem}"
+            if problem is not None:
+                print(problem, file=sys.stderr)
+                sys.exit(1)
+            busy = lock_run_folder(folder)
+            if busy is not None:
+                print(f"config error: {busy}", file=sys.stderr)
+                sys.exit(2)
         main()
     except KeyboardInterrupt:  # Ctrl-C while Hydra starts (before the run's own handling)
         print("interrupted before training started: nothing saved", file=sys.stderr)

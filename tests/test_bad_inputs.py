@@ -38,7 +38,7 @@ CASES = [
     (["seed=1.5"], "seed", "integer"),
     (["seed=null"], "seed", "None"),
     (["seed=[1,2]"], "seed", "[1, 2]"),  # a list for a scalar
-    (["total_frames=0"], "total_frames", ">= 1"),
+    (["total_frames=0"], "total_frames", "integer in [1, "),
     (["total_frames=1e5"], "total_frames", "integer"),
     (["threads=-1"], "threads", ">= 0"),
     (["device=gpu"], "device", "auto, cpu, cuda"),
@@ -138,6 +138,24 @@ CASES = [
     (["+algo.gama=0.9"], "algo.gama", "did you mean algo.gamma?"),  # + lets an unknown key past Hydra
     (["+env.frameskip=2"], "env.frameskip", "is not a key of env with env.backend=gym"),  # pong's key, on a gym env
     (["algo=ddpg", "env=pendulum", "+algo.baseline=value"], "algo.baseline", "algo.name=ddpg"),
+    # unknown keys at the top level and in the plain groups (+ lets them past Hydra)
+    (["+foo=1"], "foo", "is not a key of the run config (it would be ignored)"),
+    (["+eval.episode=3"], "eval.episode", "did you mean eval.episodes?"),
+    (["+checkpoint.every=5"], "checkpoint.every", "is not a key of checkpoint"),
+    # values that make an algorithm something else
+    (["algo=online_ac", "collector.mode=episodes"], "collector.mode", "updates after every env step"),
+    (["algo=online_ac", "collector.steps_per_env=5"], "collector.steps_per_env", "algo=a2c for longer rollouts"),
+    (["algo=a2c", "algo.estimator=nstep", "algo.nstep=1000"], "algo.nstep", "at most collector.steps_per_env = 5"),
+    (["algo=ppo", "algo.estimator=nstep", "algo.nstep=500"], "algo.nstep", "at most collector.steps_per_env"),
+    (["env=pong", "env.action_subset=[2,2]"], "env.action_subset", "lists an ALE action twice"),
+    (["total_frames=1000000000000000000000000000000"], "total_frames", "integer in [1, 4611686018427387904]"),
+    (["resume={killed_before_first_save}"], "resume", "start it over in it with hydra.run.dir="),
+    (
+        ["algo=ddpg", "env=pendulum", "algo.buffer_storage=disk", "algo.buffer_dir=/proc/buffer"],
+        "algo.buffer_dir",
+        "cannot be created",
+    ),
+    (["algo=ddpg", "env=pendulum", "algo.buffer_dir=/tmp/buffer"], "algo.buffer_dir", "use it with algo.buffer_storage=disk"),
     # resume: {placeholders} are files the fixtures write
     (["resume=/nonexistent/run"], "resume", "no checkpoint at"),
     (["resume=5"], "resume", "run folder"),
@@ -187,6 +205,11 @@ def files(tmp_path_factory):
         "not_ours": root / "weights.pt",
     }
     paths["no_checkpoint"].mkdir()
+    # what a kill during the very first save leaves: the config and logs, no checkpoint
+    killed = paths["killed_before_first_save"] = root / "killed"
+    (killed / ".hydra").mkdir(parents=True)
+    (killed / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    (killed / "logs").mkdir()
     paths["text"].write_text("not a checkpoint\n")
     paths["truncated"].write_bytes(data[: len(data) // 2])
     paths["empty"].write_bytes(b"")
@@ -267,3 +290,61 @@ def test_the_cli_exits_2_with_exactly_one_line(overrides, expected, files, tmp_p
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(expected.format(**files)), result.stderr
     assert not (tmp_path / "logs").exists() and not (tmp_path / "checkpoint.pt").exists()
+
+
+#: command lines :func:`pg_modules.config.override_error` refuses before Hydra starts:
+#: (argv, the start of the one line)
+COMMAND_LINES = [
+    (["collector=single", "collector.workers=2"], "config error: collector.workers = 2: is not a key of this config"),
+    (
+        ["env.id=CartPöle-v1"],
+        "config error: env.id=CartPöle-v1: not a Hydra override: a value with non-ASCII characters needs quotes",
+    ),
+    (["~algo"], "config error: ~algo: every run needs an algo option"),
+    (["foo"], "config error: foo: not a Hydra override: give key=value"),
+    (["tuned=nonexistent"], "config error: tuned=nonexistent: no such recipe; tuned is one of a2c_atari"),
+    (["hydra.run.dir="], "config error: hydra.run.dir = '': is empty"),
+    (["hydra.run.dir=/proc/no/run"], "config error: hydra.run.dir = '/proc/no/run': cannot be created: /proc"),
+    (["algo=ppo", "hydra.run.dir=/tmp/x", "algo.gama=1"], "config error: algo.gama = 1: is not a key of this config"),
+    (["-m", "algo=ppo,sac"], "config error: algo=sac: no such option"),
+    (
+        ["-m", "seed=0,1", "algo.gamma=0.9,2"],
+        "config error: algo.gamma = 2: must be a number in [0.0, 1.0] (in the sweep's job seed=0 algo.gamma=2)",
+    ),
+    (["-m", "seed=0,1", "hydra.sweep.dir=/proc/sweep"], "config error: hydra.sweep.dir = '/proc/sweep': cannot be created"),
+]
+
+
+@pytest.mark.parametrize("argv, start", COMMAND_LINES, ids=[" ".join(argv) for argv, _ in COMMAND_LINES])
+def test_a_command_line_hydra_would_refuse_is_one_line(argv, start):
+    line = override_error(argv, CONF)
+    assert line is not None and "\n" not in line and line.startswith(start), line
+    if "collector.workers" in start:  # the options that do have the key
+        assert line.endswith("collector.workers is a key of collector=multi_async, multi_sync, ray"), line
+
+
+def test_good_command_lines_and_hydras_own_flags_pass():
+    assert override_error(["-m", "algo=reinforce,a2c", "seed=0,1"], CONF) is None
+    assert override_error(["env.id='CartPöle-v1'"], CONF) is None  # quoted: Hydra parses it (the env check comes later)
+    assert override_error(["--cfg", "job", "foo"], CONF) is None  # Hydra's flags: left to Hydra
+
+
+def test_the_cli_refuses_an_empty_or_unwritable_run_folder_before_writing(tmp_path):
+    for folder, fragment in (("", "is empty"), ("/proc/no/run", "cannot be created")):
+        result = run_cli(f"hydra.run.dir={folder}", timeout=120)
+        assert result.returncode == 2, result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and fragment in lines[0], result.stderr
+
+
+def test_logger_wandb_online_without_an_api_key_is_one_line(monkeypatch, tmp_path, tripwires):
+    pytest.importorskip("wandb")
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.setenv("NETRC", str(tmp_path / "netrc"))  # an empty one: no wandb login
+    (tmp_path / "netrc").write_text("")
+    with pytest.raises(train.RunFailed) as error:
+        train.run(compose_cfg("logger=wandb", "logger.mode=online"), str(tmp_path / "run"))
+    assert str(error.value) == (
+        "config error: logger.mode = 'online': needs a wandb API key: run `wandb login` or set WANDB_API_KEY, "
+        "or use logger.mode=offline"
+    )

@@ -280,3 +280,152 @@ def test_grouping_ignores_seed_and_bookkeeping():
     assert key == ("algo=a2c", "env=cartpole")
     assert report.group_key(["algo=a2c", "env=cartpole"]) == report.group_key(["env=cartpole", "algo=a2c"])
     assert report.Run(Path("r"), ["seed=1"]).label == "default"
+
+
+# ------------------------------------------------------------------------------ bad inputs
+def _fake_run(folder: Path, name: str, seed: int = 0, rewards=(10.0, 20.0)) -> Path:
+    """A run folder as the trainer leaves it (config, overrides, eval rows, wall times), written by hand."""
+    run = folder / name
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_text(f"seed: {seed}\n")
+    (run / ".hydra" / "overrides.yaml").write_text(f"- algo=a2c\n- seed={seed}\n")
+    scalars = run / "logs" / "scalars"
+    for part in ("eval", "train"):
+        (scalars / part).mkdir(parents=True)
+        (scalars / part / "wall_time.csv").write_text(
+            "".join(f"{1000 * (i + 1)},{60.0 * (i + 1)}\n" for i in range(len(rewards)))
+        )
+    (scalars / "eval" / "reward_mean.csv").write_text("".join(f"{1000 * (i + 1)},{r}\n" for i, r in enumerate(rewards)))
+    return run
+
+
+def _report(folder: Path, capsys, monkeypatch) -> tuple[dict[str, dict[str, str]], list[str]]:
+    """report.main on ``folder`` (no curves.png: it takes a second): report.csv's rows and
+    report.md's failed-run lines (its own output checked)."""
+    monkeypatch.setattr(report, "plot_curves", lambda *args, **kwargs: None)
+    out = folder / "out"
+    assert report.main([str(folder), "--out", str(out), "--reps", "50"]) == 0
+    assert capsys.readouterr().err == ""
+    text = (out / "report.md").read_text()
+    failed = text.split("## Failed runs", 1)[1] if "## Failed runs" in text else ""
+    return _read_csv(out / "report.csv"), [line for line in failed.splitlines() if line.startswith("- ")]
+
+
+@pytest.mark.parametrize(
+    "name, garbage, why",
+    [
+        ("eval/reward_mean.csv", bytes(range(1, 256)) * 4, "binary: not UTF-8 text"),
+        ("eval/reward_mean.csv", b"\x00" * 512, "NUL bytes: not a text CSV"),
+        ("eval/reward_mean.csv", b"1000,10.0\n2000,20.0\n\x00\x00\x00\x00", "NUL bytes: not a text CSV"),
+        ("eval/wall_time.csv", b"\xff\xfe\x00garbage", "NUL bytes: not a text CSV"),
+    ],
+)
+def test_an_unreadable_scalar_csv_fails_its_run_in_one_line(tmp_path, capsys, monkeypatch, name, garbage, why):
+    _fake_run(tmp_path, "0_seed=0", rewards=(5.0, 30.0))
+    bad = _fake_run(tmp_path, "1_seed=1", seed=1)
+    path = bad / "logs" / "scalars" / name
+    path.write_bytes(garbage)
+    rows, failed = _report(tmp_path, capsys, monkeypatch)
+    assert failed == [f"- `../1_seed=1` (algo=a2c): logs/scalars/{name} unreadable ({why})"]
+    assert (rows["algo=a2c"]["runs"], rows["algo=a2c"]["failed"], rows["algo=a2c"]["reward_mean"]) == ("1", "1", "30.0")
+    assert path.read_bytes() == garbage
+
+
+@pytest.mark.parametrize(
+    "garbage, reason",
+    [
+        (b"{not json", "status.json unreadable (not JSON)"),
+        (bytes(range(256)), "status.json unreadable (not JSON)"),
+        (b"", "status.json unreadable (not JSON)"),
+        (b"[1, 2]", "status.json unreadable (not a status record: a JSON list)"),
+        (b'"completed"', "status.json unreadable (not a status record: a JSON string)"),
+        (b"null", "status.json unreadable (not a status record: a JSON null)"),
+        (b'{"status": "weird"}', "status.json: unknown status 'weird'"),
+        (b'{"status": ["completed"]}', "status.json: unknown status ['completed']"),
+        (b'{"result": 3.0}', "status.json: no status"),
+        (
+            b'{"status": "interrupted", "error": "SIGINT: interrupted at frame 2000"}',
+            "status.json: interrupted (SIGINT: interrupted at frame 2000)",
+        ),
+    ],
+)
+def test_a_status_json_that_is_not_a_completed_record_fails_its_run(tmp_path, capsys, monkeypatch, garbage, reason):
+    _fake_run(tmp_path, "0_seed=0", rewards=(5.0, 30.0))
+    bad = _fake_run(tmp_path, "1_seed=1", seed=1)
+    (bad / "status.json").write_bytes(garbage)
+    rows, failed = _report(tmp_path, capsys, monkeypatch)
+    assert failed == [f"- `../1_seed=1` (algo=a2c): {reason}"]
+    assert (rows["algo=a2c"]["runs"], rows["algo=a2c"]["failed"], rows["algo=a2c"]["reward_mean"]) == ("1", "1", "30.0")
+    assert (bad / "status.json").read_bytes() == garbage
+
+
+def test_a_summary_counts_each_job_at_its_latest_row(tmp_path, capsys, monkeypatch):
+    from pg_modules.sweeps import STATUSES, append_row
+
+    assert report.STATUSES == STATUSES
+    first, second = _fake_run(tmp_path, "0_seed=0"), _fake_run(tmp_path, "1_seed=1", seed=1)
+    gone, lost = tmp_path / "2_seed=2", tmp_path / "3_seed=3"
+    summary = tmp_path / "sweep_summary.csv"
+    summary.write_text(  # the first invocation, written before the invocation column
+        "job,overrides,status,result,error,run_dir\n"
+        f"0,algo=a2c seed=0,failed,,refused,{first}\n"
+        f"1,algo=a2c seed=1,completed,20.0,,{second}\n"
+        f"2,algo=a2c seed=2,failed,,killed,{gone}\n"
+        f"3,algo=a2c seed=3,failed,,killed,{lost}\n"
+    )
+    for job, path, status, error in (
+        (0, first, "completed", ""),
+        (2, gone, "completed", ""),
+        (3, lost, "failed", "killed again"),
+    ):
+        append_row(
+            summary,
+            {
+                "job": job,
+                "overrides": f"algo=a2c seed={job}",
+                "status": status,
+                "result": "",
+                "error": error,
+                "run_dir": path,
+                "invocation": 2,
+            },
+        )
+    rows, failed = _report(tmp_path, capsys, monkeypatch)
+    assert failed == ["- `../3_seed=3` (algo=a2c): sweep_summary.csv: failed (killed again); no run folder"]
+    assert (rows["algo=a2c"]["runs"], rows["algo=a2c"]["failed"]) == ("2", "1")
+
+
+def test_bad_arguments_are_one_line_each(tmp_path, capsys):
+    folder = _fake_run(tmp_path, "run")
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    help_hint = " (python -m pg_modules.report --help)"
+    cases = [
+        ([], report.USAGE),
+        (["--out", str(tmp_path / "o")], report.USAGE),
+        ([str(tmp_path / "missing")], f"report: no such folder: {tmp_path / 'missing'}"),
+        ([str(a_file)], f"report: not a folder: {a_file} (give a run or sweep folder)"),
+        ([str(folder), "--out", str(a_file)], f"report: --out {a_file}: not a folder"),
+        ([str(folder), "--reps", "0"], "report: argument --reps: 0: must be at least 1" + help_hint),
+        ([str(folder), "--reps", "many"], "report: argument --reps: 'many' is not a whole number" + help_hint),
+        ([str(folder), "--seed", "-1"], "report: argument --seed: -1: must be at least 0" + help_hint),
+        ([str(folder), "--reps"], "report: argument --reps: expected one argument" + help_hint),
+        ([str(folder), "--bogus"], "report: unrecognized arguments: --bogus" + help_hint),
+    ]
+    for argv, line in cases:
+        assert report.main(argv) == 2, argv
+        captured = capsys.readouterr()
+        assert (captured.out, captured.err.splitlines()) == ("", [line]), argv
+    assert sorted(path.name for path in folder.iterdir()) == [".hydra", "logs"]  # nothing written
+    assert a_file.read_text() == "x"
+
+
+def test_report_without_a_folder_is_one_line():
+    done = subprocess.run(
+        [sys.executable, "-m", "pg_modules.report"], cwd=ROOT, capture_output=True, text=True, timeout=60, env=ENV
+    )
+    assert (done.returncode, done.stdout, done.stderr.splitlines()) == (
+        2,
+        "",
+        ["report: give one or more run or sweep folders, e.g. python -m pg_modules.report multirun/2026-12-21/10-00-00"],
+    )

@@ -20,7 +20,8 @@ algo:
   buffer_size: 1000000       # replay buffer capacity (transitions; the oldest are overwritten)
   buffer_storage: memory     # memory (TorchRL LazyTensorStorage) | disk (LazyMemmapStorage)
   buffer_dir: null           # buffer_storage=disk: the memory-mapped files' folder; null: a temporary one
-  save_buffer: true          # save the buffer with each checkpoint (<run>/replay_buffer/): a resume goes on with it
+  save_buffer: true          # save the buffer with each checkpoint (<run>/replay_buffer/, with each file's size and checksums): a resume goes on with it
+  buffer_on_resume: verify   # a saved buffer that is missing, truncated, changed or unreadable: verify (refuse the resume in one line) | refill (go on with an empty buffer, learning_starts transitions before updating again)
   init_random_frames: 25000  # uniform random actions for the first frames of the run
   learning_starts: 25000     # updates start after the buffer holds this many transitions (< buffer_size)
   updates_per_frame: 1.0     # critic updates per collected frame once learning (the update-to-data ratio)

@@ -113,6 +113,12 @@ def _atari_no_subset(cfg):
         )
 
 
+def _distinct_actions(cfg):
+    subset = cfg.env.action_subset
+    if len(set(subset)) != len(subset):
+        fail("env.action_subset", subset, "lists an ALE action twice: each action once (the head would have two outputs for it)")
+
+
 _GYM = Schema(
     "env",
     (
@@ -139,7 +145,7 @@ _PONG = Schema(
             allowed=f"must list at least two of Pong's ALE actions 0..{PONG_ACTIONS - 1}",
         ),
     ),
-    (check_gym_id, _no_normalisation),
+    (check_gym_id, _no_normalisation, _distinct_actions),
 )
 # the atari keys are optional (defaults: pg_modules.envs.factory.ATARI_KEYS)
 _ATARI = Schema(

@@ -23,11 +23,14 @@ from pg_modules.config import Bool, Choice, Int, Options, Real, Schema, Str, fai
 from pg_modules.modules import NOISES
 from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
 
-__all__ = ["ALGO", "LOSS_TYPES", "BUFFER_STORAGES"]
+__all__ = ["ALGO", "LOSS_TYPES", "BUFFER_STORAGES", "BUFFER_ON_RESUME"]
 
 LOSS_TYPES = ("l2", "l1", "smooth_l1")
 #: ``algo.buffer_storage`` (as :data:`pg_modules.trainers.off_policy.BUFFER_STORAGES`)
 BUFFER_STORAGES = ("memory", "disk")
+#: ``algo.buffer_on_resume``: a saved replay buffer that fails its checks refuses the resume
+#: (``verify``), or the run goes on with an empty buffer (``refill``); a sound one loads either way
+BUFFER_ON_RESUME = ("verify", "refill")
 
 _GAMMA = Real("gamma", 0.0, 1.0)
 #: the on-policy losses' common keys
@@ -69,6 +72,28 @@ def _minibatch_fits(cfg):
         )
 
 
+def _online(cfg):
+    """algo=online_ac: one update after every env step (longer rollouts are algo=a2c)."""
+    if cfg.collector.mode != "steps":
+        fail("collector.mode", cfg.collector.mode, "algo=online_ac updates after every env step: use collector.mode=steps")
+    if cfg.collector.steps_per_env != 1:
+        fail(
+            "collector.steps_per_env",
+            cfg.collector.steps_per_env,
+            "algo=online_ac updates after every env step: use 1 (algo=a2c for longer rollouts)",
+        )
+
+
+def _nstep_within_rollout(cfg):
+    """estimator=nstep: the n steps fit in a rollout (beyond it the return bootstraps early)."""
+    if cfg.algo.estimator == "nstep" and cfg.collector.mode == "steps" and cfg.algo.nstep > cfg.collector.steps_per_env:
+        fail(
+            "algo.nstep",
+            cfg.algo.nstep,
+            f"must be at most collector.steps_per_env = {cfg.collector.steps_per_env} (a rollout cuts longer returns short)",
+        )
+
+
 def _ddpg_pairings(cfg):
     """algo=ddpg: continuous actions, two vector-input networks, step batches."""
     if cfg.env.action_space != "continuous":
@@ -79,6 +104,20 @@ def _ddpg_pairings(cfg):
         fail("network.shared_trunk", cfg.network.shared_trunk, "algo=ddpg trains separate actor and critic networks: use false")
     if cfg.collector.mode != "steps":
         fail("collector.mode", cfg.collector.mode, "algo=ddpg collects env.num_envs x steps_per_env frames per batch: use steps")
+
+
+def _ddpg_buffer_dir(cfg):
+    """algo.buffer_dir: a folder the disk buffer can write (only algo.buffer_storage=disk reads it)."""
+    from pg_modules.config import folder_problem
+
+    folder = cfg.algo.buffer_dir
+    if folder is None:
+        return
+    if cfg.algo.buffer_storage != "disk":
+        fail("algo.buffer_dir", folder, "is the disk buffer's folder: use it with algo.buffer_storage=disk, or null")
+    problem = folder_problem(folder)
+    if problem is not None:
+        fail("algo.buffer_dir", folder, problem)
 
 
 def _ddpg_buffer_and_noise(cfg):
@@ -93,7 +132,7 @@ def _ddpg_buffer_and_noise(cfg):
         )
 
 
-_A2C = Schema("algo", (*_LOSS, *_ESTIMATOR))
+_A2C = Schema("algo", (*_LOSS, *_ESTIMATOR), (_nstep_within_rollout,))
 ALGO = Options(
     "algo",
     "name",
@@ -111,7 +150,7 @@ ALGO = Options(
             (_needs_mode("reinforce", "episodes", "needs whole episodes: use collector.mode=episodes"),),
         ),
         "a2c": _A2C,
-        "online_ac": _A2C,
+        "online_ac": Schema("algo", _A2C.fields, (_online, *_A2C.rules)),
         "qac": Schema("algo", _LOSS),
         "ppo": Schema(
             "algo",
@@ -127,6 +166,7 @@ ALGO = Options(
             (
                 _needs_mode("ppo", "steps", "draws minibatches from fixed-size rollouts: use collector.mode=steps"),
                 _minibatch_fits,
+                _nstep_within_rollout,
             ),
         ),
         "ddpg": Schema(
@@ -143,6 +183,7 @@ ALGO = Options(
                 Choice("buffer_storage", BUFFER_STORAGES),
                 Str("buffer_dir", optional=True, allowed="must be a folder path or null"),
                 Bool("save_buffer"),
+                Choice("buffer_on_resume", BUFFER_ON_RESUME),
                 Int("init_random_frames", 0),
                 Int("learning_starts", 0),
                 Real("updates_per_frame", 0.0, low_open=True),
@@ -154,7 +195,7 @@ ALGO = Options(
                 Real("ou_theta", 0.0, low_open=True),
                 Real("ou_dt", 0.0, low_open=True),
             ),
-            (_ddpg_pairings, _ddpg_buffer_and_noise),
+            (_ddpg_pairings, _ddpg_buffer_and_noise, _ddpg_buffer_dir),
         ),
     },
 )

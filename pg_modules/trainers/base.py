@@ -49,19 +49,25 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
+from torchrl.envs import ExplorationType, set_exploration_type
 
+from pg_modules.config import ConfigError
 from pg_modules.envs import make_env, make_eval_env
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import model_precision
-from pg_modules.trainers.collectors import frames_collected
+from pg_modules.sweeps import resume_override
+from pg_modules.trainers.collectors import CollectionStopped, frames_collected
 from pg_modules.trainers.common import (
+    CHECKPOINT_NAME,
     LOG_NAME,
     NonFiniteLossError,
     ResumeError,
     RunLogger,
     TrainingInterrupted,
+    check_finite_weights,
+    checkpoint_files,
     clip_grad_norm,
     cut_logs,
     evaluate,
@@ -73,6 +79,7 @@ from pg_modules.trainers.common import (
     save_checkpoint,
     set_rng_state,
 )
+from pg_modules.trainers.preflight import check_env_fits, check_memory
 
 if TYPE_CHECKING:
     from tensordict.nn import TensorDictModule
@@ -84,6 +91,8 @@ __all__ = ["Trainer", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY", "next_multiple"]
 CONFIG_BUFFERS = ("entropy_coeff", "critic_coeff", "clip_epsilon", "gamma", "lmbda")
 #: Karpathy's running reward: ``0.99 * running + 0.01 * episode_reward``
 RUNNING_REWARD_DECAY = 0.99
+#: a run stops as diverging once its parameters' norm grows this many times over its start's
+DIVERGENCE_GROWTH = 1e4
 
 
 class Trainer:
@@ -99,6 +108,9 @@ class Trainer:
     #: config groups whose choice a resume must keep
     RESUME_GROUPS = ("algo", "env", "network", "head", "optim")
     next_log = 0
+    _stop_signal: int | None = None
+    _stop_at_budget = False
+    _frames_left = 0
     #: the parameters' one contiguous buffer (:func:`~pg_modules.trainers.common.flatten_parameters`)
     #: where the subclass made one; ``parameters`` and the optimizer then hold it alone
     flat_parameters: torch.nn.Parameter | None = None
@@ -112,22 +124,47 @@ class Trainer:
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         if not cfg.resume and (self.run_dir / LOG_NAME).exists():
-            # TorchRL's CSV logger appends: a fresh run would mix its curve with the old one's
-            raise ResumeError(
-                f"run folder {self.run_dir} already holds a run's logs: continue it with "
-                f"resume={self.run_dir}, or choose another hydra.run.dir"
+            if (self.run_dir / CHECKPOINT_NAME).exists() or checkpoint_files(self.run_dir):
+                # TorchRL's CSV logger appends: a fresh run would mix its curve with the old one's
+                raise ResumeError(
+                    f"run folder {self.run_dir} already holds a run's logs: continue it with "
+                    f"{resume_override(self.run_dir)}, or choose another hydra.run.dir"
+                )
+            # a run that ended before its first checkpoint (killed while writing it, say): nothing to go on from
+            logging.getLogger("pg_modules").warning(
+                "run folder %s holds the logs of a run that stopped before its first checkpoint: starting it over", self.run_dir
             )
+            cut_logs(self.run_dir, -1)
         self.device = resolve_device_and_threads(cfg)
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)
 
-        self.env = self._make_env()
+        field, name = ("env.game", cfg.env.game) if cfg.env.get("game") else ("env.id", cfg.env.get("id"))
+        try:
+            self.env = self._make_env()
+        except NotImplementedError as error:  # a space the env backend cannot hold (a Tuple, say)
+            raise ConfigError(f"{field} = {name!r}: {error}") from None
+        check_env_fits(cfg, self.env)
+        check_memory(cfg, self.env, self.device)
         # a resume keeps the checkpoint's precision under precision=auto (the wrapped networks'
         # parameter names depend on it; auto may resolve otherwise on another machine)
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
         self.precision = run_precision(cfg, self.device, saved)
-        self._build()
+        try:
+            self._build()
+            self._act_once()
+        except (ValueError, RuntimeError) as error:  # a network the env's observations do not fit
+            if isinstance(error, ConfigError) or "allocate" in str(error):
+                raise
+            first = (str(error).strip().splitlines() or [type(error).__name__])[0]
+            observation = self.env.observation_spec.get("observation", None)
+            shape = "" if observation is None else f" of shape {tuple(observation.shape[len(self.env.batch_size) :])}"
+            raise ConfigError(
+                f"network.name = {cfg.network.name!r}: cannot take {field}={name}'s observations{shape}: {first}"
+            ) from None
+        if saved is not None:  # NaN weights would train from NaN
+            check_finite_weights(saved, cfg.resume, [name for name, _ in self.loss.named_parameters()])
         self.max_grad_norm = cfg.optim.max_grad_norm or math.inf
         self.total_frames = cfg.total_frames  # read once: an OmegaConf lookup costs tens of us
         self.anneal_lr = cfg.optim.anneal_lr  # read once: an OmegaConf lookup per update costs ~50 us
@@ -155,6 +192,7 @@ class Trainer:
             # the rows logged after the checkpoint (up to a kill) are logged again by this run
             make_latest(find_checkpoint(cfg.resume), self.run_dir)
             cut_logs(self.run_dir, self.frames)
+        self.initial_norm = self.parameter_norm()  # of this invocation's start: divergence is growth from it
         self._stop_signal: int | None = None  # SIGINT / SIGTERM received: stop after this batch
         self._last_losses: TensorDictBase | None = None  # the losses of the last gradient step (named by a non-finite stop)
         self.next_eval = next_multiple(self.frames, cfg.eval.interval_frames)
@@ -163,6 +201,13 @@ class Trainer:
         # seeded before the collector takes its first reset (a resume continues on a new stream)
         self.env.set_seed(cfg.seed + self.frames)
         self.collector = self._make_collector()
+
+    def _act_once(self) -> None:
+        """The actor's deterministic action for a zero observation of the env's spec (a
+        network that cannot take the env's observations fails here, before any training);
+        the RNG streams are left as they were."""
+        with torch.random.fork_rng(devices=[]), torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            self.actor(self.env.observation_spec.zero().to(self.device))
 
     # ------------------------------------------------------------- subclass hooks
     def _make_env(self):
@@ -219,6 +264,11 @@ class Trainer:
         log_interval = self.log_interval_frames
         self.next_log = self.frames  # the first batch is logged
         self._stop_signal = None
+        # collector.mode=episodes: a batch of whole episodes ends at the budget, mid-batch (its
+        # unfinished rest is dropped); collector.mode=steps: the last batch is the last that ends within it
+        self._frames_left = total_frames - self.frames
+        self._stop_at_budget = cfg.collector.mode == "episodes"
+        steps_batch = 0 if self._stop_at_budget else steps_batch_frames(cfg)
         handlers = self._install_stop_handlers()
         try:
             # a resumed run that already reached its budget only re-evaluates and saves
@@ -244,7 +294,8 @@ class Trainer:
                     self.next_checkpoint = next_multiple(self.frames, cfg.checkpoint.interval_frames)
                 # a resumed run that was solved before goes on: only a new solve stops it
                 solved_now = self.solved_at is not None and self.solved_at > frames_before
-                if self.frames >= total_frames or (stop_when_solved and solved_now) or self._stop_signal is not None:
+                # collector.mode=steps: no batch that would end past the budget (CleanRL's total // batch batches)
+                if self.frames + steps_batch > total_frames or (stop_when_solved and solved_now) or self._stop_signal is not None:
                     break
             if self._since_log or self._episodes_since_log:  # a stop between rows (solved, a signal): the last one
                 self._log_row(logger, self._row(), fps)
@@ -269,6 +320,16 @@ class Trainer:
             "solved_at": self.solved_at,
             "fps": fps,
         }
+
+    def _collection_should_stop(self, frames: int) -> bool:
+        """:class:`~pg_modules.trainers.collectors.StoppablePolicy`'s question before each env
+        step (of ``frames`` frames): stop at a signal, or (whole-episode batches) once the
+        collector's chunks (``collector.frames_per_batch`` steps each, in which TorchRL assembles
+        the episodes) have reached the budget."""
+        if self._stop_signal is not None:
+            return True
+        collector = getattr(self, "collector", None)
+        return self._stop_at_budget and collector is not None and frames_collected(collector) >= self._frames_left
 
     # ---------------------------------------------------------------- signals
     def _install_stop_handlers(self) -> dict:
@@ -386,13 +447,27 @@ class Trainer:
         """:class:`NonFiniteLossError` when the updates of the last batch left a parameter NaN or
         infinite (after finite losses and gradients: an optimizer step that overflowed); the
         checkpoint on disk is not touched."""
-        if self.updates == updates_before or self.parameters_finite():
+        if self.updates == updates_before:
             return
         steps = f"update {self.updates}" if self.updates == updates_before + 1 else f"updates {updates_before + 1}-{self.updates}"
-        raise NonFiniteLossError(
-            f"non-finite parameter after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
-            f"{self._non_finite_key()}; nothing was saved and {self._kept()}"
-        )
+        if not self.parameters_finite():
+            raise NonFiniteLossError(
+                f"non-finite parameter after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
+                f"{self._non_finite_key()}; nothing was saved and {self._kept()}"
+            )
+        norm = self.parameter_norm()
+        if norm > DIVERGENCE_GROWTH * max(self.initial_norm, 1.0):
+            raise NonFiniteLossError(
+                f"diverging parameters after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
+                f"their norm grew from {self.initial_norm:.3g} to {norm:.3g}, over {DIVERGENCE_GROWTH:g}x "
+                f"(optim.lr = {self.cfg.optim.lr:g} too large?); nothing was saved and {self._kept()}"
+            )
+
+    def parameter_norm(self) -> float:
+        """The 2-norm of all trained parameters together."""
+        params = [self.flat_parameters] if self.flat_parameters is not None else self.parameters
+        norms = torch._foreach_norm([p.detach() for p in params])
+        return float(torch.linalg.vector_norm(torch.stack(norms)))
 
     def _anneal_learning_rate(self, frames_before_batch: int) -> None:
         """``optim.anneal_lr``: each group's learning rate falls linearly towards 0 at
@@ -594,11 +669,21 @@ def _until_error_after_stop(batches, trainer: Trainer):
             batch = next(iterator)
         except StopIteration:
             return
+        except CollectionStopped:  # the budget or a signal, mid-batch: the batch is dropped
+            return
         except Exception:
             if trainer._stop_signal is None:
                 raise
             return
         yield batch
+
+
+def steps_batch_frames(cfg) -> int:
+    """Frames of one ``collector.mode=steps`` batch: ``env.num_envs x collector.steps_per_env``
+    (times the workers for ``multi_sync``)."""
+    from pg_modules.trainers.collectors import frames_per_batch
+
+    return frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)
 
 
 def resolve_device_and_threads(cfg) -> torch.device:

@@ -31,12 +31,22 @@ from __future__ import annotations
 
 import functools
 
+from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from pg_modules.envs import make_env
 
-__all__ = ["COLLECTOR_KINDS", "make_collector", "frames_per_batch", "num_workers", "in_workers", "frames_collected"]
+__all__ = [
+    "CollectionStopped",
+    "StoppablePolicy",
+    "COLLECTOR_KINDS",
+    "make_collector",
+    "frames_per_batch",
+    "num_workers",
+    "in_workers",
+    "frames_collected",
+]
 
 COLLECTOR_KINDS = ("single", "multi_sync", "multi_async", "ray")
 
@@ -107,3 +117,37 @@ def make_collector(cfg, env, policy, *, frames_per_batch: int, seed: int, **opti
         )
     collector.set_seed(seed)
     return collector
+
+
+class CollectionStopped(RuntimeError):
+    """Raised by :class:`StoppablePolicy` before a step the trainer no longer wants."""
+
+
+class StoppablePolicy(TensorDictModuleBase):
+    """A collector's ``policy`` that asks ``should_stop(frames)`` before each env step (``frames``:
+    the step's frames, one per env) and raises :class:`CollectionStopped` when it says so: a
+    batch then ends mid-rollout, at a signal or at the run's budget, however long the batch.
+
+    Args:
+        policy: the collection policy (its parameters are used as they are, never copied).
+        should_stop: called with the frames of the next step; true to stop before it.
+
+    Example:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictModule
+        >>> policy = StoppablePolicy(TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"]), lambda n: n > 3)
+        >>> policy(TensorDict({"observation": torch.zeros(3, 2)}, [3]))["action"].shape
+        torch.Size([3, 1])
+    """
+
+    def __init__(self, policy, should_stop):
+        super().__init__()
+        self.policy = policy
+        self.in_keys, self.out_keys = list(policy.in_keys), list(policy.out_keys)
+        self._should_stop = should_stop
+
+    def forward(self, tensordict):
+        if self._should_stop(tensordict.numel()):
+            raise CollectionStopped
+        return self.policy(tensordict)

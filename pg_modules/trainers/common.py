@@ -9,6 +9,7 @@ Example:
 from __future__ import annotations
 
 import glob
+import io
 import math
 import os
 import random
@@ -25,6 +26,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
+from pg_modules.sweeps import resume_override
 from pg_modules.utils import atomic_write_text, fsync_path, missing_package
 
 __all__ = [
@@ -75,7 +77,7 @@ class TrainingInterrupted(RuntimeError):
         self.exit_code = 128 + signum
         super().__init__(
             f"{signal.Signals(signum).name}: interrupted at frame {frames}: checkpoint saved in {self.run_dir}; "
-            f"resume={self.run_dir} continues"
+            f"{resume_override(self.run_dir)} continues"
         )
 
 
@@ -573,10 +575,14 @@ def save_checkpoint(state: dict, run_dir: str | Path, keep: int = 1) -> Path:
         leftover.unlink(missing_ok=True)
     path = run_dir / CHECKPOINT_NAME
     frames = int(state.get("frames", 0))
+    # serialised in memory first: a full disk then fails as the OSError of a plain write
+    # (torch's zip writer on a full disk raises "unexpected pos" instead)
+    data = io.BytesIO()
+    torch.save(state, data)
     fd, tmp = tempfile.mkstemp(dir=run_dir, prefix=".checkpoint-", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
+            f.write(data.getbuffer())
             f.flush()
             os.fsync(f.fileno())
         if keep > 1:
@@ -700,9 +706,13 @@ def _keep_hydra_files(folder: Path) -> None:
     n = max(taken, default=0) + 1
     _HYDRA_KEPT[key] = n
     for name in ("config", "hydra", "overrides"):
-        source = hydra_dir / f"{name}.yaml"
+        source, copy = hydra_dir / f"{name}.yaml", hydra_dir / f"{name}.{n}.yaml"
         if source.is_file():
-            shutil.copyfile(source, hydra_dir / f"{name}.{n}.yaml")
+            try:
+                shutil.copyfile(source, copy)
+            except OSError:  # a full disk: no empty copy left behind (train.py then says why in one line)
+                copy.unlink(missing_ok=True)
+                raise
 
 
 def restore_hydra_files(folder: str | Path) -> bool:
@@ -738,6 +748,22 @@ def find_checkpoint(path: str | Path) -> Path:
         hint = f" (found: {', '.join(found[:3])})" if found else ""
         raise FileNotFoundError(f"resume: no checkpoint at {path}{hint}")
     return path
+
+
+def check_finite_weights(state: dict, resume, names) -> None:
+    """:class:`NonFiniteLossError` when one of the checkpoint's loss parameters ``names`` (in
+    ``state["loss"]``; buffers such as a running mean not yet seen may be NaN) holds a NaN or an
+    infinity: the resume would train from them."""
+    weights = state.get("loss") or {}
+    for name in names:
+        tensor = weights.get(name)
+        if torch.is_tensor(tensor) and tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            kind = "NaN" if bool(torch.isnan(tensor).any()) else "infinite"
+            older = [str(p) for _, p in checkpoint_files(find_checkpoint(resume).parent)][:-1]
+            hint = f"resume from an older one ({', '.join(older[-2:])})" if older else "start a new run"
+            raise NonFiniteLossError(
+                f"non-finite parameter in the checkpoint {find_checkpoint(resume)}: {name} is {kind}; nothing was trained: {hint}"
+            )
 
 
 def load_checkpoint(path: str | Path, map_location=None) -> dict:

@@ -104,9 +104,12 @@ class OnPolicyTrainer(Trainer):
         # the collector samples with a lean stand-in of a categorical actor (its parameters, the
         # same draws; ~+20% steps/s on CartPole A2C, see CategoricalSampler); else the actor itself
         self.collection_policy = collection_policy(self.actor)
-        collector = make_collector(cfg, self.env, self.collection_policy, self.device, keep_next, seed=cfg.seed + self.frames)
+        policy = self.collection_policy
+        if not collectors.in_workers(cfg.collector):  # in this process: a signal or the budget ends a batch mid-rollout
+            policy = collectors.StoppablePolicy(policy, self._collection_should_stop)
+        collector = make_collector(cfg, self.env, policy, self.device, keep_next, seed=cfg.seed + self.frames)
         # a copy of the policy elsewhere (worker processes, another device) gets the new weights after each update
-        self.remote_policy = collectors.in_workers(cfg.collector) or collector.policy is not self.collection_policy
+        self.remote_policy = collectors.in_workers(cfg.collector) or collector.policy is not policy
         return collector
 
     @property
@@ -179,7 +182,10 @@ def make_collector(cfg, env, policy, device, store_next_observation: bool, seed:
             env,
             policy,
             seed=seed,
-            frames_per_batch=cfg.collector.frames_per_batch,
+            # a chunk within the budget (the trainer stops at the first chunk that reaches it)
+            frames_per_batch=min(
+                cfg.collector.frames_per_batch, -(-cfg.total_frames // env.batch_size.numel()) * env.batch_size.numel()
+            ),
             trajs_per_batch=cfg.collector.episodes_per_batch,
             traj_format="cat",
             **options,

@@ -26,7 +26,20 @@ from pathlib import Path
 
 import torch
 
-from pg_modules.config import MAX_SEED, Bool, Choice, ConfigError, Int, Options, Real, Schema, Str, _get, fail
+from pg_modules.config import (
+    MAX_SEED,
+    Bool,
+    Choice,
+    ConfigError,
+    Int,
+    Options,
+    Real,
+    Schema,
+    Str,
+    _get,
+    fail,
+    refuse_unknown_keys,
+)
 from pg_modules.envs.factory import GYM_BACKENDS
 from pg_modules.modules import PRECISIONS
 from pg_modules.objectives.schema import BUFFER_STORAGES as _ALGO_BUFFER_STORAGES
@@ -46,6 +59,7 @@ __all__ = [
     "OPTIM",
     "RESUME",
     "RESUME_GROUPS",
+    "BUDGET",
     "read_checkpoint",
 ]
 
@@ -67,10 +81,36 @@ def _device(cfg):
         fail("device", device, "MPS is not available on this machine: use auto or cpu")
 
 
+#: the top-level keys of a run config: conf/config.yaml's and its groups
+TOP_LEVEL_KEYS = (
+    "seed",
+    "device",
+    "threads",
+    "precision",
+    "total_frames",
+    "resume",
+    "eval",
+    "checkpoint",
+    "logger",
+    "collector",
+    "network",
+    "head",
+    "optim",
+    "algo",
+    "env",
+)
+#: ``total_frames`` at most: frame counters are int64 (TorchRL's collectors)
+MAX_FRAMES = 2**62
+
+
+def _known_top_level(cfg):
+    refuse_unknown_keys(cfg, "", TOP_LEVEL_KEYS, "is not a key of the run config")
+
+
 RUN = Schema(
     "",
-    (Int("seed", 0, MAX_SEED), Int("threads", 0), Choice("precision", PRECISIONS), Int("total_frames", 1)),
-    (_device,),
+    (Int("seed", 0, MAX_SEED), Int("threads", 0), Choice("precision", PRECISIONS), Int("total_frames", 1, MAX_FRAMES)),
+    (_known_top_level, _device),
     also=("device",),
 )
 
@@ -96,8 +136,9 @@ EVAL = Schema(
     "eval",
     (Int("interval_frames", 0), Int("episodes", 1), Int("max_steps", 1), Bool("stop_when_solved"), *VIDEO.fields),
     VIDEO.rules,
+    strict=True,
 )
-CHECKPOINT = Schema("checkpoint", (Int("interval_frames", 0), Int("keep", 1, if_present=True)))
+CHECKPOINT = Schema("checkpoint", (Int("interval_frames", 0), Int("keep", 1, if_present=True)), strict=True)
 
 
 def _workers_keep_no_normalisation(cfg):
@@ -154,13 +195,32 @@ def _wandb_project(cfg):
         fail("logger.project", project, "must be a wandb project name (letters, digits, _ . -)")
 
 
+def _wandb_key(cfg):
+    """logger.mode=online needs a wandb API key: ``WANDB_API_KEY`` or ``wandb login``'s netrc entry."""
+    import netrc
+    import os
+    from urllib.parse import urlparse
+
+    if _get(cfg, "logger.mode") != "online" or os.environ.get("WANDB_API_KEY"):
+        return
+    host = urlparse(os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")).hostname
+    try:
+        found = netrc.netrc(os.environ.get("NETRC")).authenticators(host or "")
+    except (OSError, netrc.NetrcParseError):
+        found = None
+    if not found:
+        fail("logger.mode", "online", "needs a wandb API key: run `wandb login` or set WANDB_API_KEY, or use logger.mode=offline")
+
+
 LOGGER = Options(
     "logger",
     "name",
     {
         "csv": Schema("logger"),
         "tensorboard": Schema("logger", (), (_logger_installed,)),
-        "wandb": Schema("logger", (Choice("mode", WANDB_MODES),), (_wandb_project, _logger_installed), also=("project",)),
+        "wandb": Schema(
+            "logger", (Choice("mode", WANDB_MODES),), (_wandb_project, _logger_installed, _wandb_key), also=("project",)
+        ),
     },
     common=Schema("logger", (Bool("progress_bar"), Int("interval_frames", 0))),
     default="csv",
@@ -196,6 +256,26 @@ assert tuple(OPTIM.options) == OPTIMIZERS
 assert _ALGO_BUFFER_STORAGES == BUFFER_STORAGES
 
 
+def _budget_holds_a_batch(cfg):
+    """collector.mode=steps: the run trains whole batches within total_frames, so at least one."""
+    if cfg.collector.mode != "steps":
+        return
+    from pg_modules.trainers.base import steps_batch_frames
+
+    batch = steps_batch_frames(cfg)
+    if cfg.total_frames < batch:
+        fail(
+            "total_frames",
+            cfg.total_frames,
+            f"is less than one batch, env.num_envs x collector.steps_per_env = {batch} frames: the run trains whole "
+            "batches within total_frames",
+        )
+
+
+#: checked after the groups: the budget against the batch
+BUDGET = Schema("", (), (_budget_holds_a_batch,))
+
+
 def read_checkpoint(path) -> dict:
     """The checkpoint ``resume=`` names (a file, or a run folder holding ``checkpoint.pt``), read
     on the CPU; a one-line :class:`~pg_modules.config.ConfigError` naming ``resume`` when there is
@@ -214,6 +294,14 @@ def read_checkpoint(path) -> dict:
     try:
         file = find_checkpoint(path)
     except FileNotFoundError as error:
+        folder = Path(str(path)).expanduser()
+        if (folder / ".hydra" / "config.yaml").is_file():  # a run killed before (or while) writing its first checkpoint
+            fail(
+                "resume",
+                path,
+                f"no checkpoint in this run folder yet (the run stopped before its first save): "
+                f"start it over in it with hydra.run.dir={folder}",
+            )
         fail("resume", path, str(error).removeprefix("resume: "))
     where = "" if file == Path(path).expanduser() else f"its {file.name} "  # a run folder: name the file in it
     if file.stat().st_size == 0:
