@@ -46,6 +46,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from pg_modules.run_folder import folder_problem
+
 __all__ = [
     "CONF_DIR",
     "ConfigError",
@@ -519,40 +521,8 @@ def hydra_error_line(error: BaseException) -> str:
     )
 
 
-def folder_problem(path) -> str | None:
-    """Why ``path`` cannot be a folder this run writes to (empty, a file, not writable: a
-    read-only file system, no permission), else ``None``; probed by creating and removing a
-    temporary folder in its nearest existing ancestor (nothing else is touched).
-
-    Example:
-        >>> folder_problem("")
-        'is empty: give a folder path'
-        >>> folder_problem("/proc/new_run")
-        'cannot be created: /proc is not writable (No such file or directory)'
-    """
-    import errno
-    import os
-    import tempfile
-
-    text = "" if path is None else str(path)
-    if not text.strip():
-        return "is empty: give a folder path"
-    folder = Path(text).expanduser()
-    if folder.exists() and not folder.is_dir():
-        return "is a file, not a folder"
-    ancestor = folder
-    while not ancestor.exists():
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        return f"cannot be created: {ancestor} is a file"
-    try:
-        os.rmdir(tempfile.mkdtemp(dir=ancestor, prefix=".pg-write-check-"))
-    except OSError as error:
-        where = "is on a read-only file system" if error.errno == errno.EROFS else "is not writable"
-        return f"cannot be {'written' if ancestor == folder else 'created'}: {ancestor} {where} ({error.strerror})"
-    return None
-
-
+#: the config groups every run has one option of (``~tuned`` is allowed: no recipe)
+REQUIRED_GROUPS = ("network", "head", "optim", "collector", "logger", "algo", "env")
 #: the run's folders Hydra creates before the run starts
 HYDRA_FOLDER_KEYS = ("hydra.run.dir", "hydra.sweep.dir")
 
@@ -628,12 +598,12 @@ def override_error(argv, config_dir, config_name: str = "config") -> str | None:
                 if problem is not None:
                     return f"config error: {key} = {value!r}: {problem}"
             continue  # the launcher's and Hydra's keys are not compose overrides
-        if override.is_delete() and Path(config_dir, key).is_dir():
-            return f"config error: {text}: every run needs an {key} option; choose one with {key}=<name>"
+        if key in REQUIRED_GROUPS and (override.is_delete() or override.value() is None):
+            return f"config error: {text}: every run needs one {key} option: choose one with {key}=<name>"
         if key == "tuned" and not override.is_delete() and not override.is_sweep_override():
             recipes = sorted(p.stem for p in Path(config_dir, "tuned").glob("*.yaml"))
-            if str(override.value()) not in recipes and override.value() is not None:
-                return f"config error: tuned={override.value()}: no such recipe; tuned is one of {', '.join(recipes)}"
+            if str(override.value()) not in recipes:  # (null too: ~tuned goes without a recipe)
+                return f"config error: {text}: no such recipe; tuned is one of {', '.join(recipes)} (~tuned: none)"
         if multirun and override.is_sweep_override():
             if not isinstance(override.value(), ChoiceSweep):
                 continue  # range()/interval(): left to Hydra
@@ -652,6 +622,8 @@ def override_error(argv, config_dir, config_name: str = "config") -> str | None:
                 validate(cfg)
         except ConfigError as error:
             return f"config error: {error} (in the sweep's job {' '.join(combo)})"
+        except ValueError as error:  # Hydra's own for a group set to null, say
+            return f"config error: {(str(error).strip().splitlines() or [type(error).__name__])[0]}"
         except HydraException as error:
             line = hydra_error_line(error)
             unknown = re.match(r"([\w-]+)\.([\w-]+)( = .*)?: is not a key of this config", line)

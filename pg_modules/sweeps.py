@@ -39,7 +39,6 @@ import json
 import logging
 import math
 import os
-import re
 import shlex
 import sys
 from pathlib import Path
@@ -48,6 +47,7 @@ from typing import IO, Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from pg_modules.run_folder import resume_override
 from pg_modules.utils import atomic_write_text, missing_package
 
 __all__ = [
@@ -324,24 +324,6 @@ def _row_of(summary: Path, run_dir: str) -> dict | None:
         if named and os.path.realpath(named) == real:
             return row
     return None
-
-
-def resume_override(run_dir: str | Path) -> str:
-    """``resume=<run_dir>``, quoted for Hydra's override parser (a sweep job's folder name holds
-    ``=`` and ``,``) and for bash where it needs to be, to paste.
-
-    Example:
-        >>> resume_override("outputs/run"), resume_override("multirun/x/0_algo=a2c,seed=0")
-        ('resume=outputs/run', 'resume="\'multirun/x/0_algo=a2c,seed=0\'"')
-    """
-    from hydra.core.override_parser.types import Quote, QuotedString
-
-    if re.fullmatch(r"[\w./~+-]+", str(run_dir)):  # nothing Hydra or bash would read otherwise
-        return f"resume={run_dir}"
-    value = QuotedString(text=str(run_dir).replace("${", "\\${"), quote=Quote.single).with_quotes()
-    if not any(char in value for char in '"$`\\!'):
-        return f'resume="{value}"'
-    return shlex.quote(f"resume={value}")
 
 
 def _shown(path: str | Path) -> str:

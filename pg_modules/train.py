@@ -27,7 +27,7 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
     from omegaconf import DictConfig, OmegaConf
 
     from pg_modules.config import CONF_DIR, ConfigError, validate
-    from pg_modules.run_folder import disk_problem, lock_run_folder, machine_fault_line
+    from pg_modules.run_folder import disk_problem, folder_problem, lock_run_folder, machine_fault_line, release_run_folder
     from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
 except KeyboardInterrupt:
     print("interrupted before training started: nothing saved", file=sys.stderr)
@@ -69,8 +69,8 @@ def main(cfg: DictConfig) -> float | None:
         sys.exit(error.exit_code)
     except RunFailed as error:
         print(error, file=sys.stderr)
-        # a run already in this folder, or another process's: its record stays its own
-        refused = isinstance(error, FolderBusy) or (error.exit_code == 2 and read_status(run_dir) is not None)
+        # a run already in this folder, a refused resume of it, or another process's: its record stays its own
+        refused = isinstance(error, FolderBusy) or (error.exit_code == 2 and (cfg.resume or read_status(run_dir) is not None))
         if refused:  # .hydra as it was, status.json untouched
             from pg_modules.trainers.common import restore_hydra_files
 
@@ -94,6 +94,8 @@ def main(cfg: DictConfig) -> float | None:
         sys.exit(1)
     finally:
         release_job_cores()
+        if in_sweep:  # the next job of this process's sweep has its own folder
+            release_run_folder(run_dir)
     _record(run_dir, "completed", result=result["eval_reward"])
     return result["eval_reward"]
 
@@ -101,9 +103,12 @@ def main(cfg: DictConfig) -> float | None:
 def _record(run_dir: str, status: str, *, status_file: bool = True, **fields) -> None:
     """The run's ``status.json`` (unless ``status_file`` is false) and the sweep summary's row; a
     disk that cannot take them (full, read-only) does not hide the run's own one-line message."""
-    try:
-        if status_file:
+    if status_file:
+        try:
             write_status(run_dir, status, **fields)
+        except OSError:
+            pass
+    try:
         record_job(status, **fields)
     except OSError:
         pass
@@ -216,6 +221,8 @@ def _given_run_folder(argv) -> str | None:
             return None
         if override.key_or_group == "hydra.run.dir":
             folder = override.value()
+            if not isinstance(folder, str) or "${" in folder:  # interpolated: Hydra resolves it (main() locks it)
+                return None
         elif override.key_or_group == "resume":
             resume = override.value()
     if folder is None and resume not in (None, ""):
@@ -240,8 +247,6 @@ def cli() -> None:
             sys.exit(2)
         folder = _given_run_folder(sys.argv[1:])
         if folder is not None:  # a read-only or full disk: one line before Hydra writes .hydra/ there
-            from pg_modules.config import folder_problem
-
             problem = folder_problem(folder)
             problem = disk_problem(folder) if problem is None else f"machine error: run folder {folder} {problem}"
             if problem is not None:

@@ -300,7 +300,9 @@ COMMAND_LINES = [
         ["env.id=CartPöle-v1"],
         "config error: env.id=CartPöle-v1: not a Hydra override: a value with non-ASCII characters needs quotes",
     ),
-    (["~algo"], "config error: ~algo: every run needs an algo option"),
+    (["~algo"], "config error: ~algo: every run needs one algo option: choose one with algo=<name>"),
+    (["algo=null"], "config error: algo=null: every run needs one algo option"),
+    (["tuned=null"], "config error: tuned=null: no such recipe; tuned is one of a2c_atari"),
     (["foo"], "config error: foo: not a Hydra override: give key=value"),
     (["tuned=nonexistent"], "config error: tuned=nonexistent: no such recipe; tuned is one of a2c_atari"),
     (["hydra.run.dir="], "config error: hydra.run.dir = '': is empty"),
@@ -327,6 +329,7 @@ def test_good_command_lines_and_hydras_own_flags_pass():
     assert override_error(["-m", "algo=reinforce,a2c", "seed=0,1"], CONF) is None
     assert override_error(["env.id='CartPöle-v1'"], CONF) is None  # quoted: Hydra parses it (the env check comes later)
     assert override_error(["--cfg", "job", "foo"], CONF) is None  # Hydra's flags: left to Hydra
+    assert override_error(["algo=ppo", "~tuned"], CONF) is None  # a run without its recipe
 
 
 def test_the_cli_refuses_an_empty_or_unwritable_run_folder_before_writing(tmp_path):

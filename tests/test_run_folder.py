@@ -112,7 +112,7 @@ def test_a_full_disk_stops_in_one_line_keeps_the_checkpoint_and_resumes_once_fre
     lines = stderr.strip().splitlines()
     assert process.returncode == 1 and "Traceback" not in stderr, stderr[-3000:]
     assert lines[-1].startswith("machine error: No space left on device") and lines[-1].endswith(
-        f"free space on that disk and resume={run_dir} (the last checkpoint there is intact)"
+        f"free space on that disk, then resume={run_dir} (the last checkpoint there is intact)"
     ), lines[-1]
     state = load_checkpoint(run_dir)  # the last good checkpoint loads
     before = digests(run_dir)
@@ -150,7 +150,7 @@ def test_a_run_killed_before_its_first_checkpoint_can_be_started_over_in_its_fol
     for path in [*run_dir.glob("checkpoint*.pt"), run_dir / "status.json"]:
         path.unlink()
     (run_dir / ".checkpoint-torn.tmp").write_bytes(b"PK\x03\x04 torn")
-    line = one_line(run_cli(*QUICK, f"resume={run_dir}", timeout=120), 2)
+    line = one_line(run_cli(*QUICK, f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'refused'}", timeout=120), 2)
     assert line == (
         f"config error: resume = '{run_dir}': no checkpoint in this run folder yet (the run stopped before its "
         f"first save): start it over in it with hydra.run.dir={run_dir}"
@@ -185,3 +185,27 @@ def test_sigterm_ends_a_batch_that_would_never_end(tmp_path):
     assert stderr.strip().splitlines()[-1] == (
         f"SIGTERM: interrupted at frame 0: checkpoint saved in {run_dir}; resume={run_dir} continues"
     )
+
+
+def test_a_sweeps_finished_job_gives_its_folder_back(tmp_path):
+    from pg_modules.run_folder import release_run_folder
+
+    folder = tmp_path / "job"
+    assert lock_run_folder(folder) is None
+    release_run_folder(folder)
+    other = subprocess.run(
+        [sys.executable, "-c", f"from pg_modules.run_folder import lock_run_folder as l; print(l({str(folder)!r}))"],
+        capture_output=True,
+        text=True,
+    )
+    assert other.stdout.strip() == "None", other.stdout + other.stderr  # another process may take it now
+
+
+def test_a_resumed_run_at_its_budget_collects_no_further_batch(tmp_path):
+    overrides = ["algo=a2c", *QUICK[1:], "total_frames=1000"]  # 8 envs x 5 steps: 25 batches of 40
+    first = OnPolicyTrainer(compose_cfg(*overrides), tmp_path).train()
+    assert first["frames"] == 1000
+    again = OnPolicyTrainer(compose_cfg(*overrides, f"resume={tmp_path}"), tmp_path).train()
+    assert again["frames"] == 1000 and again["updates"] == first["updates"]
+    odd = OnPolicyTrainer(compose_cfg(*overrides, f"resume={tmp_path}", "total_frames=1079"), tmp_path).train()
+    assert odd["frames"] == 1040  # the last batch that ends within 1079

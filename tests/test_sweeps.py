@@ -371,7 +371,10 @@ def test_resume_command_takes_the_runs_overrides(tmp_path):
     (run_dir / ".hydra" / "overrides.yaml").write_text("- algo=a2c\n- seed=1\n- resume=old\n- env.name='a b'\n")
     words = shlex.split(resume_command(run_dir))
     assert words[words.index("algo=a2c") :] == ["algo=a2c", "seed=1", "env.name='a b'", f"resume='{run_dir}'"]
-    assert shlex.split(resume_command(tmp_path / "gone", ["seed=3"]))[-2:] == ["seed=3", f"resume={tmp_path / 'gone'}"]  # plain: unquoted
+    assert shlex.split(resume_command(tmp_path / "gone", ["seed=3"]))[-2:] == [
+        "seed=3",
+        f"resume={tmp_path / 'gone'}",
+    ]  # plain: unquoted
 
 
 @pytest.mark.slow  # three CLI runs (~30 s of CPU): pytest -m slow, which .ci/run runs

@@ -108,7 +108,7 @@ def _ddpg_pairings(cfg):
 
 def _ddpg_buffer_dir(cfg):
     """algo.buffer_dir: a folder the disk buffer can write (only algo.buffer_storage=disk reads it)."""
-    from pg_modules.config import folder_problem
+    from pg_modules.run_folder import folder_problem
 
     folder = cfg.algo.buffer_dir
     if folder is None:

@@ -57,7 +57,7 @@ from pg_modules.envs.normalization import load_normalization_state_dict, normali
 from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import model_precision
-from pg_modules.sweeps import resume_override
+from pg_modules.run_folder import resume_override
 from pg_modules.trainers.collectors import CollectionStopped, frames_collected
 from pg_modules.trainers.common import (
     CHECKPOINT_NAME,
@@ -79,7 +79,7 @@ from pg_modules.trainers.common import (
     save_checkpoint,
     set_rng_state,
 )
-from pg_modules.trainers.preflight import check_env_fits, check_memory
+from pg_modules.trainers.preflight import check_env_fits, check_memory, env_field, observations_of
 
 if TYPE_CHECKING:
     from tensordict.nn import TensorDictModule
@@ -111,6 +111,8 @@ class Trainer:
     _stop_signal: int | None = None
     _stop_at_budget = False
     _frames_left = 0
+    #: a fresh run in the folder of one that never saved a checkpoint: its logs are cut at the start
+    _start_over = False
     #: the parameters' one contiguous buffer (:func:`~pg_modules.trainers.common.flatten_parameters`)
     #: where the subclass made one; ``parameters`` and the optimizer then hold it alone
     flat_parameters: torch.nn.Parameter | None = None
@@ -130,20 +132,21 @@ class Trainer:
                     f"run folder {self.run_dir} already holds a run's logs: continue it with "
                     f"{resume_override(self.run_dir)}, or choose another hydra.run.dir"
                 )
-            # a run that ended before its first checkpoint (killed while writing it, say): nothing to go on from
+            # a run that ended before its first checkpoint (killed while writing it, say): nothing to
+            # go on from; its logs go once this run has passed its checks (train())
             logging.getLogger("pg_modules").warning(
                 "run folder %s holds the logs of a run that stopped before its first checkpoint: starting it over", self.run_dir
             )
-            cut_logs(self.run_dir, -1)
+            self._start_over = True
         self.device = resolve_device_and_threads(cfg)
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed)
         random.seed(cfg.seed)
 
-        field, name = ("env.game", cfg.env.game) if cfg.env.get("game") else ("env.id", cfg.env.get("id"))
         try:
             self.env = self._make_env()
         except NotImplementedError as error:  # a space the env backend cannot hold (a Tuple, say)
+            field, name = env_field(cfg)
             raise ConfigError(f"{field} = {name!r}: {error}") from None
         check_env_fits(cfg, self.env)
         check_memory(cfg, self.env, self.device)
@@ -151,17 +154,13 @@ class Trainer:
         # parameter names depend on it; auto may resolve otherwise on another machine)
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
         self.precision = run_precision(cfg, self.device, saved)
+        self._build()
         try:
-            self._build()
             self._act_once()
         except (ValueError, RuntimeError) as error:  # a network the env's observations do not fit
-            if isinstance(error, ConfigError) or "allocate" in str(error):
-                raise
             first = (str(error).strip().splitlines() or [type(error).__name__])[0]
-            observation = self.env.observation_spec.get("observation", None)
-            shape = "" if observation is None else f" of shape {tuple(observation.shape[len(self.env.batch_size) :])}"
             raise ConfigError(
-                f"network.name = {cfg.network.name!r}: cannot take {field}={name}'s observations{shape}: {first}"
+                f"network.name = {cfg.network.name!r}: cannot take {observations_of(cfg, self.env)}: {first}"
             ) from None
         if saved is not None:  # NaN weights would train from NaN
             check_finite_weights(saved, cfg.resume, [name for name, _ in self.loss.named_parameters()])
@@ -268,11 +267,15 @@ class Trainer:
         # unfinished rest is dropped); collector.mode=steps: the last batch is the last that ends within it
         self._frames_left = total_frames - self.frames
         self._stop_at_budget = cfg.collector.mode == "episodes"
-        steps_batch = 0 if self._stop_at_budget else steps_batch_frames(cfg)
+        # the frames one more batch takes at least: a whole rollout, or one frame (episodes)
+        next_batch = 1 if self._stop_at_budget else steps_batch_frames(cfg)
+        if self._start_over:  # the logs of a run that never saved a checkpoint (checks passed: it starts)
+            cut_logs(self.run_dir, -1)
         handlers = self._install_stop_handlers()
         try:
             # a resumed run that already reached its budget only re-evaluates and saves
-            for batch in _until_error_after_stop(self.collector if self.frames < total_frames else (), self):
+            more = self.frames + next_batch <= total_frames
+            for batch in _until_error_after_stop(self.collector if more else (), self):
                 frames_before_batch = self.frames
                 # the collector's own count includes steps of episodes still in flight
                 collector_frames_now = frames_collected(self.collector)
@@ -295,7 +298,7 @@ class Trainer:
                 # a resumed run that was solved before goes on: only a new solve stops it
                 solved_now = self.solved_at is not None and self.solved_at > frames_before
                 # collector.mode=steps: no batch that would end past the budget (CleanRL's total // batch batches)
-                if self.frames + steps_batch > total_frames or (stop_when_solved and solved_now) or self._stop_signal is not None:
+                if self.frames + next_batch > total_frames or (stop_when_solved and solved_now) or self._stop_signal is not None:
                     break
             if self._since_log or self._episodes_since_log:  # a stop between rows (solved, a signal): the last one
                 self._log_row(logger, self._row(), fps)
@@ -321,9 +324,9 @@ class Trainer:
             "fps": fps,
         }
 
-    def _collection_should_stop(self, frames: int) -> bool:
+    def _collection_should_stop(self) -> bool:
         """:class:`~pg_modules.trainers.collectors.StoppablePolicy`'s question before each env
-        step (of ``frames`` frames): stop at a signal, or (whole-episode batches) once the
+        step: stop at a signal, or (whole-episode batches) once the
         collector's chunks (``collector.frames_per_batch`` steps each, in which TorchRL assembles
         the episodes) have reached the budget."""
         if self._stop_signal is not None:
@@ -464,10 +467,10 @@ class Trainer:
             )
 
     def parameter_norm(self) -> float:
-        """The 2-norm of all trained parameters together."""
+        """Returns the 2-norm of all trained parameters together (:attr:`initial_norm` at the
+        start; the divergence check after each batch)."""
         params = [self.flat_parameters] if self.flat_parameters is not None else self.parameters
-        norms = torch._foreach_norm([p.detach() for p in params])
-        return float(torch.linalg.vector_norm(torch.stack(norms)))
+        return float(torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.detach()) for p in params])))
 
     def _anneal_learning_rate(self, frames_before_batch: int) -> None:
         """``optim.anneal_lr``: each group's learning rate falls linearly towards 0 at
@@ -680,7 +683,13 @@ def _until_error_after_stop(batches, trainer: Trainer):
 
 def steps_batch_frames(cfg) -> int:
     """Frames of one ``collector.mode=steps`` batch: ``env.num_envs x collector.steps_per_env``
-    (times the workers for ``multi_sync``)."""
+    (times the workers for ``multi_sync``).
+
+    Example:
+        >>> from tests.helpers import compose_cfg
+        >>> steps_batch_frames(compose_cfg("algo=ppo", "env=pong"))
+        1024
+    """
     from pg_modules.trainers.collectors import frames_per_batch
 
     return frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)

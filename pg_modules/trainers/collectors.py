@@ -124,19 +124,19 @@ class CollectionStopped(RuntimeError):
 
 
 class StoppablePolicy(TensorDictModuleBase):
-    """A collector's ``policy`` that asks ``should_stop(frames)`` before each env step (``frames``:
-    the step's frames, one per env) and raises :class:`CollectionStopped` when it says so: a
-    batch then ends mid-rollout, at a signal or at the run's budget, however long the batch.
+    """A collector's ``policy`` that asks ``should_stop()`` before each env step and raises
+    :class:`CollectionStopped` when it says so: a batch then ends mid-rollout, at a signal or at
+    the run's budget, however long the batch.
 
     Args:
         policy: the collection policy (its parameters are used as they are, never copied).
-        should_stop: called with the frames of the next step; true to stop before it.
+        should_stop: called before each step; true to stop before it.
 
     Example:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from tensordict.nn import TensorDictModule
-        >>> policy = StoppablePolicy(TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"]), lambda n: n > 3)
+        >>> policy = StoppablePolicy(TensorDictModule(torch.nn.Linear(2, 1), ["observation"], ["action"]), lambda: False)
         >>> policy(TensorDict({"observation": torch.zeros(3, 2)}, [3]))["action"].shape
         torch.Size([3, 1])
     """
@@ -148,6 +148,6 @@ class StoppablePolicy(TensorDictModuleBase):
         self._should_stop = should_stop
 
     def forward(self, tensordict):
-        if self._should_stop(tensordict.numel()):
+        if self._should_stop():
             raise CollectionStopped
         return self.policy(tensordict)

@@ -36,7 +36,14 @@ from pg_modules.envs import make_env, make_eval_env  # noqa: F401  (make_eval_en
 from pg_modules.modules.actors import collection_policy
 from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model
 from pg_modules.trainers import collectors
-from pg_modules.trainers.base import CONFIG_BUFFERS, RUNNING_REWARD_DECAY, Trainer, next_multiple, run_precision
+from pg_modules.trainers.base import (
+    CONFIG_BUFFERS,
+    RUNNING_REWARD_DECAY,
+    Trainer,
+    next_multiple,
+    run_precision,
+    steps_batch_frames,
+)
 from pg_modules.trainers.common import evaluate, flatten_parameters, make_optimizer  # noqa: F401  (evaluate: base.Trainer's)
 
 __all__ = ["OnPolicyTrainer", "make_collector", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY"]
@@ -115,7 +122,7 @@ class OnPolicyTrainer(Trainer):
     @property
     def frames_per_batch(self) -> int:
         """Frames of one batch in ``collector.mode=steps`` (the only mode of the epoch algorithms)."""
-        return collectors.frames_per_batch(self.cfg.collector, self.cfg.env.num_envs * self.cfg.collector.steps_per_env)
+        return steps_batch_frames(self.cfg)
 
     # ------------------------------------------------------------------ update
     def _update(self, batch: TensorDictBase, frames_before_batch: int) -> dict | None:

@@ -20,30 +20,47 @@ from __future__ import annotations
 
 import math
 import shutil
+import tempfile
 from pathlib import Path
 
 import torch
 from torchrl.data import Binary, Categorical, MultiCategorical, MultiOneHot, OneHot
 
-from pg_modules.config import ConfigError
+from pg_modules.config import ConfigError, fail
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS
+from pg_modules.run_folder import existing_ancestor
 
-__all__ = ["check_env_fits", "check_memory", "available_memory", "networks_bytes"]
+__all__ = ["check_env_fits", "check_memory", "available_memory", "networks_bytes", "env_field", "observations_of"]
 
 _DISCRETE_SPECS = (Categorical, OneHot, MultiCategorical, MultiOneHot, Binary)
 #: bytes per parameter in training: the float32 value, its gradient and Adam's two moments
 TRAINING_BYTES_PER_PARAMETER = 16
 
 
-def _fail(field, value, allowed):
-    raise ConfigError(f"{field} = {value!r}: {allowed}")
+def env_field(cfg) -> tuple[str, object]:
+    """Returns the field that names the env and its value: ``env.game`` where the config has
+    one (the Atari backend), else ``env.id``.
 
-
-def _env_field(cfg) -> tuple[str, object]:
-    """The field that names the env: ``env.game`` for the Atari backend, else ``env.id``."""
-    if cfg.env.get("backend") == "atari" and cfg.env.get("game"):
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> env_field(OmegaConf.create({"env": {"id": "CartPole-v1"}}))
+        ('env.id', 'CartPole-v1')
+    """
+    if cfg.env.get("game"):
         return "env.game", cfg.env.game
     return "env.id", cfg.env.get("id")
+
+
+def _observation_shape(env) -> tuple[int, ...] | None:
+    observation = env.observation_spec.get("observation", None)
+    return None if observation is None else tuple(observation.shape[len(env.batch_size) :])
+
+
+def observations_of(cfg, env) -> str:
+    """Returns ``"<env field>=<name>'s observations of shape (...)"``, for messages."""
+    field, name = env_field(cfg)
+    shape = _observation_shape(env)
+    return f"{field}={name}'s observations" + ("" if shape is None else f" of shape {shape}")
 
 
 def check_env_fits(cfg, env) -> None:
@@ -58,7 +75,7 @@ def check_env_fits(cfg, env) -> None:
     Raises:
         ConfigError: one line naming ``env.id`` (or ``env.game``) and what would fit.
     """
-    field, name = _env_field(cfg)
+    field, name = env_field(cfg)
     action_spec = env.full_action_spec[env.action_keys[0]] if len(env.action_keys) == 1 else None
     if action_spec is not None:
         discrete = isinstance(action_spec, _DISCRETE_SPECS)
@@ -66,24 +83,31 @@ def check_env_fits(cfg, env) -> None:
         kind = "discrete" if discrete else "continuous"
         heads = DISCRETE_HEADS if discrete else CONTINUOUS_HEADS
         if head not in heads or cfg.env.action_space != kind:
-            _fail(
+            fail(
                 field,
                 name,
                 f"has {kind} actions ({type(action_spec).__name__}); env={cfg.env.name}'s head={head} and "
                 f"env.action_space={cfg.env.action_space} are for {'continuous' if discrete else 'discrete'} ones: "
                 f"use env.action_space={kind} head={heads[0]} (or an env config for this env)",
             )
+        if head == "bernoulli" and discrete and _actions(action_spec) != 2:
+            fail(field, name, f"has {_actions(action_spec)} actions; head=bernoulli chooses between two: use head=categorical")
     observation = env.observation_spec.get("observation", None)
     shape = () if observation is None else observation.shape[len(env.batch_size) :]
     # integer vectors or scalars are codes (frames of integers, 2-D and up, are images: the networks cast them)
     if observation is not None and not observation.dtype.is_floating_point and len(shape) <= 1:
-        _fail(
+        fail(
             field,
             name,
             f"observes {observation.dtype} values of shape {tuple(shape)} (integer codes, such as a state index): "
             f"network={cfg.network.name} reads float vectors or frames; "
             "use an env with Box observations",
         )
+
+
+def _actions(spec) -> int:
+    """The number of actions of a discrete spec (one-hot: its last dimension)."""
+    return int(spec.space.n) if hasattr(spec, "space") and hasattr(spec.space, "n") else int(spec.shape[-1])
 
 
 def available_memory(device: torch.device) -> int | None:
@@ -103,16 +127,23 @@ def available_memory(device: torch.device) -> int | None:
 def networks_bytes(cfg, env) -> int:
     """Training memory of the networks, about: one network of ``network`` built on the meta
     device (no memory) for the env's observation, times the actor and critic (and DDPG's two
-    target copies), times :data:`TRAINING_BYTES_PER_PARAMETER`; 0 when it cannot be built."""
+    target copies), times :data:`TRAINING_BYTES_PER_PARAMETER`.
+
+    Raises:
+        ConfigError: the network cannot take the env's observations (frames too small for its
+            convolutions).
+    """
     from pg_modules.modules.factory import build_network
 
-    observation = env.observation_spec["observation"]
-    shape = tuple(observation.shape[len(env.batch_size) :])
+    shape = _observation_shape(env)
+    if shape is None:
+        return 0
     try:
         with torch.device("meta"):
             net = build_network(cfg.network, shape, 1)
-    except (RuntimeError, ValueError):  # a network that cannot take the observations: the real build says why
-        return 0
+    except (RuntimeError, ValueError) as error:  # frames too small for the convolutions, say
+        first = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        raise ConfigError(f"network.name = {cfg.network.name!r}: cannot take {observations_of(cfg, env)}: {first}") from None
     parameters = sum(p.numel() for p in net.parameters())
     networks = 2 if cfg.algo.name != "ddpg" else 3  # + DDPG's targets: values only (a quarter each)
     return parameters * networks * TRAINING_BYTES_PER_PARAMETER
@@ -121,7 +152,9 @@ def networks_bytes(cfg, env) -> int:
 def _buffer_bytes(cfg, env) -> int:
     """A DDPG replay buffer's bytes: ``algo.buffer_size`` rows of observation, next
     observation, action, reward and flags."""
-    observation = env.observation_spec["observation"]
+    observation = env.observation_spec.get("observation", None)
+    if observation is None:
+        return 0
     per_env = len(env.batch_size)
     obs = math.prod(observation.shape[per_env:]) * observation.dtype.itemsize
     action = math.prod(env.action_spec.shape[per_env:]) * env.action_spec.dtype.itemsize
@@ -143,7 +176,7 @@ def check_memory(cfg, env, device: torch.device) -> None:
     free = available_memory(device)
     need = networks_bytes(cfg, env)
     if free is not None and need > free:
-        _fail(
+        fail(
             "network.hidden",
             list(cfg.network.hidden) if hasattr(cfg.network.hidden, "__len__") else cfg.network.hidden,
             f"the networks need about {_gb(need)} to train (parameters, gradients, optimizer state), "
@@ -154,19 +187,17 @@ def check_memory(cfg, env, device: torch.device) -> None:
     buffer = _buffer_bytes(cfg, env)
     if cfg.algo.buffer_storage == "memory":
         if free is not None and buffer + need > free:
-            _fail(
+            fail(
                 "algo.buffer_size",
                 cfg.algo.buffer_size,
                 f"the replay buffer needs about {_gb(buffer)} of memory, {device.type} has {_gb(free - need)} free "
                 "beside the networks: use a smaller buffer, or algo.buffer_storage=disk",
             )
         return
-    folder = Path(cfg.algo.buffer_dir) if cfg.algo.get("buffer_dir") else Path(__import__("tempfile").gettempdir())
-    while not folder.exists():
-        folder = folder.parent
+    folder = existing_ancestor(cfg.algo.buffer_dir or tempfile.gettempdir())
     disk_free = shutil.disk_usage(folder).free
     if buffer > disk_free:
-        _fail(
+        fail(
             "algo.buffer_size",
             cfg.algo.buffer_size,
             f"the disk replay buffer needs about {_gb(buffer)}, {folder} has {_gb(disk_free)} free: "

@@ -43,6 +43,7 @@ from pg_modules.config import (
 from pg_modules.envs.factory import GYM_BACKENDS
 from pg_modules.modules import PRECISIONS
 from pg_modules.objectives.schema import BUFFER_STORAGES as _ALGO_BUFFER_STORAGES
+from pg_modules.run_folder import quoted_override
 from pg_modules.trainers.collectors import COLLECTOR_KINDS
 from pg_modules.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
 from pg_modules.trainers.off_policy import BUFFER_STORAGES
@@ -300,7 +301,7 @@ def read_checkpoint(path) -> dict:
                 "resume",
                 path,
                 f"no checkpoint in this run folder yet (the run stopped before its first save): "
-                f"start it over in it with hydra.run.dir={folder}",
+                f"start it over in it with {quoted_override('hydra.run.dir', folder)}",
             )
         fail("resume", path, str(error).removeprefix("resume: "))
     where = "" if file == Path(path).expanduser() else f"its {file.name} "  # a run folder: name the file in it

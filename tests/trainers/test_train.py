@@ -36,7 +36,8 @@ def test_cartpole_smoke_writes_config_logs_plot_and_checkpoint(tmp_path):
     evals = scalars(tmp_path, "eval/reward_mean")
     state = load_checkpoint(tmp_path)
     assert len(evals) >= 2 and evals[-1, 0] == state["frames"], "the final policy is evaluated"
-    assert 0 < state["frames"] < 1200 + 128 and state["updates"] >= 1  # within a collector chunk of the budget
+    # within a collector chunk (128) of the budget, less the last unfinished batch of 4 episodes
+    assert 1200 - 512 < state["frames"] < 1200 + 128 and state["updates"] >= 1
     assert not list(tmp_path.glob(".checkpoint-*")), "temporary checkpoint files left behind"
 
 
@@ -48,7 +49,7 @@ def test_resume_continues_the_run(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     after = load_checkpoint(second)
     # collection stops at the first collector chunk (collector.frames_per_batch=128) that reaches the budget
-    assert after["updates"] > before["updates"] and before["frames"] < after["frames"] < 2400 + 128
+    assert after["updates"] > before["updates"] and 2400 - 512 < after["frames"] < 2400 + 128
     # logging continues from where the first run stopped
     assert scalars(second, "train/fps")[0, 0] > before["frames"]
     # a resumed trainer starts from the saved weights, optimizer state and counters
