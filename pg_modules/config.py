@@ -388,11 +388,12 @@ def refuse_unknown_keys(cfg, group: str, declared, what: str) -> None:
     if not isinstance(node, DictConfig):
         return
     for key in node:
-        if key not in declared:
-            close = difflib.get_close_matches(str(key), declared, n=1)
+        name = str(key)
+        if name not in declared:
+            close = difflib.get_close_matches(name, declared, n=1)
             prefix = f"{group}." if group else ""
             hint = f"; did you mean {prefix}{close[0]}?" if close else f"; its keys: {', '.join(declared)}"
-            _fail(f"{prefix}{key}", node[key], f"{what} (it would be ignored){hint}")
+            _fail(f"{prefix}{name}", node[key], f"{what} (it would be ignored){hint}")
 
 
 def fail(field, value, allowed):
