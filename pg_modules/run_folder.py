@@ -103,8 +103,10 @@ def quoted_override(key: str, value) -> str:
     ``=`` and ``,``) and for bash, where either would read it otherwise, to paste.
 
     Example:
-        >>> quoted_override("resume", "outputs/run"), quoted_override("resume", "multirun/x/0_algo=a2c,seed=0")
-        ('resume=outputs/run', 'resume="\'multirun/x/0_algo=a2c,seed=0\'"')
+        >>> print(quoted_override("resume", "outputs/run"))
+        resume=outputs/run
+        >>> print(quoted_override("resume", "multirun/x/0_algo=a2c,seed=0"))
+        resume="'multirun/x/0_algo=a2c,seed=0'"
     """
     from hydra.core.override_parser.types import Quote, QuotedString
 
@@ -127,8 +129,8 @@ def machine_fault_line(error: OSError, run_dir) -> str:
 
     Example:
         >>> import errno
-        >>> print(machine_fault_line(OSError(errno.ENOSPC, "No space left on device", "/r/checkpoint.pt"), "/r"))
-        machine error: No space left on device (/r/checkpoint.pt): free space on that disk, then resume=/r (the last checkpoint there is intact)
+        >>> print(machine_fault_line(OSError(errno.ENOSPC, "No space left on device"), "/r"))
+        machine error: No space left on device: free space on that disk, then hydra.run.dir=/r (no checkpoint was written yet: this starts it over)
     """
     where = f" ({error.filename})" if error.filename else ""
     reason = error.strerror or str(error) or type(error).__name__

@@ -12,8 +12,8 @@ Example:
     >>> try:
     ...     check_env_fits(cfg, env)
     ... except ConfigError as error:
-    ...     print(str(error)[:94])
-    env.id = 'Pendulum-v1': has continuous actions (BoundedContinuous); env=cartpole's head=categori
+    ...     print(str(error).split(";")[0])
+    env.id = 'Pendulum-v1': has continuous actions (BoundedContinuous)
 """
 
 from __future__ import annotations
