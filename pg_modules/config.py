@@ -557,10 +557,11 @@ def _options_with_key(config_dir, group: str, key: str) -> list[str]:
 def override_error(argv, config_dir, config_name: str = "config") -> str | None:
     """The one line (``config error: ...``) of a command line Hydra would refuse (an unknown
     key or option, a malformed override, a group removed with ``~``, an unknown ``tuned``
-    recipe, a run or sweep folder that cannot be written), else ``None``; for a script's
-    ``__main__`` to print and exit 2 before ``hydra.main`` prints Hydra's multi-line message or
-    creates a folder. With ``-m``, every value of each swept key is composed (the other keys at
-    their first value). Other flags (``--cfg``, ``--help``, ...) are left to Hydra (``None``).
+    recipe, a run or sweep folder that cannot be written) or :func:`validate` refuses, else
+    ``None``; for a script's ``__main__`` to print and exit 2 before ``hydra.main`` prints
+    Hydra's multi-line message or creates a folder. With ``-m``, every value of each swept key
+    is composed and validated (the other keys at their first value). Other flags (``--cfg``,
+    ``--help``, ...) are left to Hydra (``None``).
 
     Example:
         >>> from tests.helpers import CONF
@@ -619,10 +620,9 @@ def override_error(argv, config_dir, config_name: str = "config") -> str | None:
         try:
             with initialize_config_dir(config_dir=str(config_dir), version_base=None):
                 cfg = compose(config_name, overrides=combo)
-            if multirun:  # a sweep's jobs are checked before the first one starts
-                validate(cfg)
+            validate(cfg)  # before Hydra makes a run folder (and, in a sweep, before the first job)
         except ConfigError as error:
-            return f"config error: {error} (in the sweep's job {' '.join(combo)})"
+            return f"config error: {error}" + (f" (in the sweep's job {' '.join(combo)})" if multirun else "")
         except ValueError as error:  # Hydra's own for a group set to null, say
             return f"config error: {(str(error).strip().splitlines() or [type(error).__name__])[0]}"
         except HydraException as error:

@@ -327,7 +327,8 @@ def test_a_command_line_hydra_would_refuse_is_one_line(argv, start):
 
 def test_good_command_lines_and_hydras_own_flags_pass():
     assert override_error(["-m", "algo=reinforce,a2c", "seed=0,1"], CONF) is None
-    assert override_error(["env.id='CartPöle-v1'"], CONF) is None  # quoted: Hydra parses it (the env check comes later)
+    # quoted, Hydra parses it; the config check then names the field, still before Hydra makes a folder
+    assert override_error(["env.id='CartPöle-v1'"], CONF).startswith("config error: env.id = 'CartPöle-v1': is not a registered")
     assert override_error(["--cfg", "job", "foo"], CONF) is None  # Hydra's flags: left to Hydra
     assert override_error(["algo=ppo", "~tuned"], CONF) is None  # a run without its recipe
 

@@ -152,7 +152,7 @@ def test_single_run_keeps_its_exit_code_and_one_line(tmp_path):
     )
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == ["config error: optim.lr = inf: must be a finite number > 0.0"]
-    assert read_status(tmp_path / "run")["status"] == "failed"
+    assert not (tmp_path / "run").exists()  # refused before Hydra made the run folder
 
 
 @needs("hydra_plugins.hydra_joblib_launcher")
