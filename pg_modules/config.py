@@ -46,7 +46,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from pg_modules.run_folder import folder_problem
+from pg_modules.run_folder import first_line, folder_problem
 
 __all__ = [
     "CONF_DIR",
@@ -624,7 +624,7 @@ def override_error(argv, config_dir, config_name: str = "config") -> str | None:
         except ConfigError as error:
             return f"config error: {error}" + (f" (in the sweep's job {' '.join(combo)})" if multirun else "")
         except ValueError as error:  # Hydra's own for a group set to null, say
-            return f"config error: {(str(error).strip().splitlines() or [type(error).__name__])[0]}"
+            return f"config error: {first_line(error)}"
         except HydraException as error:
             line = hydra_error_line(error)
             unknown = re.match(r"([\w-]+)\.([\w-]+)( = .*)?: is not a key of this config", line)

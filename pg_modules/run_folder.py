@@ -33,11 +33,23 @@ __all__ = [
     "existing_ancestor",
     "quoted_override",
     "resume_override",
+    "first_line",
 ]
 
 LOCK_FILE = ".lock"
 #: run folder (resolved) -> the open lock file this process holds
 _HELD: dict[str, int] = {}
+
+
+def first_line(error: BaseException) -> str:
+    """Returns an exception's first line of text (its type's name when it has none), for
+    one-line messages.
+
+    Example:
+        >>> first_line(OSError("first\\nsecond")), first_line(MemoryError())
+        ('first', 'MemoryError')
+    """
+    return (str(error).strip().splitlines() or [type(error).__name__])[0]
 
 
 def lock_run_folder(folder) -> str | None:

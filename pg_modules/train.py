@@ -27,7 +27,14 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
     from omegaconf import DictConfig, OmegaConf
 
     from pg_modules.config import CONF_DIR, ConfigError, validate
-    from pg_modules.run_folder import disk_problem, folder_problem, lock_run_folder, machine_fault_line, release_run_folder
+    from pg_modules.run_folder import (
+        disk_problem,
+        first_line,
+        folder_problem,
+        lock_run_folder,
+        machine_fault_line,
+        release_run_folder,
+    )
     from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
 except KeyboardInterrupt:
     print("interrupted before training started: nothing saved", file=sys.stderr)
@@ -80,7 +87,7 @@ def main(cfg: DictConfig) -> float | None:
             return math.nan
         sys.exit(error.exit_code)
     except Exception as error:
-        line = f"{type(error).__name__}: {(str(error).strip().splitlines() or [''])[0]}"
+        line = f"{type(error).__name__}: {first_line(error)}"
         _record(run_dir, "failed", error=line, exit_code=1)
         if in_sweep:
             log.exception("job failed")  # the traceback goes to the job's own log
@@ -187,7 +194,7 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
     except (MemoryError, RuntimeError) as error:
         if not _out_of_memory(error):
             raise
-        first = (str(error).strip().splitlines() or ["MemoryError"])[0]
+        first = first_line(error)
         raise RunFailed(
             f"machine error: out of memory ({first}): use smaller networks, batches or buffers; "
             f"the last checkpoint in {run_dir}, if any, is intact",

@@ -57,7 +57,7 @@ from pg_modules.envs.normalization import load_normalization_state_dict, normali
 from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import total_loss
 from pg_modules.objectives.factory import model_precision
-from pg_modules.run_folder import resume_override
+from pg_modules.run_folder import first_line, resume_override
 from pg_modules.trainers.collectors import CollectionStopped, frames_collected
 from pg_modules.trainers.common import (
     CHECKPOINT_NAME,
@@ -158,7 +158,7 @@ class Trainer:
         try:
             self._act_once()
         except (ValueError, RuntimeError) as error:  # a network the env's observations do not fit
-            first = (str(error).strip().splitlines() or [type(error).__name__])[0]
+            first = first_line(error)
             raise ConfigError(
                 f"network.name = {cfg.network.name!r}: cannot take {observations_of(cfg, self.env)}: {first}"
             ) from None
@@ -331,8 +331,10 @@ class Trainer:
         the episodes) have reached the budget."""
         if self._stop_signal is not None:
             return True
-        collector = getattr(self, "collector", None)
-        return self._stop_at_budget and collector is not None and frames_collected(collector) >= self._frames_left
+        if not self._stop_at_budget:
+            return False
+        collector = getattr(self, "collector", None)  # (None while the collector is built)
+        return collector is not None and frames_collected(collector) >= self._frames_left
 
     # ---------------------------------------------------------------- signals
     def _install_stop_handlers(self) -> dict:
@@ -453,13 +455,13 @@ class Trainer:
         if self.updates == updates_before:
             return
         steps = f"update {self.updates}" if self.updates == updates_before + 1 else f"updates {updates_before + 1}-{self.updates}"
-        if not self.parameters_finite():
+        norm = self.parameter_norm()  # finite unless a parameter is (or squares overflow: the exact check tells)
+        if not math.isfinite(norm) and not self.parameters_finite():
             raise NonFiniteLossError(
                 f"non-finite parameter after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
                 f"{self._non_finite_key()}; nothing was saved and {self._kept()}"
             )
-        norm = self.parameter_norm()
-        if norm > DIVERGENCE_GROWTH * max(self.initial_norm, 1.0):
+        if not norm <= DIVERGENCE_GROWTH * max(self.initial_norm, 1.0):  # (an overflowed norm is divergence too)
             raise NonFiniteLossError(
                 f"diverging parameters after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
                 f"their norm grew from {self.initial_norm:.3g} to {norm:.3g}, over {DIVERGENCE_GROWTH:g}x "
@@ -599,7 +601,8 @@ class Trainer:
     def save(self) -> Path:
         """Atomically write ``<run_dir>/checkpoint.pt`` (``checkpoint.keep`` kept); never a
         checkpoint whose parameters are not finite (:class:`NonFiniteLossError`)."""
-        if not self.parameters_finite():
+        norm = self.parameter_norm()  # finite unless a parameter is (or squares overflow: the exact check tells)
+        if not math.isfinite(norm) and not self.parameters_finite():
             raise NonFiniteLossError(
                 f"non-finite parameter at frame {self.frames}: {self._non_finite_key()}; nothing was saved and {self._kept()}"
             )

@@ -28,7 +28,7 @@ from torchrl.data import Binary, Categorical, MultiCategorical, MultiOneHot, One
 
 from pg_modules.config import ConfigError, fail
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS
-from pg_modules.run_folder import existing_ancestor
+from pg_modules.run_folder import existing_ancestor, first_line
 
 __all__ = ["check_env_fits", "check_memory", "available_memory", "networks_bytes", "env_field", "observations_of"]
 
@@ -142,7 +142,7 @@ def networks_bytes(cfg, env) -> int:
         with torch.device("meta"):
             net = build_network(cfg.network, shape, 1)
     except (RuntimeError, ValueError) as error:  # frames too small for the convolutions, say
-        first = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        first = first_line(error)
         raise ConfigError(f"network.name = {cfg.network.name!r}: cannot take {observations_of(cfg, env)}: {first}") from None
     parameters = sum(p.numel() for p in net.parameters())
     networks = 2 if cfg.algo.name != "ddpg" else 3  # + DDPG's targets: values only (a quarter each)

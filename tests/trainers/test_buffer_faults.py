@@ -24,24 +24,12 @@ from pg_modules.trainers.off_policy import (
     verify_replay_buffer,
 )
 from tests.helpers import compose_cfg, run_cli
+from tests.trainers.test_faults import DDPG as FAULTS_DDPG
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
 
-DDPG = [
-    "algo=ddpg",
-    "env=pendulum",
-    "algo.init_random_frames=100",
-    "algo.learning_starts=100",
-    "algo.batch_size=32",
-    "algo.buffer_size=1000",
-    "logger.interval_frames=50",
-    "network.hidden=[32]",
-    "eval.interval_frames=0",
-    "eval.episodes=1",
-    "eval.max_steps=20",
-    "checkpoint.interval_frames=150",  # two saves: a whole copy, then an incremental one
-    "logger.progress_bar=false",
-]
+# test_faults' tiny DDPG run, saving twice: a whole copy, then an incremental one
+DDPG = [*FAULTS_DDPG, "checkpoint.interval_frames=150"]
 REFILL = "or pass algo.buffer_on_resume=refill to go on with an empty buffer that collects algo.learning_starts (100) transitions before updating again"
 
 
