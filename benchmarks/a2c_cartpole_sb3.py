@@ -31,7 +31,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float]:
-    from pg_modules.trainers import OnPolicyTrainer
+    from pg_modules.app.trainers import OnPolicyTrainer
 
     with initialize_config_dir(config_dir=os.path.join(ROOT, "conf"), version_base=None):
         cfg = compose(

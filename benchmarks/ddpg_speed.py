@@ -5,7 +5,7 @@ Gaussian noise 0.1, one torch thread. Three loops, each timed over ``--steps`` e
 learning phase (after ``--warmup`` uniform random steps that fill the buffer):
 
 * ``ours``: ``python train.py algo=ddpg env=halfcheetah``'s trainer
-  (:class:`~pg_modules.trainers.OffPolicyTrainer`: TorchRL Collector, TensorDictReplayBuffer,
+  (:class:`~pg_modules.app.trainers.OffPolicyTrainer`: TorchRL Collector, TensorDictReplayBuffer,
   DPGLoss, SoftUpdate; evaluation and checkpoints off), steps/s from its ``train/wall_time`` rows;
 * ``bare``: the limit, plain PyTorch and gymnasium: the update of ``../shared/bench/ddpg_update_limit.py``
   (CleanRL's order: critic step, actor step, Polyak) on a preallocated tensor buffer, plus the raw
@@ -58,7 +58,7 @@ def _rates(start, end, steps) -> tuple[float, float]:
 
 
 def ours(steps: int, warmup: int, seed: int, overrides=()) -> tuple[float, float]:
-    from pg_modules.trainers import OffPolicyTrainer
+    from pg_modules.app.trainers import OffPolicyTrainer
     from tests.helpers import compose_cfg
 
     cfg = compose_cfg(

@@ -38,7 +38,7 @@ from torch import nn
 from torchrl.collectors import Collector
 from torchrl.modules import MLP, ProbabilisticActor
 
-from pg_modules.envs import make_env
+from pg_modules.app.builders.envs import make_env
 from pg_modules.modules.precision import machine_line
 
 ENV_ID = "CartPole-v1"

@@ -1,6 +1,6 @@
 """The Pong training pipelines end to end: cost per agent step of each stage, before and after.
 
-Two pipelines, each built from its composed Hydra config by :class:`~pg_modules.trainers.OnPolicyTrainer`'s
+Two pipelines, each built from its composed Hydra config by :class:`~pg_modules.app.trainers.OnPolicyTrainer`'s
 constructor (so with the shipped factories: ``make_env``, ``build_model``, ``build_loss``,
 ``make_collector``) and measured in one run:
 
@@ -90,12 +90,12 @@ except ImportError:  # run from a checkout: python benchmarks/pong_pipeline.py
     sys.path.insert(0, str(ROOT))
 
 from pg_modules.advantages import temporal_difference  # noqa: E402
+from pg_modules.app.builders.envs import ATARI_KEYS, atari_game  # noqa: E402
+from pg_modules.app.trainers import on_policy  # noqa: E402
+from pg_modules.app.trainers.on_policy import OnPolicyTrainer  # noqa: E402
 from pg_modules.envs.ale import _ale_gym_wrapper_env, make_native_vector_env  # noqa: E402
-from pg_modules.envs.factory import ATARI_KEYS, atari_game  # noqa: E402
 from pg_modules.envs.pong import make_ale_vector_env, make_pong_env  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
-from pg_modules.trainers import on_policy  # noqa: E402
-from pg_modules.trainers.on_policy import OnPolicyTrainer  # noqa: E402
 
 PIPELINES = {
     "reinforce": {

@@ -2,7 +2,7 @@
 
 Builds the usual Atari A2C/PPO model (``network=nature_cnn``: one shared trunk, a
 categorical policy head over 6 actions and a value head) with
-:func:`pg_modules.modules.build_actor_critic`, once per precision from the same initial
+:func:`pg_modules.app.builders.modules.build_actor_critic`, once per precision from the same initial
 weights, and times on the same uint8 ``[batch, 4, 84, 84]`` batch:
 
 * an A2C update: :class:`pg_modules.objectives.A2CLoss` forward (actor and critic),
@@ -33,7 +33,7 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from pg_modules.modules import build_actor_critic
+from pg_modules.app.builders.modules import build_actor_critic
 from pg_modules.modules.actors import collection_policy
 from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import A2CLoss

@@ -45,7 +45,7 @@ hydra:
     chdir: false
   callbacks:
     sweep_summary:          # <sweep dir>/sweep_summary.csv: a row per finished job; exit 1 if any failed
-      _target_: pg_modules.sweeps.SweepSummary
+      _target_: pg_modules.app.sweeps.SweepSummary
   run:                      # resume=<run folder or its checkpoint>: that folder (the run goes on in it), else a new one
     dir: ${resume_dir:${resume},outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.algo}_${hydra:runtime.choices.env}}
   sweep:

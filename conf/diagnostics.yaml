@@ -1,4 +1,4 @@
-# Gradient-variance diagnostics: `python -m pg_modules.diagnostics env=cartpole [diagnostics.checkpoint=<run>]`.
+# Gradient-variance diagnostics: `python -m pg_modules.app.diagnostics env=cartpole [diagnostics.checkpoint=<run>]`.
 # The whole train config (conf/config.yaml) is composed first, so env=, network=, head=, algo=
 # and seed= overrides mean what they mean for train.py; the diagnostics block comes on top.
 defaults:

@@ -2,7 +2,9 @@
 
 Subpackages: :mod:`pg_modules.advantages` (returns and advantages),
 :mod:`pg_modules.objectives` (losses), :mod:`pg_modules.modules` (actor heads, critics,
-networks), :mod:`pg_modules.envs` (environment factory), :mod:`pg_modules.trainers`.
+networks), :mod:`pg_modules.envs` (vector envs, transforms). They import nothing of Hydra or of
+the application: :mod:`pg_modules.app` (``train.py``'s run, trainers, config schemas, sweeps,
+report, diagnostics) sits on top of them.
 
 The main names of each are importable from here too (``from pg_modules import ClipPPOLoss,
 GAE``); each is imported on first use, so ``import pg_modules`` loads neither torch nor
@@ -23,7 +25,7 @@ from typing import TYPE_CHECKING
 __version__ = "0.1.0"
 
 #: the subpackages, in dependency order
-SUBPACKAGES = ("advantages", "objectives", "modules", "envs", "trainers")
+SUBPACKAGES = ("advantages", "objectives", "modules", "envs")
 
 #: public name -> the subpackage it comes from (each in that subpackage's ``__all__``)
 _EXPORTS = {
@@ -48,7 +50,7 @@ _EXPORTS = {
         ("MonteCarloReturn", "TD0", "TD1", "TDLambda", "TD0Estimator", "TD1Estimator", "TDLambdaEstimator", "GAE", "NStep"),
         "advantages",
     ),
-    # actor heads, critics and the builders from train.py's network / head configs
+    # actor heads, critics and networks
     **dict.fromkeys(
         (
             "categorical_actor",
@@ -60,18 +62,11 @@ _EXPORTS = {
             "action_value_critic",
             "state_action_value_critic",
             "mlp",
-            "build_network",
-            "build_actor",
-            "build_deterministic_actor",
-            "build_critic",
-            "build_actor_critic",
         ),
         "modules",
     ),
     # environments
-    **dict.fromkeys(("make_env", "make_eval_env", "GymVectorEnv", "AleVectorEnv"), "envs"),
-    # train.py's trainers
-    **dict.fromkeys(("OnPolicyTrainer", "OffPolicyTrainer", "trainer_class"), "trainers"),
+    **dict.fromkeys(("GymVectorEnv", "AleVectorEnv"), "envs"),
 }
 
 __all__ = [*SUBPACKAGES, *_EXPORTS]
@@ -94,7 +89,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs only: at run time the names load lazily
-    from pg_modules import advantages, envs, modules, objectives, trainers
+    from pg_modules import advantages, envs, modules, objectives
     from pg_modules.advantages import (
         GAE,
         TD0,
@@ -106,15 +101,10 @@ if TYPE_CHECKING:  # for type checkers and IDEs only: at run time the names load
         TDLambda,
         TDLambdaEstimator,
     )
-    from pg_modules.envs import AleVectorEnv, GymVectorEnv, make_env, make_eval_env
+    from pg_modules.envs import AleVectorEnv, GymVectorEnv
     from pg_modules.modules import (
         action_value_critic,
         bernoulli_actor,
-        build_actor,
-        build_actor_critic,
-        build_critic,
-        build_deterministic_actor,
-        build_network,
         categorical_actor,
         deterministic_actor,
         gaussian_actor,
@@ -134,4 +124,3 @@ if TYPE_CHECKING:  # for type checkers and IDEs only: at run time the names load
         SoftUpdate,
         total_loss,
     )
-    from pg_modules.trainers import OffPolicyTrainer, OnPolicyTrainer, trainer_class

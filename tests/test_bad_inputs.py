@@ -15,8 +15,8 @@ import pytest
 import torch
 from hydra.errors import HydraException
 
-from pg_modules import train
-from pg_modules.config import hydra_error_line, override_error
+from pg_modules.app import train
+from pg_modules.app.config import hydra_error_line, override_error
 from tests.helpers import CONF, compose_cfg, run_cli
 
 TINY = [
@@ -187,7 +187,7 @@ MALFORMED = ["seed=[1", "algo.gamma=0.5=3", "env=pong,"]
 @pytest.fixture(scope="session")
 def files(tmp_path_factory):
     """A real REINFORCE CartPole checkpoint (a tiny run) and the bad files around it."""
-    from pg_modules.trainers import OnPolicyTrainer
+    from pg_modules.app.trainers import OnPolicyTrainer
 
     root = tmp_path_factory.mktemp("bad_inputs")
     run = root / "run"
@@ -223,14 +223,14 @@ def tripwires(monkeypatch):
     bad input first, and must not build one itself."""
     import gymnasium
 
-    import pg_modules.envs.factory
-    import pg_modules.trainers.base
+    import pg_modules.app.builders.envs
+    import pg_modules.app.trainers.base
 
     def built(*args, **kwargs):
         raise AssertionError("an env or a trainer was built for a bad input")
 
-    monkeypatch.setattr(pg_modules.envs.factory, "make_env", built)
-    monkeypatch.setattr(pg_modules.trainers.base.Trainer, "__init__", built)
+    monkeypatch.setattr(pg_modules.app.builders.envs, "make_env", built)
+    monkeypatch.setattr(pg_modules.app.trainers.base.Trainer, "__init__", built)
     monkeypatch.setattr(gymnasium, "make", built)
     monkeypatch.setattr(gymnasium, "make_vec", built)
 
@@ -292,7 +292,7 @@ def test_the_cli_exits_2_with_exactly_one_line(overrides, expected, files, tmp_p
     assert not (tmp_path / "logs").exists() and not (tmp_path / "checkpoint.pt").exists()
 
 
-#: command lines :func:`pg_modules.config.override_error` refuses before Hydra starts:
+#: command lines :func:`pg_modules.app.config.override_error` refuses before Hydra starts:
 #: (argv, the start of the one line)
 COMMAND_LINES = [
     (["collector=single", "collector.workers=2"], "config error: collector.workers = 2: is not a key of this config"),

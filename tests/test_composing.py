@@ -120,7 +120,7 @@ def test_install_note_matches_pyproject_and_readme():
 
 
 # ------------------------------------------------------------------------------ public API
-SUBPACKAGES = ("advantages", "objectives", "modules", "envs", "trainers")
+SUBPACKAGES = ("advantages", "objectives", "modules", "envs")
 
 
 @pytest.mark.parametrize("name", SUBPACKAGES)
@@ -138,13 +138,11 @@ def test_subpackage_all_names_exist(name):
 
 def _main_names(name: str) -> set[str]:
     """The names ``pg_modules.__all__`` must re-export from subpackage ``name``: its losses,
-    estimators, target updater, head and critic builders, envs and their factories, trainers."""
+    estimators, target updater, head and critic builders, envs."""
     from torchrl.envs import EnvBase
     from torchrl.objectives import LossModule
     from torchrl.objectives.utils import TargetNetUpdater
     from torchrl.objectives.value import ValueEstimatorBase
-
-    from pg_modules.trainers import Trainer
 
     package = importlib.import_module(f"pg_modules.{name}")
     main = set()
@@ -157,13 +155,8 @@ def _main_names(name: str) -> set[str]:
                 main.add(n)
             if name == "envs" and issubclass(value, EnvBase):
                 main.add(n)
-            if name == "trainers" and issubclass(value, Trainer) and value is not Trainer:
-                main.add(n)
         elif callable(value) and (
-            (name == "modules" and (n.endswith(("_actor", "_critic")) or n.startswith("build_")))
-            or (name == "envs" and n in ("make_env", "make_eval_env"))
-            or (name == "trainers" and n == "trainer_class")
-            or (name == "objectives" and n == "total_loss")
+            (name == "modules" and n.endswith(("_actor", "_critic"))) or (name == "objectives" and n == "total_loss")
         ):
             main.add(n)
     return main

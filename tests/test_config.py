@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from pg_modules.config import ConfigError, validate
+from pg_modules.app.config import ConfigError, validate
 from tests.helpers import compose_cfg, run_cli
 
 
@@ -90,7 +90,7 @@ def test_cli_exits_with_one_line_before_building_anything(tmp_path):
 def test_cli_unknown_group_option_lists_choices(tmp_path):
     result = run_cli("env=doom", f"hydra.run.dir={tmp_path}")
     assert result.returncode != 0
-    # Hydra's message, or the one line of pg_modules.config.override_error where train.py checks first
+    # Hydra's message, or the one line of pg_modules.app.config.override_error where train.py checks first
     assert ("Available options in 'env'" in result.stderr or "env is one of" in result.stderr) and "cartpole" in result.stderr
 
 
@@ -148,7 +148,7 @@ def test_actor_critic_pong_takes_the_standard_atari_setup(algo):
 def test_every_key_of_every_group_is_declared_in_its_schema(overrides):
     """The schemas (pg_modules/*/schema.py) are the one place that declares a group's keys:
     a key the yamls compose but no schema declares would go unchecked."""
-    from pg_modules.config import schemas
+    from pg_modules.app.config import schemas
 
     cfg = compose_cfg(*overrides)
     declared = {}

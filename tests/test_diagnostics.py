@@ -1,4 +1,4 @@
-"""Gradient-variance diagnostics (pg_modules.diagnostics): the math on constructed cases, the real
+"""Gradient-variance diagnostics (pg_modules.app.diagnostics): the math on constructed cases, the real
 entry point on CartPole, a checkpoint of a real (tiny) training run as the snapshot, and the errors."""
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from torchrl.data import Categorical
 
-from pg_modules import diagnostics as D
 from pg_modules.advantages.functional import discounted_return, generalized_advantage_estimate
-from pg_modules.config import ConfigError
+from pg_modules.app import diagnostics as D
+from pg_modules.app.config import ConfigError
+from pg_modules.app.trainers import OnPolicyTrainer
 from pg_modules.modules import categorical_actor
-from pg_modules.trainers import OnPolicyTrainer
 from tests.helpers import ROOT, compose_cfg
 
 TINY = [
@@ -41,7 +41,7 @@ def diagnostics_cfg(*overrides: str):
 def run_diagnostics(*overrides: str, timeout: float = 300) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     return subprocess.run(
-        [sys.executable, "-m", "pg_modules.diagnostics", *overrides],
+        [sys.executable, "-m", "pg_modules.app.diagnostics", *overrides],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -145,8 +145,8 @@ def test_weights_are_our_estimators():
 
 def test_episodes_are_whole_and_in_order():
     cfg = compose_cfg()
-    from pg_modules.envs import make_env
-    from pg_modules.objectives.factory import build_model
+    from pg_modules.app.algorithms.factory import build_model
+    from pg_modules.app.builders.envs import make_env
 
     env = make_env(cfg.env, seed=0, num_envs=3, evaluation=True)
     actor, _ = build_model(cfg, env)
@@ -182,7 +182,7 @@ def test_cartpole_fresh_policy(tmp_path):
 
 
 def test_checkpoint_snapshot_through_the_entry_point(checkpoint_dir, tmp_path):
-    """`python -m pg_modules.diagnostics` with a real run's checkpoint: both snapshots, the checkpoint's weights."""
+    """`python -m pg_modules.app.diagnostics` with a real run's checkpoint: both snapshots, the checkpoint's weights."""
     out = tmp_path / "out"
     proc = run_diagnostics(
         "env=cartpole",
@@ -208,8 +208,8 @@ def test_checkpoint_snapshot_through_the_entry_point(checkpoint_dir, tmp_path):
 
 
 def test_the_checkpoint_snapshot_has_the_trained_weights(checkpoint_dir):
-    from pg_modules.envs import make_env
-    from pg_modules.trainers.common import load_checkpoint
+    from pg_modules.app.builders.envs import make_env
+    from pg_modules.app.trainers.common import load_checkpoint
 
     saved = load_checkpoint(checkpoint_dir)
     cfg = compose_cfg()

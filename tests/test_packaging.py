@@ -113,8 +113,8 @@ def third_party_imports() -> dict[str, dict[str, bool]]:
 def test_the_scan_sees_eager_lazy_and_named_imports():
     found = third_party_imports()
     assert found["torch"]["pg_modules/objectives/ppo.py"] is False  # a module-level import
-    assert found["wandb"]["pg_modules/trainers/common.py"] is True  # inside the logger's function
-    assert found["ray"]["pg_modules/trainers/schema.py"] is True  # missing_package("...", "ray", ...)
+    assert found["wandb"]["pg_modules/app/trainers/common.py"] is True  # inside the logger's function
+    assert found["ray"]["pg_modules/app/schemas/run.py"] is True  # missing_package("...", "ray", ...)
     assert "os" not in found and "pg_modules" not in found
 
 
@@ -151,7 +151,7 @@ def test_the_declared_extras_are_what_the_features_name():
 def test_conf_is_a_package_of_the_wheel():
     """``conf/`` is the package ``pg_modules.conf``: the editable install maps it onto the
     checkout's folder; the wheel test below checks the built wheel."""
-    from pg_modules.config import CONF_DIR
+    from pg_modules.app.config import CONF_DIR
 
     assert CONF_DIR == ROOT / "conf"
     assert (CONF_DIR / "config.yaml").is_file()
@@ -185,7 +185,7 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
 
     env = {key: value for key, value in os.environ.items() if not key.startswith(("PYTHON", "VIRTUAL_ENV"))}
     env.update(OMP_NUM_THREADS="1")
-    where = _run([python, "-c", "import pg_modules.config as c; print(c.__file__, c.CONF_DIR)"], cwd="/", env=env).stdout
+    where = _run([python, "-c", "import pg_modules.app.config as c; print(c.__file__, c.CONF_DIR)"], cwd="/", env=env).stdout
     assert str(ROOT) not in where and "site-packages" in where  # the wheel's files, not the checkout's
 
     run_dir = tmp_path / "run"
@@ -193,7 +193,7 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
         [
             python,
             "-m",
-            "pg_modules.train",
+            "pg_modules.app.train",
             "total_frames=2000",
             "eval.interval_frames=1000",
             "eval.episodes=2",
@@ -209,7 +209,12 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
     assert rows and int(float(rows[-1].split(",")[0])) >= 2000
 
     report = tmp_path / "report"
-    _run([python, "-m", "pg_modules.report", str(run_dir), "--out", str(report), "--reps", "100"], cwd="/", env=env, timeout=300)
+    _run(
+        [python, "-m", "pg_modules.app.report", str(run_dir), "--out", str(report), "--reps", "100"],
+        cwd="/",
+        env=env,
+        timeout=300,
+    )
     assert (report / "report.md").is_file() and (report / "curves.png").is_file()
 
     diagnostics = tmp_path / "diagnostics"
@@ -217,7 +222,7 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
         [
             python,
             "-m",
-            "pg_modules.diagnostics",
+            "pg_modules.app.diagnostics",
             f"diagnostics.checkpoint={run_dir}",
             f"diagnostics.out={diagnostics}",
             "diagnostics.batches=4",

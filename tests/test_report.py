@@ -1,4 +1,4 @@
-"""``python -m pg_modules.report``: a report built from real tiny runs of the trainer (a
+"""``python -m pg_modules.app.report``: a report built from real tiny runs of the trainer (a
 two-algo, two-seed sweep) checked against their metrics files, failed runs counted, the CLI's
 errors, and the statistics (bootstrap intervals, IQM) on their own."""
 
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pg_modules import report
+from pg_modules.app import report
 from tests.helpers import ROOT
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
@@ -85,7 +85,7 @@ def clean_report(sweep, tmp_path_factory) -> Path:
     """The report of the sweep, through the real command line."""
     out = tmp_path_factory.mktemp("report_out")
     done = subprocess.run(
-        [sys.executable, "-m", "pg_modules.report", str(sweep), "--out", str(out)],
+        [sys.executable, "-m", "pg_modules.app.report", str(sweep), "--out", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -204,7 +204,7 @@ def test_cli_errors_are_one_line(tmp_path):
     empty.mkdir()
     for folder, message in ((tmp_path / "missing", "no such folder"), (empty, "no runs found")):
         done = subprocess.run(
-            [sys.executable, "-m", "pg_modules.report", str(folder)],
+            [sys.executable, "-m", "pg_modules.app.report", str(folder)],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -360,7 +360,7 @@ def test_a_status_json_that_is_not_a_completed_record_fails_its_run(tmp_path, ca
 
 
 def test_a_summary_counts_each_job_at_its_latest_row(tmp_path, capsys, monkeypatch):
-    from pg_modules.sweeps import STATUSES, append_row
+    from pg_modules.app.sweeps import STATUSES, append_row
 
     assert report.STATUSES == STATUSES
     first, second = _fake_run(tmp_path, "0_seed=0"), _fake_run(tmp_path, "1_seed=1", seed=1)
@@ -399,7 +399,7 @@ def test_bad_arguments_are_one_line_each(tmp_path, capsys):
     folder = _fake_run(tmp_path, "run")
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")
-    help_hint = " (python -m pg_modules.report --help)"
+    help_hint = " (python -m pg_modules.app.report --help)"
     cases = [
         ([], report.USAGE),
         (["--out", str(tmp_path / "o")], report.USAGE),
@@ -422,10 +422,10 @@ def test_bad_arguments_are_one_line_each(tmp_path, capsys):
 
 def test_report_without_a_folder_is_one_line():
     done = subprocess.run(
-        [sys.executable, "-m", "pg_modules.report"], cwd=ROOT, capture_output=True, text=True, timeout=60, env=ENV
+        [sys.executable, "-m", "pg_modules.app.report"], cwd=ROOT, capture_output=True, text=True, timeout=60, env=ENV
     )
     assert (done.returncode, done.stdout, done.stderr.splitlines()) == (
         2,
         "",
-        ["report: give one or more run or sweep folders, e.g. python -m pg_modules.report multirun/2026-12-21/10-00-00"],
+        ["report: give one or more run or sweep folders, e.g. python -m pg_modules.app.report multirun/2026-12-21/10-00-00"],
     )

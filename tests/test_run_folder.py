@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from pg_modules.run_folder import lock_run_folder
-from pg_modules.trainers import OnPolicyTrainer
-from pg_modules.trainers.collectors import frames_collected
-from pg_modules.trainers.common import load_checkpoint
+from pg_modules.app.run_folder import lock_run_folder
+from pg_modules.app.trainers import OnPolicyTrainer
+from pg_modules.app.trainers.collectors import frames_collected
+from pg_modules.app.trainers.common import load_checkpoint
 from tests.helpers import compose_cfg, run_cli
 from tests.trainers.test_faults import A2C, check_run_folder, start, wait_for_new_checkpoint
 
@@ -61,7 +61,7 @@ def test_the_lock_is_refused_while_another_process_holds_it_and_free_after_a_kil
         [
             sys.executable,
             "-c",
-            f"from pg_modules.run_folder import lock_run_folder as l; l({str(folder)!r}); print('held', flush=True); input()",
+            f"from pg_modules.app.run_folder import lock_run_folder as l; l({str(folder)!r}); print('held', flush=True); input()",
         ],
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
@@ -188,13 +188,13 @@ def test_sigterm_ends_a_batch_that_would_never_end(tmp_path):
 
 
 def test_a_sweeps_finished_job_gives_its_folder_back(tmp_path):
-    from pg_modules.run_folder import release_run_folder
+    from pg_modules.app.run_folder import release_run_folder
 
     folder = tmp_path / "job"
     assert lock_run_folder(folder) is None
     release_run_folder(folder)
     other = subprocess.run(
-        [sys.executable, "-c", f"from pg_modules.run_folder import lock_run_folder as l; print(l({str(folder)!r}))"],
+        [sys.executable, "-c", f"from pg_modules.app.run_folder import lock_run_folder as l; print(l({str(folder)!r}))"],
         capture_output=True,
         text=True,
     )

@@ -1,4 +1,4 @@
-"""Sweeps (pg_modules.sweeps): every job's outcome recorded, failed jobs never stop the others,
+"""Sweeps (pg_modules.app.sweeps): every job's outcome recorded, failed jobs never stop the others,
 parallel jobs pinned to their own cores, and the launchers and sweepers the README offers
 (joblib, submitit_local, Ray, Optuna; SLURM composed only).
 
@@ -22,8 +22,8 @@ import pytest
 import yaml
 from omegaconf import OmegaConf
 
-from pg_modules import report
-from pg_modules.sweeps import (
+from pg_modules.app import report
+from pg_modules.app.sweeps import (
     SUMMARY_FIELDS,
     SweepSummary,
     append_row,

@@ -1,6 +1,6 @@
 # @package _global_
 # DDPG (deterministic policy gradient from a replay buffer, target networks, Polyak averaging):
-# pg_modules.objectives.DPGLoss in the off-policy trainer (pg_modules.trainers.OffPolicyTrainer).
+# pg_modules.objectives.DPGLoss in the off-policy trainer (pg_modules.app.trainers.OffPolicyTrainer).
 # Defaults are CleanRL's ddpg_continuous_action: Adam lr 3e-4 for actor and critic, batch 256,
 # tau 0.005, gamma 0.99, Gaussian noise 0.1 (x the action half-range), buffer 1e6, 25k uniform
 # random steps before learning, one critic update per env step and one actor and target update

@@ -1,4 +1,4 @@
-# Batches from TorchRL's Collector in the training process (pg_modules/trainers/collectors.py);
+# Batches from TorchRL's Collector in the training process (pg_modules/app/trainers/collectors.py);
 # each algo sets its mode. The default, and the fastest on one machine for every env here.
 kind: single
 mode: episodes          # episodes: whole episodes per update (REINFORCE) | steps: steps_per_env steps of every env (A2C, PPO)

@@ -39,14 +39,6 @@ from pg_modules.modules.deterministic import (
     exploration_policy,
     noisy_collection_policy,
 )
-from pg_modules.modules.factory import (
-    NETWORKS,
-    build_actor,
-    build_actor_critic,
-    build_critic,
-    build_deterministic_actor,
-    build_network,
-)
 from pg_modules.modules.networks import (
     ACTIVATIONS,
     POLICY_GAIN,
@@ -68,7 +60,6 @@ __all__ = [
     "CONTINUOUS_HEADS",
     "SIGMA_MODES",
     "CRITIC_KINDS",
-    "NETWORKS",
     "PRECISIONS",
     "BernoulliAction",
     "ClippedNormal",
@@ -110,9 +101,4 @@ __all__ = [
     "autocast",
     "is_autocast",
     "resolve_precision",
-    "build_network",
-    "build_actor",
-    "build_deterministic_actor",
-    "build_critic",
-    "build_actor_critic",
 ]

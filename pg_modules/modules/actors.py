@@ -14,7 +14,7 @@ the clipped mean). TorchRL's collectors run the policy under
 
 Every head builder takes ``params_key``: where the network writes the distribution's
 parameters (``None``: at the root, ``"logits"`` or ``"loc"`` / ``"scale"``; a composite
-actor of :mod:`pg_modules.modules.factory` nests each head's under ``("params", part)``).
+actor of :mod:`pg_modules.app.builders.modules` nests each head's under ``("params", part)``).
 
 Action specs may be one env's (``env.action_spec_unbatched``) or a batched env's
 (``env.action_spec``): the leading dims beyond the action's own (none for ``Categorical``,

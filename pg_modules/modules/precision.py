@@ -5,7 +5,7 @@ The ``precision`` config key (:data:`PRECISIONS`) is resolved once per run by
 and later: bfloat16 matrix tiles, several times faster convolutions and matmuls) and on
 CUDA GPUs with bfloat16 support, float32 everywhere else; given the network's name, ``auto``
 keeps float32 for the small MLPs, which autocast slows down (:data:`AUTO_NETWORKS`). The builders of
-:mod:`pg_modules.modules.factory` then wrap each *network* (the tensor ``nn.Module`` inside
+:mod:`pg_modules.app.builders.modules` then wrap each *network* (the tensor ``nn.Module`` inside
 an actor's or critic's ``TensorDictModule``, or a shared trunk) in :class:`Autocast`, which
 runs its forward under ``torch.autocast`` and returns float32 outputs. So:
 

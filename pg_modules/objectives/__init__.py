@@ -3,8 +3,7 @@
 ``ReinforceLoss``, ``A2CLoss``, ``PPOLoss`` and ``ClipPPOLoss`` are drop-ins for TorchRL's
 classes of the same name (arguments, defaults, keys, outputs); ``QActorCriticLoss`` is ours;
 ``DPGLoss`` (also named ``DDPGLoss``) is TorchRL's ``DDPGLoss``, and ``SoftUpdate`` TorchRL's
-target updater in one fused call. :func:`build_model` and :func:`build_loss` turn a
-``train.py`` config into the actor, critic and loss of each of :data:`ALGOS`.
+target updater in one fused call.
 
 Example:
     >>> from pg_modules.objectives import A2CLoss, ClipPPOLoss, DDPGLoss, DPGLoss, QActorCriticLoss, ReinforceLoss, total_loss
@@ -13,7 +12,6 @@ Example:
 from pg_modules.objectives.a2c import A2CLoss
 from pg_modules.objectives.common import LOSS_NAMES, LOSS_PREFIX, PolicyGradientLoss, estimator_class, total_loss
 from pg_modules.objectives.dpg import DDPGLoss, DPGLoss, SoftUpdate
-from pg_modules.objectives.factory import ALGOS, OFF_POLICY_ALGOS, build_loss, build_model
 from pg_modules.objectives.ppo import ClipPPOLoss, PPOLoss
 from pg_modules.objectives.qac import QActorCriticLoss, SarsaTarget
 from pg_modules.objectives.reinforce import ReinforceLoss
@@ -33,8 +31,4 @@ __all__ = [
     "total_loss",
     "LOSS_PREFIX",
     "LOSS_NAMES",
-    "ALGOS",
-    "OFF_POLICY_ALGOS",
-    "build_model",
-    "build_loss",
 ]

@@ -13,8 +13,8 @@ from torchrl.data import Categorical
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from pg_modules.config import ConfigError, validate
-from pg_modules.envs import BACKENDS, make_env, make_eval_env
+from pg_modules.app.builders.envs import BACKENDS, make_env, make_eval_env
+from pg_modules.app.config import ConfigError, validate
 from pg_modules.envs.ale import (
     RAW_FRAMES,
     AleVectorEnv,

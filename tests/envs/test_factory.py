@@ -9,7 +9,8 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.envs import GymWrapper, TransformedEnv
 
-from pg_modules.envs import BACKENDS, GYM_BACKENDS, CartPoleMaskedReset, GymVectorEnv, make_env, make_eval_env
+from pg_modules.app.builders.envs import BACKENDS, GYM_BACKENDS, make_env, make_eval_env
+from pg_modules.envs import CartPoleMaskedReset, GymVectorEnv
 
 CONF = Path(__file__).resolve().parents[2] / "conf" / "env"
 
@@ -17,7 +18,7 @@ CONF = Path(__file__).resolve().parents[2] / "conf" / "env"
 def test_backend_names():
     assert BACKENDS == ("gym", "gym_wrapper", "pong", "atari")
     assert GYM_BACKENDS == ("gym", "gym_wrapper")
-    from pg_modules.envs.schema import ENV
+    from pg_modules.app.schemas.env import ENV
 
     # the env schema has one option per backend, this very tuple
     assert tuple(ENV.options) == BACKENDS

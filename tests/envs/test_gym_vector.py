@@ -13,7 +13,8 @@ from torchrl.collectors import Collector
 from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from pg_modules.envs import CartPoleMaskedReset, GymVectorEnv, make_env, make_vector_env
+from pg_modules.app.builders.envs import make_env
+from pg_modules.envs import CartPoleMaskedReset, GymVectorEnv, make_vector_env
 
 ENV_IDS = ["CartPole-v1", "Pendulum-v1", "InvertedPendulum-v5"]
 ENV_KEYS = [

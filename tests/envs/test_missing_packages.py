@@ -10,7 +10,7 @@ import sys
 import pytest
 from omegaconf import OmegaConf
 
-from pg_modules.envs.factory import env_requirement
+from pg_modules.app.builders.envs import env_requirement
 from tests.helpers import ROOT, compose_cfg
 
 
@@ -90,7 +90,7 @@ def test_a_missing_rom_names_the_game_and_that_ale_py_ships_it(monkeypatch, tmp_
 
 
 def test_an_unknown_game_is_one_line_with_the_closest_names():
-    from pg_modules.config import ConfigError, validate
+    from pg_modules.app.config import ConfigError, validate
 
     assert env_requirement(compose_cfg("env=atari", "env.game=NoSuchGame").env) is None  # the game check reports it
     tail = (
@@ -112,7 +112,7 @@ def _validator_calls_env_requirement() -> bool:
     import importlib
     import inspect
 
-    for name in ("pg_modules.config", "pg_modules.envs.schema"):
+    for name in ("pg_modules.app.config", "pg_modules.app.schemas.env"):
         try:
             if "env_requirement" in inspect.getsource(importlib.import_module(name)):
                 return True
@@ -132,7 +132,7 @@ needs_the_hook = pytest.mark.skipif(
     [("mujoco", ["env=hopper", "algo=ddpg"]), ("ale_py", ["env=atari", "algo=ppo"]), ("ale_py", ["env=pong", "algo=ppo"])],
 )
 def test_the_validator_reports_them(monkeypatch, module, overrides):
-    from pg_modules.config import ConfigError, validate
+    from pg_modules.app.config import ConfigError, validate
 
     cfg = compose_cfg(*overrides)
     monkeypatch.setitem(sys.modules, module, None)
@@ -161,7 +161,7 @@ def test_train_py_without_mujoco_is_one_line(tmp_path):
 # ------------------------------------------------------------------ loggers, video, Ray
 @pytest.mark.parametrize("backend", ["tensorboard", "wandb"])
 def test_logger_packages(monkeypatch, backend):
-    from pg_modules.trainers.common import logger_requirement
+    from pg_modules.app.trainers.common import logger_requirement
 
     monkeypatch.setitem(sys.modules, backend, None)
     assert logger_requirement(backend) == (
@@ -171,7 +171,7 @@ def test_logger_packages(monkeypatch, backend):
 
 @pytest.mark.parametrize("module", ["imageio", "imageio_ffmpeg"])
 def test_video_packages(monkeypatch, module):
-    from pg_modules.envs.video import video_requirement
+    from pg_modules.app.video import video_requirement
 
     monkeypatch.setitem(sys.modules, module, None)
     assert video_requirement() == (
@@ -180,7 +180,7 @@ def test_video_packages(monkeypatch, module):
 
 
 def test_ray_collector(monkeypatch):
-    from pg_modules.config import ConfigError, validate
+    from pg_modules.app.config import ConfigError, validate
 
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ConfigError) as error:

@@ -11,14 +11,8 @@ from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
-from pg_modules.envs import (
-    ObservationRunningNorm,
-    RewardRunningScale,
-    load_normalization_state_dict,
-    make_env,
-    make_eval_env,
-    normalization_state_dict,
-)
+from pg_modules.app.builders.envs import make_env, make_eval_env
+from pg_modules.envs import ObservationRunningNorm, RewardRunningScale, load_normalization_state_dict, normalization_state_dict
 
 EPS = 1e-8
 

@@ -1,4 +1,4 @@
-"""Evaluation videos (pg_modules.envs.video): real envs, real mp4 files read back with imageio."""
+"""Evaluation videos (pg_modules.app.video): real envs, real mp4 files read back with imageio."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import step_mdp
 
-from pg_modules.config import ConfigError, check_video, validate
-from pg_modules.envs.video import make_video_env, record_video
-from pg_modules.trainers import trainer_class
+from pg_modules.app.config import ConfigError, check_video, validate
+from pg_modules.app.trainers import trainer_class
+from pg_modules.app.video import make_video_env, record_video
 from tests.helpers import compose_cfg
 
 imageio = pytest.importorskip("imageio.v2")

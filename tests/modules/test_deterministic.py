@@ -9,14 +9,9 @@ from torchrl.collectors import Collector
 from torchrl.data import Bounded, Categorical, Unbounded
 from torchrl.envs import ExplorationType, set_exploration_type
 
+from pg_modules.app.builders.modules import build_deterministic_actor
 from pg_modules.envs.gym_vector import GymVectorEnv
-from pg_modules.modules import (
-    action_half_range,
-    build_deterministic_actor,
-    deterministic_actor,
-    exploration_noise,
-    exploration_policy,
-)
+from pg_modules.modules import action_half_range, deterministic_actor, exploration_noise, exploration_policy
 
 LOW, HIGH = torch.tensor([-1.0, -2.0]), torch.tensor([1.0, 3.0])
 SPEC = Bounded(LOW, HIGH, (2,))

@@ -11,7 +11,8 @@ from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
 from torchrl.envs import CatTensors, ExplorationType, GymEnv, GymWrapper, SerialEnv, TransformedEnv, set_exploration_type
 from torchrl.modules import IndependentNormal, ProbabilisticActor, ValueOperator
 
-from pg_modules.modules import ClippedNormal, build_actor, build_actor_critic, build_critic
+from pg_modules.app.builders.modules import build_actor, build_actor_critic, build_critic
+from pg_modules.modules import ClippedNormal
 from pg_modules.objectives import A2CLoss
 
 RANDOM = ExplorationType.RANDOM

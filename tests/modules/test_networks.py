@@ -9,16 +9,9 @@ from tensordict import TensorDict
 from torch import nn
 from torchrl.data import Bounded, Categorical
 
-from pg_modules.config import ConfigError, _validate_model, validate
-from pg_modules.modules import (
-    NETWORKS,
-    build_actor,
-    build_actor_critic,
-    build_critic,
-    build_network,
-    nature_cnn,
-    split_output_layer,
-)
+from pg_modules.app.builders.modules import NETWORKS, build_actor, build_actor_critic, build_critic, build_network
+from pg_modules.app.config import ConfigError, _validate_model, validate
+from pg_modules.modules import nature_cnn, split_output_layer
 from pg_modules.modules.networks import POLICY_GAIN, VALUE_GAIN, FlattenBatch
 from tests.helpers import compose_cfg
 

@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.data import Categorical, Unbounded
 
-from pg_modules.modules import build_actor_critic
+from pg_modules.app.builders.modules import build_actor_critic
 from pg_modules.objectives import A2CLoss, ClipPPOLoss, total_loss
 
 

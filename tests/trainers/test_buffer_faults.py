@@ -12,11 +12,11 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from pg_modules.config import ConfigError, validate
-from pg_modules.train import RunFailed, run
-from pg_modules.trainers import OffPolicyTrainer
-from pg_modules.trainers.common import load_checkpoint
-from pg_modules.trainers.off_policy import (
+from pg_modules.app.config import ConfigError, validate
+from pg_modules.app.train import RunFailed, run
+from pg_modules.app.trainers import OffPolicyTrainer
+from pg_modules.app.trainers.common import load_checkpoint
+from pg_modules.app.trainers.off_policy import (
     BUFFER_DIR,
     ReplayBufferError,
     load_replay_buffer,

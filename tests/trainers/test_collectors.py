@@ -1,4 +1,4 @@
-"""The ``collector=`` group (pg_modules.trainers.collectors): TorchRL's multi-process collectors
+"""The ``collector=`` group (pg_modules.app.trainers.collectors): TorchRL's multi-process collectors
 with 2 workers in the real trainers, their batch layout, and the policy weights reaching the workers."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import pytest
 import torch
 from torch import nn
 
-from pg_modules.config import ConfigError, validate
-from pg_modules.trainers import OffPolicyTrainer, OnPolicyTrainer
+from pg_modules.app.config import ConfigError, validate
+from pg_modules.app.trainers import OffPolicyTrainer, OnPolicyTrainer
 from tests.helpers import compose_cfg as compose
 
 TINY = ["eval.interval_frames=0", "eval.episodes=1", "logger.progress_bar=false", "checkpoint.interval_frames=0"]

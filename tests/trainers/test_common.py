@@ -6,8 +6,8 @@ import torch
 from omegaconf import OmegaConf
 from torch import nn
 
-from pg_modules.trainers import OnPolicyTrainer
-from pg_modules.trainers.common import clip_grad_norm, flatten_parameters, make_optimizer
+from pg_modules.app.trainers import OnPolicyTrainer
+from pg_modules.app.trainers.common import clip_grad_norm, flatten_parameters, make_optimizer
 from tests.helpers import compose_cfg
 
 
@@ -207,7 +207,7 @@ def test_a_flat_step_is_seen_by_caches_keyed_on_parameter_versions():
 def test_a_checkpoint_from_before_the_flat_buffer_resumes_with_its_optimizer_state(tmp_path, monkeypatch):
     """A run saved with per-parameter optimizer state (the parameters not flattened, as before
     the flat buffer) resumes in a flat trainer with the same moments, concatenated."""
-    import pg_modules.trainers.on_policy as on_policy
+    import pg_modules.app.trainers.on_policy as on_policy
 
     steps = [
         "algo=a2c",

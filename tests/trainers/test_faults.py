@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import torch
 
-from pg_modules.trainers import NonFiniteLossError, OffPolicyTrainer, OnPolicyTrainer
-from pg_modules.trainers.common import checkpoint_files, load_checkpoint
-from pg_modules.trainers.off_policy import BUFFER_DIR
+from pg_modules.app.trainers import NonFiniteLossError, OffPolicyTrainer, OnPolicyTrainer
+from pg_modules.app.trainers.common import checkpoint_files, load_checkpoint
+from pg_modules.app.trainers.off_policy import BUFFER_DIR
 from tests.helpers import ROOT, compose_cfg, run_cli
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
@@ -257,7 +257,7 @@ def test_a_non_finite_off_policy_step_keeps_checkpoint_and_buffer(tmp_path):
 def test_sigterm_in_an_off_policy_run_saves_checkpoint_and_buffer_of_the_batch(tmp_path):
     """In-process: the handler lets the batch finish, the run saves (buffer included) and raises
     TrainingInterrupted; a resume goes on from exactly there."""
-    from pg_modules.trainers.common import TrainingInterrupted
+    from pg_modules.app.trainers.common import TrainingInterrupted
 
     trainer = OffPolicyTrainer(compose_cfg(*DDPG, "total_frames=600"), tmp_path)
     update = trainer._update

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from hydra.errors import ConfigCompositionException
 
-from pg_modules.config import ConfigError, check_logger, validate
-from pg_modules.trainers import trainer_class
-from pg_modules.trainers.common import RunLogger
+from pg_modules.app.config import ConfigError, check_logger, validate
+from pg_modules.app.trainers import trainer_class
+from pg_modules.app.trainers.common import RunLogger
 from tests.helpers import compose_cfg
 
 TINY_CARTPOLE = [
@@ -144,7 +144,7 @@ def test_the_logger_group_keeps_progress_bar_and_interval_frames():
 def test_wandb_keeps_a_copy_of_each_eval_video(tmp_path, monkeypatch):
     pytest.importorskip("wandb")
     pytest.importorskip("imageio_ffmpeg")
-    from pg_modules.envs.video import write_mp4
+    from pg_modules.app.video import write_mp4
 
     for variable in ("WANDB_CACHE_DIR", "WANDB_CONFIG_DIR", "WANDB_DATA_DIR"):
         monkeypatch.setenv(variable, str(tmp_path / "wandb_home"))

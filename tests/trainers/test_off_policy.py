@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from pg_modules.config import ConfigError, validate
+from pg_modules.app.config import ConfigError, validate
+from pg_modules.app.trainers import OffPolicyTrainer, OnPolicyTrainer, trainer_class
+from pg_modules.app.trainers.common import load_checkpoint
+from pg_modules.app.trainers.off_policy import BUFFER_DIR
 from pg_modules.modules import GaussianExplorationSampler
-from pg_modules.trainers import OffPolicyTrainer, OnPolicyTrainer, trainer_class
-from pg_modules.trainers.common import load_checkpoint
-from pg_modules.trainers.off_policy import BUFFER_DIR
 from tests.helpers import compose_cfg, run_cli
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
@@ -237,8 +237,8 @@ def test_memory_mapped_buffer_on_disk(tmp_path):
 
 
 def test_evaluation_is_deterministic_and_noise_free(tmp_path):
-    from pg_modules.envs import make_eval_env
-    from pg_modules.trainers.common import evaluate
+    from pg_modules.app.builders.envs import make_eval_env
+    from pg_modules.app.trainers.common import evaluate
 
     trainer = OffPolicyTrainer(compose_cfg(*TINY, "algo.noise_sigma=1.0"), tmp_path)
     trainer.collector.shutdown()
@@ -251,7 +251,7 @@ def test_evaluation_is_deterministic_and_noise_free(tmp_path):
 
 
 def test_non_finite_loss_stops_cleanly(tmp_path):
-    from pg_modules.trainers import NonFiniteLossError
+    from pg_modules.app.trainers import NonFiniteLossError
 
     trainer = OffPolicyTrainer(compose_cfg(*TINY, "algo.learning_starts=10"), tmp_path)
     with torch.no_grad():

@@ -20,8 +20,8 @@ import torch.nn.functional as F
 from torch import nn
 from torch.distributions import Categorical
 
-from pg_modules.trainers.off_policy import OffPolicyTrainer
-from pg_modules.trainers.on_policy import OnPolicyTrainer
+from pg_modules.app.trainers.off_policy import OffPolicyTrainer
+from pg_modules.app.trainers.on_policy import OnPolicyTrainer
 from tests.helpers import compose_cfg
 
 CPU = ("precision=float32", "device=cpu", "threads=1", "logger.progress_bar=false")

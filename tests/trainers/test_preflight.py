@@ -7,8 +7,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from pg_modules import train
-from pg_modules.trainers import OnPolicyTrainer
+from pg_modules.app import train
+from pg_modules.app.trainers import OnPolicyTrainer
 from tests.helpers import compose_cfg
 
 TINY = [

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from pg_modules.trainers import OnPolicyTrainer
-from pg_modules.trainers.common import (
+from pg_modules.app.trainers import OnPolicyTrainer
+from pg_modules.app.trainers.common import (
     checkpoint_files,
     cut_logs,
     load_checkpoint,

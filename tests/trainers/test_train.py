@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from pg_modules.trainers import OnPolicyTrainer
-from pg_modules.trainers.common import load_checkpoint
+from pg_modules.app.builders.envs import make_eval_env
+from pg_modules.app.trainers import OnPolicyTrainer
+from pg_modules.app.trainers.common import load_checkpoint
 from tests.helpers import compose_cfg, run_cli
 
 TINY_CARTPOLE = [
@@ -122,7 +123,7 @@ def test_gaussian_head_on_continuous_env_runs(tmp_path):
 
 
 def test_non_finite_loss_stops_with_a_clear_error_and_keeps_the_checkpoint(tmp_path):
-    from pg_modules.trainers import NonFiniteLossError
+    from pg_modules.app.trainers import NonFiniteLossError
 
     cfg = compose_cfg(*TINY_CARTPOLE[:-1], "logger.progress_bar=false")
     trainer = OnPolicyTrainer(cfg, tmp_path)
@@ -326,9 +327,9 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
     (the sampler's log-probabilities up to float rounding: log_softmax for logits - logsumexp),
     same updates (A2C recomputes log-probabilities), for the same seed, as the ProbabilisticActor
     in a collector on a CPU env."""
-    import pg_modules.trainers.on_policy as on_policy
+    import pg_modules.app.trainers.on_policy as on_policy
+    from pg_modules.app.trainers.collectors import StoppablePolicy
     from pg_modules.modules.actors import CategoricalSampler
-    from pg_modules.trainers.collectors import StoppablePolicy
 
     overrides = ["algo=a2c", "env=cartpole", "seed=3", "logger.progress_bar=false"]
 
@@ -366,7 +367,7 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
     # evaluation runs the actor (greedy, deterministic): the same returns, twice over
     returns = []
     for trainer in (lean, plain, lean):
-        env = on_policy.make_eval_env(trainer.cfg.env, trainer.env, seed=7, num_envs=2)
+        env = make_eval_env(trainer.cfg.env, trainer.env, seed=7, num_envs=2)
         returns.append(on_policy.evaluate(env, trainer.actor, 100))
         env.close()
     assert torch.equal(returns[0], returns[1]) and torch.equal(returns[0], returns[2])
@@ -375,7 +376,7 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
 def test_resume_keeps_the_checkpoints_precision(tmp_path):
     """precision=auto resumes in the checkpoint's precision (the wrapped networks' parameter names
     depend on it); an explicit other precision is refused in one line."""
-    from pg_modules.trainers.common import ResumeError
+    from pg_modules.app.trainers.common import ResumeError
 
     first = tmp_path / "first"
     trainer = OnPolicyTrainer(compose_cfg(*TINY_CARTPOLE, "total_frames=300", "precision=bfloat16"), first)
@@ -395,11 +396,11 @@ def test_evaluate_returns_the_first_episode_of_every_sub_env_without_storing_the
     first done (the last step where it never finished)."""
     from torchrl.envs import ExplorationType, set_exploration_type
 
-    from pg_modules.envs import make_env
-    from pg_modules.trainers.common import evaluate
+    from pg_modules.app.builders.envs import make_env
+    from pg_modules.app.trainers.common import evaluate
 
     cfg = compose_cfg("env=cartpole", "env.num_envs=4")
-    from pg_modules.objectives.factory import build_model
+    from pg_modules.app.algorithms.factory import build_model
 
     env = make_env(cfg.env, seed=3, num_envs=4)
     actor, _ = build_model(cfg, env)

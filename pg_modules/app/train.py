@@ -1,9 +1,9 @@
-"""Train a policy-gradient agent: ``python -m pg_modules.train [algo=reinforce|a2c|ppo|ddpg|...] [env=cartpole|pong|...] [key=value ...]``
+"""Train a policy-gradient agent: ``python -m pg_modules.app.train [algo=reinforce|a2c|ppo|ddpg|...] [env=cartpole|pong|...] [key=value ...]``
 (``python train.py ...`` in a checkout is the same entry).
 
-The on-policy algorithms train in :class:`~pg_modules.trainers.OnPolicyTrainer`, ``algo=ddpg``
-in :class:`~pg_modules.trainers.OffPolicyTrainer`. Every hyperparameter is in ``conf/`` (shipped inside the
-wheel as :mod:`pg_modules.conf`; see ``python -m pg_modules.train --cfg job``); each run
+The on-policy algorithms train in :class:`~pg_modules.app.trainers.OnPolicyTrainer`, ``algo=ddpg``
+in :class:`~pg_modules.app.trainers.OffPolicyTrainer`. Every hyperparameter is in ``conf/`` (shipped inside the
+wheel as :mod:`pg_modules.conf`; see ``python -m pg_modules.app.train --cfg job``); each run
 writes its config, CSV logs, learning curve and checkpoint to its run folder
 (``outputs/<date>/<time>_<algo>_<env>``; ``-m`` sweeps go to ``multirun/``); ``resume=<run folder>``
 goes on in that folder (``conf/config.yaml``'s ``hydra.run.dir``), its logs cut back to the checkpoint.
@@ -26,8 +26,8 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
     from hydra.types import RunMode
     from omegaconf import DictConfig, OmegaConf
 
-    from pg_modules.config import CONF_DIR, ConfigError, validate
-    from pg_modules.run_folder import (
+    from pg_modules.app.config import CONF_DIR, ConfigError, validate
+    from pg_modules.app.run_folder import (
         disk_problem,
         first_line,
         folder_problem,
@@ -35,7 +35,7 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
         machine_fault_line,
         release_run_folder,
     )
-    from pg_modules.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
+    from pg_modules.app.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
 except KeyboardInterrupt:
     print("interrupted before training started: nothing saved", file=sys.stderr)
     sys.exit(130)
@@ -45,10 +45,10 @@ log = logging.getLogger("pg_modules")
 
 def _resume_dir(resume, default: str) -> str:
     """``hydra.run.dir``'s ``resume_dir`` resolver: the resumed run's folder, else ``default``
-    (:func:`pg_modules.trainers.common.resume_run_dir`; torch is imported only on a resume)."""
+    (:func:`pg_modules.app.trainers.common.resume_run_dir`; torch is imported only on a resume)."""
     if resume is None:
         return default
-    from pg_modules.trainers.common import resume_run_dir
+    from pg_modules.app.trainers.common import resume_run_dir
 
     return resume_run_dir(resume, default)
 
@@ -79,7 +79,7 @@ def main(cfg: DictConfig) -> float | None:
         # a run already in this folder, a refused resume of it, or another process's: its record stays its own
         refused = isinstance(error, FolderBusy) or (error.exit_code == 2 and (cfg.resume or read_status(run_dir) is not None))
         if refused:  # .hydra as it was, status.json untouched
-            from pg_modules.trainers.common import restore_hydra_files
+            from pg_modules.app.trainers.common import restore_hydra_files
 
             restore_hydra_files(run_dir)
         _record(run_dir, "failed", error=str(error), exit_code=error.exit_code, status_file=not refused)
@@ -167,8 +167,8 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
             log.info("job %s pinned to cores %s", sweep_hydra_cfg.job.num, cores)
 
     try:
-        from pg_modules.trainers import NonFiniteLossError, ResumeError, trainer_class
-        from pg_modules.trainers.common import TrainingInterrupted
+        from pg_modules.app.trainers import NonFiniteLossError, ResumeError, trainer_class
+        from pg_modules.app.trainers.common import TrainingInterrupted
 
         try:
             trainer = trainer_class(cfg.algo.name)(cfg, run_dir)
@@ -241,12 +241,12 @@ def _given_run_folder(argv) -> str | None:
 
 
 def cli() -> None:
-    """``python -m pg_modules.train`` and ``python train.py``: :func:`main` with one-line errors,
+    """``python -m pg_modules.app.train`` and ``python train.py``: :func:`main` with one-line errors,
     and the run folder's lock taken before Hydra writes into it."""
     try:
         # an unknown key or option, or a malformed override: one line and exit 2 (Hydra's own
         # message spans several lines and exits 1)
-        from pg_modules.config import override_error
+        from pg_modules.app.config import override_error
 
         line = override_error(sys.argv[1:], CONF_DIR)
         if line is not None:

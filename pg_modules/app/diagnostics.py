@@ -1,7 +1,7 @@
 """Gradient-variance diagnostics: how much does each advantage choice reduce the variance of
 the policy-gradient estimate, and what does it cost in bias?
 
-``python -m pg_modules.diagnostics env=cartpole [diagnostics.checkpoint=<train.py run folder>]``
+``python -m pg_modules.app.diagnostics env=cartpole [diagnostics.checkpoint=<train.py run folder>]``
 (Hydra, ``conf/diagnostics.yaml`` on top of the whole train config: ``env=``, ``network=``,
 ``head=``, ``algo=``, ``seed=`` work as for ``train.py``). For a fixed policy snapshot (the
 fresh policy initialised from ``seed``, and a checkpoint's when one is given) it
@@ -64,8 +64,8 @@ from pg_modules.advantages.functional import (
     nstep_advantage_estimate,
     td0_advantage_estimate,
 )
-from pg_modules.config import CONF_DIR, ConfigError, check_bool, check_choice, check_int, check_range, validate
-from pg_modules.objectives.factory import OFF_POLICY_ALGOS
+from pg_modules.app.algorithms.factory import OFF_POLICY_ALGOS
+from pg_modules.app.config import CONF_DIR, ConfigError, check_bool, check_choice, check_int, check_range, validate
 
 __all__ = [
     "CHOICES",
@@ -132,7 +132,7 @@ CHOICES = choices()
 
 # ----------------------------------------------------------------------------- config
 def validate_diagnostics(cfg: DictConfig) -> None:
-    """Raise :class:`~pg_modules.config.ConfigError` (one line naming the field) on a bad
+    """Raise :class:`~pg_modules.app.config.ConfigError` (one line naming the field) on a bad
     ``diagnostics`` value; nothing is built or read but the checkpoint file's existence.
 
     Example:
@@ -184,7 +184,7 @@ def validate_diagnostics(cfg: DictConfig) -> None:
 
 def checkpoint_file(checkpoint) -> Path:
     """The checkpoint file of ``diagnostics.checkpoint`` (a ``checkpoint.pt`` or a run folder
-    holding one), else :class:`~pg_modules.config.ConfigError`. Unlike ``resume=``'s lookup it
+    holding one), else :class:`~pg_modules.app.config.ConfigError`. Unlike ``resume=``'s lookup it
     never searches around a missing path (whose parent may be ``/``).
 
     Example:
@@ -194,7 +194,7 @@ def checkpoint_file(checkpoint) -> Path:
         ...     print(error)
         diagnostics.checkpoint = '/nonexistent/run': no such file or folder
     """
-    from pg_modules.trainers.common import CHECKPOINT_NAME
+    from pg_modules.app.trainers.common import CHECKPOINT_NAME
 
     field = "diagnostics.checkpoint"
     if not isinstance(checkpoint, str) or not checkpoint:
@@ -243,7 +243,7 @@ def _check_snapshot_config(cfg: DictConfig, saved: dict) -> None:
                     f"pass the checkpoint's {group} settings"
                 )
     if cfg.diagnostics.critic == "checkpoint":
-        from pg_modules.objectives.factory import critic_kind
+        from pg_modules.app.algorithms.factory import critic_kind
 
         if critic_kind(OmegaConf.create(trained["algo"]), trained["env"]["action_space"]) != "state_value":
             raise ConfigError(
@@ -312,8 +312,8 @@ def collect_episodes(env, actor, episodes: int) -> Episodes:
     Example:
         >>> from omegaconf import OmegaConf
         >>> from torchrl.data import Categorical, Unbounded
-        >>> from pg_modules.envs import make_env
-        >>> from pg_modules.modules.factory import build_actor
+        >>> from pg_modules.app.builders.envs import make_env
+        >>> from pg_modules.app.builders.modules import build_actor
         >>> env = make_env(OmegaConf.create({"backend": "gym", "id": "CartPole-v1", "num_envs": 2}), seed=0)
         >>> net = OmegaConf.create({"name": "mlp", "hidden": [8], "activation": "tanh"})
         >>> actor = build_actor(net, OmegaConf.create({"name": "categorical"}), env.observation_spec, env.action_spec)
@@ -532,7 +532,7 @@ def fit_value(critic, pool: Episodes, gamma: float, *, steps: int, lr: float, se
     Example:
         >>> from omegaconf import OmegaConf
         >>> from torchrl.data import Unbounded
-        >>> from pg_modules.modules.factory import build_critic
+        >>> from pg_modules.app.builders.modules import build_critic
         >>> critic = build_critic(OmegaConf.create({"name": "mlp", "hidden": [8], "activation": "tanh"}), Unbounded((1,)))
         >>> obs = torch.arange(10.0).reshape(10, 1)
         >>> pool = Episodes(obs, obs, torch.zeros(10), torch.ones(10), torch.ones(10).bool(), torch.ones(10).bool(),
@@ -604,11 +604,11 @@ def diagnose(cfg: DictConfig, actor, env, *, critic=None, seed: int = 0, log=pri
 
     ``actor``: the snapshot's stochastic policy; ``env``: the batched env to collect on;
     ``critic``: with ``diagnostics.critic=checkpoint``, the snapshot's trained ``V(s)``
-    (else one is built with :func:`~pg_modules.modules.factory.build_critic` and fitted,
+    (else one is built with :func:`~pg_modules.app.builders.modules.build_critic` and fitted,
     :func:`fit_value`). Each row holds the choice, the :func:`gradient_statistics` and
     ``relative_variance`` (against the total-return row).
     """
-    from pg_modules.modules.factory import build_critic
+    from pg_modules.app.builders.modules import build_critic
 
     d = cfg.diagnostics
     gamma = float(cfg.algo.gamma if d.gamma is None else d.gamma)
@@ -740,7 +740,7 @@ def _settings_text(cfg: DictConfig, checkpoint: str | None, elapsed: float) -> s
         [
             f"# Policy-gradient variance: {cfg.env.id}",
             "",
-            f"`python -m pg_modules.diagnostics env={cfg.env.name}"
+            f"`python -m pg_modules.app.diagnostics env={cfg.env.name}"
             + (f" diagnostics.checkpoint={checkpoint}" if checkpoint else "")
             + f"` (seed {cfg.seed}, network {cfg.network.name}, head {cfg.head.name}; {elapsed:.0f} s).",
             "",
@@ -862,7 +862,7 @@ def _plot(path: Path, results: dict, title: str) -> None:
 # ----------------------------------------------------------------------------- entry
 def _snapshot_env(cfg: DictConfig, seed: int, normalization: dict | None):
     """The env to collect on: raw rewards, observation statistics frozen (the checkpoint's)."""
-    from pg_modules.envs import make_env, make_eval_env
+    from pg_modules.app.builders.envs import make_env, make_eval_env
     from pg_modules.envs.normalization import load_normalization_state_dict
 
     num_envs = cfg.diagnostics.num_envs or cfg.env.num_envs
@@ -877,7 +877,7 @@ def _snapshot_env(cfg: DictConfig, seed: int, normalization: dict | None):
 def fresh_snapshot(cfg: DictConfig):
     """``(actor, env)``: the policy ``train.py`` starts from with ``cfg``'s ``seed`` (the same
     parameters: the trainer's seeding and builder), in float32, and the env to collect on."""
-    from pg_modules.objectives.factory import build_model
+    from pg_modules.app.algorithms.factory import build_model
 
     torch.manual_seed(cfg.seed)
     env = _snapshot_env(cfg, cfg.seed, None)
@@ -891,8 +891,8 @@ def load_snapshot(saved: dict, env, *, where: str = "checkpoint"):
     loss's state dict, as a resume does (``critic`` is ``None`` when the algo trains none).
 
     Example:
-        >>> from pg_modules.envs import make_env
-        >>> from pg_modules.objectives.factory import build_loss, build_model
+        >>> from pg_modules.app.builders.envs import make_env
+        >>> from pg_modules.app.algorithms.factory import build_loss, build_model
         >>> from hydra import compose, initialize_config_dir
         >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         ...     cfg = compose("config", overrides=["algo=a2c"])
@@ -903,7 +903,7 @@ def load_snapshot(saved: dict, env, *, where: str = "checkpoint"):
         >>> all(torch.equal(a, b) for a, b in zip(loaded.parameters(), actor.parameters()))
         True
     """
-    from pg_modules.objectives.factory import build_loss, build_model
+    from pg_modules.app.algorithms.factory import build_loss, build_model
 
     trained = OmegaConf.create(saved["config"])
     precision = getattr(torch, saved.get("precision", "float32"))
@@ -921,7 +921,7 @@ def load_snapshot(saved: dict, env, *, where: str = "checkpoint"):
 def run(cfg: DictConfig, out_dir: str | Path, log=print) -> dict:
     """Validates ``cfg`` (a composed ``diagnostics`` config), diagnoses its snapshots and
     writes the outputs to ``out_dir``; returns ``{snapshot name: diagnose() result}``.
-    A bad value raises :class:`~pg_modules.config.ConfigError` before anything is built."""
+    A bad value raises :class:`~pg_modules.app.config.ConfigError` before anything is built."""
     run_cfg = cfg.copy()
     with open_dict(run_cfg):  # the run config's keys, without this tool's own group
         run_cfg.pop("diagnostics")
@@ -932,7 +932,7 @@ def run(cfg: DictConfig, out_dir: str | Path, log=print) -> dict:
     d = cfg.diagnostics
     saved = None
     if d.checkpoint is not None:
-        from pg_modules.trainers.common import load_checkpoint
+        from pg_modules.app.trainers.common import load_checkpoint
 
         try:
             saved = load_checkpoint(checkpoint_file(d.checkpoint), map_location="cpu")
@@ -942,7 +942,7 @@ def run(cfg: DictConfig, out_dir: str | Path, log=print) -> dict:
             ) from None
         _check_snapshot_config(cfg, saved)
 
-    from pg_modules.trainers.base import resolve_device_and_threads
+    from pg_modules.app.trainers.base import resolve_device_and_threads
 
     resolve_device_and_threads(cfg)  # threads
     out_dir = Path(out_dir)
@@ -980,7 +980,7 @@ def _fmt(x) -> str:
 
 
 def main() -> None:
-    """``python -m pg_modules.diagnostics [overrides]``: Hydra composes ``conf/diagnostics.yaml``."""
+    """``python -m pg_modules.app.diagnostics [overrides]``: Hydra composes ``conf/diagnostics.yaml``."""
     import hydra
     from hydra.core.hydra_config import HydraConfig
 

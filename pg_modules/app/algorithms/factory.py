@@ -2,7 +2,7 @@
 
 It is the one place that knows which loss, critic and estimator each ``algo=`` name
 uses; :func:`build_model` turns the ``network`` / ``head`` configs into the actor and
-critic (through :mod:`pg_modules.modules.factory`, the one builder of heads and critics).
+critic (through :mod:`pg_modules.app.builders.modules`, the one builder of heads and critics).
 
 Example:
     >>> from omegaconf import OmegaConf
@@ -26,7 +26,7 @@ from pg_modules.advantages import (
     NStep,
     TDLambda,
 )  # CRITIC_TARGETS: algo.critic_target
-from pg_modules.modules import build_actor, build_actor_critic, build_critic, build_deterministic_actor
+from pg_modules.app.builders.modules import build_actor, build_actor_critic, build_critic, build_deterministic_actor
 from pg_modules.modules.precision import resolve_precision
 from pg_modules.objectives.a2c import A2CLoss
 from pg_modules.objectives.dpg import DPGLoss
@@ -47,7 +47,7 @@ __all__ = [
 ]
 
 ALGOS = ("reinforce", "a2c", "online_ac", "qac", "ppo", "ddpg")
-#: algorithms trained from a replay buffer (:class:`~pg_modules.trainers.OffPolicyTrainer`),
+#: algorithms trained from a replay buffer (:class:`~pg_modules.app.trainers.OffPolicyTrainer`),
 #: with a deterministic actor and a Q(s, a) critic; the others are on-policy
 OFF_POLICY_ALGOS = ("ddpg",)
 #: algorithms that take ``epochs`` passes over minibatches of each batch (``algo.epochs``,

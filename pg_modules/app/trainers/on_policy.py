@@ -2,7 +2,7 @@
 
 Design note: the loop is our own, not :class:`torchrl.trainers.Trainer` with hooks.
 Collect, update, evaluate and checkpoint read top to bottom in
-:meth:`~pg_modules.trainers.base.Trainer.train` (shared with the off-policy trainer), the
+:meth:`~pg_modules.app.trainers.base.Trainer.train` (shared with the off-policy trainer), the
 algorithm in :meth:`OnPolicyTrainer._update`, like CleanRL; TorchRL's Trainer would spread
 the same steps over half a dozen registered hooks.
 
@@ -16,7 +16,7 @@ modes (``collector.mode``), the only difference between the algorithms' loops:
   (A2C's n-step batches, online actor-critic with one step, PPO's rollouts).
 
 An update is one gradient step on the batch (the loss computes its own advantage),
-or, for the algorithms of :data:`~pg_modules.objectives.factory.EPOCH_ALGOS` (PPO: ``algo.epochs``,
+or, for the algorithms of :data:`~pg_modules.app.algorithms.factory.EPOCH_ALGOS` (PPO: ``algo.epochs``,
 ``algo.minibatch_size``), the advantage is
 computed once on the batch and the loss runs on minibatches drawn without
 replacement from a TorchRL replay buffer, ``epochs`` times over.
@@ -32,11 +32,10 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
-from pg_modules.envs import make_env, make_eval_env  # noqa: F401  (make_eval_env: the evaluation env, base.Trainer)
-from pg_modules.modules.actors import collection_policy
-from pg_modules.objectives.factory import EPOCH_ALGOS, build_loss, build_model
-from pg_modules.trainers import collectors
-from pg_modules.trainers.base import (
+from pg_modules.app.algorithms.factory import EPOCH_ALGOS, build_loss, build_model
+from pg_modules.app.builders.envs import make_env
+from pg_modules.app.trainers import collectors
+from pg_modules.app.trainers.base import (
     CONFIG_BUFFERS,
     RUNNING_REWARD_DECAY,
     Trainer,
@@ -44,7 +43,8 @@ from pg_modules.trainers.base import (
     run_precision,
     steps_batch_frames,
 )
-from pg_modules.trainers.common import evaluate, flatten_parameters, make_optimizer  # noqa: F401  (evaluate: base.Trainer's)
+from pg_modules.app.trainers.common import evaluate, flatten_parameters, make_optimizer  # noqa: F401  (evaluate: base.Trainer's)
+from pg_modules.modules.actors import collection_policy
 
 __all__ = ["OnPolicyTrainer", "make_collector", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY"]
 
@@ -56,14 +56,14 @@ _run_precision = run_precision
 class OnPolicyTrainer(Trainer):
     """Trains an on-policy algorithm (``algo=reinforce|a2c|online_ac|qac|ppo``) from a full run config.
 
-    The run folder, seeding, logging, evaluation and checkpoints are :class:`~pg_modules.trainers.base.Trainer`'s;
+    The run folder, seeding, logging, evaluation and checkpoints are :class:`~pg_modules.app.trainers.base.Trainer`'s;
     this class builds the model, the loss and the collector of its ``collector.mode``, and
     turns each batch into one gradient step (or PPO's epochs of minibatches).
 
     Example:
         >>> import tempfile
         >>> from hydra import compose, initialize_config_dir
-        >>> from pg_modules.config import CONF_DIR
+        >>> from pg_modules.app.config import CONF_DIR
         >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         ...     cfg = compose("config", overrides=["total_frames=600", "env.num_envs=2", "eval.episodes=1",
         ...                                        "collector.episodes_per_batch=2", "logger.progress_bar=false"])
@@ -170,7 +170,7 @@ def _device_less_env(cfg, device: torch.device) -> bool:
 
 
 def make_collector(cfg, env, policy, device, store_next_observation: bool, seed: int = 0):
-    """The collector of ``cfg.collector.kind`` (:mod:`~pg_modules.trainers.collectors`) in the
+    """The collector of ``cfg.collector.kind`` (:mod:`~pg_modules.app.trainers.collectors`) in the
     mode of ``cfg.collector.mode`` (see the module docstring).
 
     A device-less ``env`` (``env.device is None``, CPU tensors) gets a collector without

@@ -1,7 +1,7 @@
 """Schemas of the keys the trainers read: the top level (``seed``, ``device``, ``threads``,
 ``precision``, ``total_frames``), ``eval``, ``checkpoint``, ``collector`` (per ``collector.kind``),
 ``logger`` (per ``logger.name``), ``optim`` (per ``optim.name``) and ``resume`` (see
-:mod:`pg_modules.config` for the schema language; :func:`pg_modules.config.validate` walks them).
+:mod:`pg_modules.app.config` for the schema language; :func:`pg_modules.app.config.validate` walks them).
 
 ``resume=`` is checked here to the end, before any env is built: the path holds a checkpoint,
 the file is one that ``torch.load`` reads (not a text file, not truncated or empty), it is a
@@ -9,7 +9,7 @@ train.py checkpoint, and it was trained with this run's algo, env, network, head
 
 Example:
     >>> from omegaconf import OmegaConf
-    >>> from pg_modules.config import ConfigError
+    >>> from pg_modules.app.config import ConfigError
     >>> try:
     ...     OPTIM.check(OmegaConf.create({"optim": {"name": "rmsprop", "lr": 1e-3, "alpha": 1.0, "eps": 1e-5,
     ...                                             "max_grad_norm": None, "anneal_lr": False}}))
@@ -26,7 +26,8 @@ from pathlib import Path
 
 import torch
 
-from pg_modules.config import (
+from pg_modules.app.builders.envs import GYM_BACKENDS
+from pg_modules.app.config import (
     MAX_SEED,
     Bool,
     Choice,
@@ -40,13 +41,12 @@ from pg_modules.config import (
     fail,
     refuse_unknown_keys,
 )
-from pg_modules.envs.factory import GYM_BACKENDS
+from pg_modules.app.run_folder import quoted_override
+from pg_modules.app.schemas.algo import BUFFER_STORAGES as _ALGO_BUFFER_STORAGES
+from pg_modules.app.trainers.collectors import COLLECTOR_KINDS
+from pg_modules.app.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
+from pg_modules.app.trainers.off_policy import BUFFER_STORAGES
 from pg_modules.modules import PRECISIONS
-from pg_modules.objectives.schema import BUFFER_STORAGES as _ALGO_BUFFER_STORAGES
-from pg_modules.run_folder import quoted_override
-from pg_modules.trainers.collectors import COLLECTOR_KINDS
-from pg_modules.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
-from pg_modules.trainers.off_policy import BUFFER_STORAGES
 from pg_modules.utils import missing_package
 
 __all__ = [
@@ -66,7 +66,7 @@ __all__ = [
 
 #: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
 COLLECTOR_MODES = ("episodes", "steps")
-#: config groups whose choice a resume must keep (as :attr:`pg_modules.trainers.base.Trainer.RESUME_GROUPS`)
+#: config groups whose choice a resume must keep (as :attr:`pg_modules.app.trainers.base.Trainer.RESUME_GROUPS`)
 RESUME_GROUPS = ("algo", "env", "network", "head", "optim")
 
 
@@ -120,7 +120,7 @@ def _video_renders(cfg):
     """With videos on: imageio's ffmpeg plugin imports, and a gym env renders a frame."""
     if not cfg.eval.video:
         return
-    from pg_modules.envs.video import make_video_env, video_requirement
+    from pg_modules.app.video import make_video_env, video_requirement
 
     hint = video_requirement()
     if hint is not None:
@@ -261,7 +261,7 @@ def _budget_holds_a_batch(cfg):
     """collector.mode=steps: the run trains whole batches within total_frames, so at least one."""
     if cfg.collector.mode != "steps":
         return
-    from pg_modules.trainers.base import steps_batch_frames
+    from pg_modules.app.trainers.base import steps_batch_frames
 
     batch = steps_batch_frames(cfg)
     if cfg.total_frames < batch:
@@ -279,7 +279,7 @@ BUDGET = Schema("", (), (_budget_holds_a_batch,))
 
 def read_checkpoint(path) -> dict:
     """The checkpoint ``resume=`` names (a file, or a run folder holding ``checkpoint.pt``), read
-    on the CPU; a one-line :class:`~pg_modules.config.ConfigError` naming ``resume`` when there is
+    on the CPU; a one-line :class:`~pg_modules.app.config.ConfigError` naming ``resume`` when there is
     none, the file is not a checkpoint (a text file, an empty or truncated one) or not train.py's.
 
     Example:
@@ -338,7 +338,7 @@ def _resume(cfg):
                 resume,
                 f"the checkpoint was trained with {group}={trained}, this run asks for {group}={cfg[group]['name']}",
             )
-    trained = state.get("precision")  # precision=auto takes the checkpoint's (pg_modules.trainers.base.run_precision)
+    trained = state.get("precision")  # precision=auto takes the checkpoint's (pg_modules.app.trainers.base.run_precision)
     if cfg.precision != "auto" and trained is not None and trained != cfg.precision:
         fail(
             "resume",

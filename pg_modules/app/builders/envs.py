@@ -84,7 +84,7 @@ def make_env(
     ``evaluation=True`` builds the normalisation transforms of an evaluation env (observation
     statistics frozen, no reward normalisation), and an ``atari`` env without episodic life;
     prefer :func:`make_eval_env`, which also hands it the training statistics.
-    ``render=True`` (gym backends, for videos: :mod:`pg_modules.envs.video`): the gymnasium envs
+    ``render=True`` (gym backends, for videos: :mod:`pg_modules.app.video`): the gymnasium envs
     are made with ``render_mode="rgb_array"`` in a ``SyncVectorEnv`` (``env.vectorization``
     ignored: gymnasium's numpy CartPole does not render per sub-env).
 

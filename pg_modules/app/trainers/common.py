@@ -1,5 +1,5 @@
 """Helpers every trainer uses: device, optimizer, logging, evaluation, checkpoint files (the
-trainer skeleton itself is :class:`pg_modules.trainers.base.Trainer`).
+trainer skeleton itself is :class:`pg_modules.app.trainers.base.Trainer`).
 
 Example:
     >>> resolve_device("cpu")
@@ -26,7 +26,7 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.record.loggers import CSVLogger
 from tqdm.auto import tqdm
 
-from pg_modules.run_folder import resume_override
+from pg_modules.app.run_folder import resume_override
 from pg_modules.utils import atomic_write_text, fsync_path, missing_package
 
 __all__ = [

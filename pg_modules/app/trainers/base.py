@@ -13,23 +13,23 @@
   deterministic evaluation every ``eval.interval_frames``,
   an atomic checkpoint every ``checkpoint.interval_frames`` (the last ``checkpoint.keep``
   kept), the stop at ``total_frames``, at a new solve or at SIGINT / SIGTERM (the batch ends, a
-  checkpoint is written, :class:`~pg_modules.trainers.common.TrainingInterrupted`); the final
+  checkpoint is written, :class:`~pg_modules.app.trainers.common.TrainingInterrupted`); the final
   evaluation and save; the collector and eval env closed, the curve drawn;
 * the pieces updates share: :meth:`Trainer._gradient_step` (non-finite loss and gradient
   checks, clipping, optimizer step), the learning-rate schedule, the episode statistics of a
   batch; after each batch's updates the parameters are checked finite
   (:meth:`Trainer._check_parameters`), and :meth:`Trainer.save` never writes non-finite ones:
-  a :class:`~pg_modules.trainers.common.NonFiniteLossError` names the frame, the update, the
+  a :class:`~pg_modules.app.trainers.common.NonFiniteLossError` names the frame, the update, the
   loss terms and the parameter, and leaves the last checkpoint as it was;
 * checkpoints (:meth:`Trainer.state_dict`, :meth:`Trainer._restore`): weights, optimizer,
   normalisation statistics, counters, RNG (torch, CUDA, numpy, Python) and the config, plus the
   subclass's :meth:`Trainer._extra_state`; a resume refuses another algo, env, network, head or
   optimizer, takes hyperparameters (learning rates, coefficients) from its own config, and cuts
-  the run folder's CSV logs back to the checkpoint's frame (:func:`~pg_modules.trainers.common.cut_logs`).
+  the run folder's CSV logs back to the checkpoint's frame (:func:`~pg_modules.app.trainers.common.cut_logs`).
   The envs are not restored: the collector starts new episodes, seeded with ``seed + frames``.
 
-Subclasses: :class:`~pg_modules.trainers.on_policy.OnPolicyTrainer` and
-:class:`~pg_modules.trainers.off_policy.OffPolicyTrainer`. They implement :meth:`Trainer._build`
+Subclasses: :class:`~pg_modules.app.trainers.on_policy.OnPolicyTrainer` and
+:class:`~pg_modules.app.trainers.off_policy.OffPolicyTrainer`. They implement :meth:`Trainer._build`
 (networks, loss, optimizer), :meth:`Trainer._make_collector` and :meth:`Trainer._update`, and
 may override :meth:`Trainer._make_env`.
 """
@@ -51,15 +51,12 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from pg_modules.config import ConfigError
-from pg_modules.envs import make_env, make_eval_env
-from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
-from pg_modules.modules.precision import machine_line
-from pg_modules.objectives import total_loss
-from pg_modules.objectives.factory import model_precision
-from pg_modules.run_folder import first_line, resume_override
-from pg_modules.trainers.collectors import CollectionStopped, frames_collected
-from pg_modules.trainers.common import (
+from pg_modules.app.algorithms.factory import model_precision
+from pg_modules.app.builders.envs import make_env, make_eval_env
+from pg_modules.app.config import ConfigError
+from pg_modules.app.run_folder import first_line, resume_override
+from pg_modules.app.trainers.collectors import CollectionStopped, frames_collected
+from pg_modules.app.trainers.common import (
     CHECKPOINT_NAME,
     LOG_NAME,
     NonFiniteLossError,
@@ -79,7 +76,10 @@ from pg_modules.trainers.common import (
     save_checkpoint,
     set_rng_state,
 )
-from pg_modules.trainers.preflight import check_env_fits, check_memory, env_field, observations_of
+from pg_modules.app.trainers.preflight import check_env_fits, check_memory, env_field, observations_of
+from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
+from pg_modules.modules.precision import machine_line
+from pg_modules.objectives import total_loss
 
 if TYPE_CHECKING:
     from tensordict.nn import TensorDictModule
@@ -113,7 +113,7 @@ class Trainer:
     _frames_left = 0
     #: a fresh run in the folder of one that never saved a checkpoint: its logs are cut at the start
     _start_over = False
-    #: the parameters' one contiguous buffer (:func:`~pg_modules.trainers.common.flatten_parameters`)
+    #: the parameters' one contiguous buffer (:func:`~pg_modules.app.trainers.common.flatten_parameters`)
     #: where the subclass made one; ``parameters`` and the optimizer then hold it alone
     flat_parameters: torch.nn.Parameter | None = None
     # set by the subclass's _build
@@ -210,7 +210,7 @@ class Trainer:
 
     # ------------------------------------------------------------- subclass hooks
     def _make_env(self):
-        """The training env (default: :func:`~pg_modules.envs.make_env` on the CPU)."""
+        """The training env (default: :func:`~pg_modules.app.builders.envs.make_env` on the CPU)."""
         return make_env(self.cfg.env, seed=self.cfg.seed)
 
     def _build(self) -> None:  # pragma: no cover - every subclass defines it
@@ -325,7 +325,7 @@ class Trainer:
         }
 
     def _collection_should_stop(self) -> bool:
-        """:class:`~pg_modules.trainers.collectors.StoppablePolicy`'s question before each env
+        """:class:`~pg_modules.app.trainers.collectors.StoppablePolicy`'s question before each env
         step: stop at a signal, or (whole-episode batches) once the
         collector's chunks (``collector.frames_per_batch`` steps each, in which TorchRL assembles
         the episodes) have reached the budget."""
@@ -541,7 +541,7 @@ class Trainer:
     def _evaluate(self, logger: RunLogger) -> None:
         """Deterministic evaluation of :attr:`actor` on ``eval.episodes`` parallel envs; with
         ``eval.video``, ``eval.video_episodes`` more on one rendering env, written to
-        ``<run_dir>/videos/eval_<frames>.mp4`` (:mod:`pg_modules.envs.video`)."""
+        ``<run_dir>/videos/eval_<frames>.mp4`` (:mod:`pg_modules.app.video`)."""
         cfg = self.cfg
         if self._eval_env is None:
             self._eval_env = make_eval_env(cfg.env, self.env, seed=cfg.seed + 1_000_003, num_envs=cfg.eval.episodes)
@@ -553,7 +553,7 @@ class Trainer:
         logger.log({"eval/reward_mean": self.last_eval, "eval/reward_std": spread, "eval/wall_time": self.wall_time}, self.frames)
         logger.write(f"[eval] frames {self.frames}: reward {self.last_eval:.2f} +- {spread:.2f}")
         if cfg.eval.get("video", False):  # eval.video_episodes more episodes on one rendering env
-            from pg_modules.envs.video import VIDEO_DIR, make_video_env, record_video
+            from pg_modules.app.video import VIDEO_DIR, make_video_env, record_video
 
             video_env = make_video_env(
                 cfg.env, self.env, seed=cfg.seed + 2_000_003
@@ -693,14 +693,14 @@ def steps_batch_frames(cfg) -> int:
         >>> steps_batch_frames(compose_cfg("algo=ppo", "env=pong"))
         1024
     """
-    from pg_modules.trainers.collectors import frames_per_batch
+    from pg_modules.app.trainers.collectors import frames_per_batch
 
     return frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)
 
 
 def resolve_device_and_threads(cfg) -> torch.device:
     """``cfg.device`` resolved, and ``cfg.threads`` torch threads set (0: torch's default)."""
-    from pg_modules.trainers.common import resolve_device
+    from pg_modules.app.trainers.common import resolve_device
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)

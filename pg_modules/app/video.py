@@ -2,10 +2,10 @@
 
 :func:`make_video_env` builds, for an ``env`` config, a :class:`VideoEnv`: the evaluation env with
 one sub-env (observation normalisation frozen on the training statistics, as
-:func:`~pg_modules.envs.make_eval_env`) and a source of RGB frames:
+:func:`~pg_modules.app.builders.envs.make_eval_env`) and a source of RGB frames:
 
 * ``gym`` / ``gym_wrapper`` backends (classic control, MuJoCo): the gymnasium env made with
-  ``render_mode="rgb_array"`` (:func:`~pg_modules.envs.make_env` with ``render=True``), one
+  ``render_mode="rgb_array"`` (:func:`~pg_modules.app.builders.envs.make_env` with ``render=True``), one
   ``render()`` per step. MuJoCo needs an OpenGL backend: on a Linux machine without a display and
   without ``MUJOCO_GL`` set, ``MUJOCO_GL=egl`` is chosen, ``osmesa`` where EGL fails;
 * ``pong`` (Karpathy's setup): the raw 210x160 RGB ALE frame the preprocessing starts from;
@@ -48,7 +48,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from pg_modules.envs.factory import ATARI_KEYS, GYM_BACKENDS, atari_game, make_eval_env
+from pg_modules.app.builders.envs import ATARI_KEYS, GYM_BACKENDS, atari_game, make_eval_env
 from pg_modules.utils import missing_package
 
 __all__ = ["VIDEO_DIR", "VideoEnv", "make_video_env", "record_video", "video_requirement", "write_mp4"]

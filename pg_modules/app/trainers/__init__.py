@@ -2,14 +2,14 @@
 loop, and the helpers every trainer uses (:mod:`.common`).
 
 Example:
-    >>> from pg_modules.trainers import OffPolicyTrainer, OnPolicyTrainer, trainer_class
+    >>> from pg_modules.app.trainers import OffPolicyTrainer, OnPolicyTrainer, trainer_class
     >>> trainer_class("ddpg") is OffPolicyTrainer, trainer_class("ppo") is OnPolicyTrainer
     (True, True)
 """
 
-from pg_modules.objectives.factory import OFF_POLICY_ALGOS
-from pg_modules.trainers.base import Trainer
-from pg_modules.trainers.common import (
+from pg_modules.app.algorithms.factory import OFF_POLICY_ALGOS
+from pg_modules.app.trainers.base import Trainer
+from pg_modules.app.trainers.common import (
     NonFiniteLossError,
     ResumeError,
     RunLogger,
@@ -19,8 +19,8 @@ from pg_modules.trainers.common import (
     plot_run,
     save_checkpoint,
 )
-from pg_modules.trainers.off_policy import OffPolicyTrainer, make_replay_buffer
-from pg_modules.trainers.on_policy import OnPolicyTrainer, make_collector
+from pg_modules.app.trainers.off_policy import OffPolicyTrainer, make_replay_buffer
+from pg_modules.app.trainers.on_policy import OnPolicyTrainer, make_collector
 
 __all__ = [
     "Trainer",
@@ -41,5 +41,5 @@ __all__ = [
 
 
 def trainer_class(algo: str) -> type[Trainer]:
-    """The trainer of ``algo=`` (an ``algo.name``): off-policy for :data:`~pg_modules.objectives.factory.OFF_POLICY_ALGOS`."""
+    """The trainer of ``algo=`` (an ``algo.name``): off-policy for :data:`~pg_modules.app.algorithms.factory.OFF_POLICY_ALGOS`."""
     return OffPolicyTrainer if algo in OFF_POLICY_ALGOS else OnPolicyTrainer

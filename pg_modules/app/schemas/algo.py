@@ -1,5 +1,5 @@
 """Schema of the ``algo`` group, one per ``algo.name`` (``reinforce``, ``a2c``, ``online_ac``,
-``qac``, ``ppo``, ``ddpg``); the schema language is :mod:`pg_modules.config`'s.
+``qac``, ``ppo``, ``ddpg``); the schema language is :mod:`pg_modules.app.config`'s.
 
 The cross-field rules pair each algorithm with what it needs elsewhere: REINFORCE whole
 episodes (``collector.mode=episodes``), PPO fixed-size rollouts no smaller than a minibatch,
@@ -8,7 +8,7 @@ replay buffer larger than its warm-up.
 
 Example:
     >>> from tests.helpers import compose_cfg
-    >>> from pg_modules.config import ConfigError
+    >>> from pg_modules.app.config import ConfigError
     >>> try:
     ...     ALGO.check(compose_cfg("algo=ddpg", "env=cartpole"))
     ... except ConfigError as error:
@@ -19,14 +19,14 @@ Example:
 from __future__ import annotations
 
 from pg_modules.advantages import BASELINES
-from pg_modules.config import Bool, Choice, Int, Options, Real, Schema, Str, fail
+from pg_modules.app.algorithms.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
+from pg_modules.app.config import Bool, Choice, Int, Options, Real, Schema, Str, fail
 from pg_modules.modules import NOISES
-from pg_modules.objectives.factory import ALGOS, CRITIC_TARGETS, ESTIMATORS, RETURN_TYPES
 
 __all__ = ["ALGO", "LOSS_TYPES", "BUFFER_STORAGES", "BUFFER_ON_RESUME"]
 
 LOSS_TYPES = ("l2", "l1", "smooth_l1")
-#: ``algo.buffer_storage`` (as :data:`pg_modules.trainers.off_policy.BUFFER_STORAGES`)
+#: ``algo.buffer_storage`` (as :data:`pg_modules.app.trainers.off_policy.BUFFER_STORAGES`)
 BUFFER_STORAGES = ("memory", "disk")
 #: ``algo.buffer_on_resume``: a saved replay buffer that fails its checks refuses the resume
 #: (``verify``), or the run goes on with an empty buffer (``refill``); a sound one loads either way
@@ -60,7 +60,7 @@ def _needs_mode(algo, mode, why):
 
 
 def _minibatch_fits(cfg):
-    from pg_modules.trainers.collectors import frames_per_batch
+    from pg_modules.app.trainers.collectors import frames_per_batch
 
     batch = frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)
     if cfg.algo.minibatch_size > batch:
@@ -108,7 +108,7 @@ def _ddpg_pairings(cfg):
 
 def _ddpg_buffer_dir(cfg):
     """algo.buffer_dir: a folder the disk buffer can write (only algo.buffer_storage=disk reads it)."""
-    from pg_modules.run_folder import folder_problem
+    from pg_modules.app.run_folder import folder_problem
 
     folder = cfg.algo.buffer_dir
     if folder is None:

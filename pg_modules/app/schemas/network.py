@@ -1,12 +1,12 @@
 """Schemas of the ``network`` group (one per ``network.name``) and the ``head`` group (one per
-``head.name``); the schema language is :mod:`pg_modules.config`'s.
+``head.name``); the schema language is :mod:`pg_modules.app.config`'s.
 
 The cross-field rules: an image network needs the pixel env backend it reads, a head must suit
 the env's action space (Bernoulli: exactly two actions), and a shared trunk needs a layer.
 
 Example:
     >>> from tests.helpers import compose_cfg
-    >>> from pg_modules.config import ConfigError
+    >>> from pg_modules.app.config import ConfigError
     >>> try:
     ...     HEAD.check(compose_cfg("env=pendulum", "head=categorical"))
     ... except ConfigError as error:
@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import math
 
-from pg_modules.config import Bool, Choice, Int, IntList, Options, Real, Schema, fail
+from pg_modules.app.builders.modules import NETWORKS
+from pg_modules.app.config import Bool, Choice, Int, IntList, Options, Real, Schema, fail
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, SIGMA_MODES
-from pg_modules.modules.factory import NETWORKS
 from pg_modules.modules.networks import ACTIVATIONS, MLP_INITS
 
 __all__ = ["NETWORK", "HEAD", "IMAGE_NETWORKS"]

@@ -2,12 +2,12 @@
 
 Each config group declares its keys in a schema next to the code it configures:
 
-* ``pg_modules/trainers/schema.py``: the top-level keys (``seed``, ``device``, ...), ``eval``,
+* ``pg_modules/app/schemas/run.py``: the top-level keys (``seed``, ``device``, ...), ``eval``,
   ``checkpoint``, ``collector``, ``logger``, ``optim`` and ``resume`` (the checkpoint is opened and
   its algo/env/network/head/optim compared here, before any env is built);
-* ``pg_modules/envs/schema.py``: ``env``, one schema per ``env.backend``;
-* ``pg_modules/objectives/schema.py``: ``algo``, one schema per ``algo.name``;
-* ``pg_modules/modules/schema.py``: ``network`` (per ``network.name``) and ``head`` (per ``head.name``).
+* ``pg_modules/app/schemas/env.py``: ``env``, one schema per ``env.backend``;
+* ``pg_modules/app/schemas/algo.py``: ``algo``, one schema per ``algo.name``;
+* ``pg_modules/app/schemas/network.py``: ``network`` (per ``network.name``) and ``head`` (per ``head.name``).
 
 A schema is data: :class:`Field` entries (type, range or choices, null allowed, key optional)
 plus the group's cross-field rules (functions of the whole config); :class:`Options` picks an
@@ -46,7 +46,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from pg_modules.run_folder import first_line, folder_problem
+from pg_modules.app.run_folder import first_line, folder_problem
 
 __all__ = [
     "CONF_DIR",
@@ -409,10 +409,10 @@ def schemas() -> tuple:
     collector, evaluation, checkpoint and logger; the env (the algo's rules use
     ``env.num_envs``), the algo, network, head, optimizer, the budget against a batch; last the
     resume checkpoint (the only check that reads a file)."""
-    from pg_modules.envs.schema import ENV
-    from pg_modules.modules.schema import HEAD, NETWORK
-    from pg_modules.objectives.schema import ALGO
-    from pg_modules.trainers.schema import BUDGET, CHECKPOINT, COLLECTOR, EVAL, LOGGER, OPTIM, RESUME, RUN
+    from pg_modules.app.schemas.algo import ALGO
+    from pg_modules.app.schemas.env import ENV
+    from pg_modules.app.schemas.network import HEAD, NETWORK
+    from pg_modules.app.schemas.run import BUDGET, CHECKPOINT, COLLECTOR, EVAL, LOGGER, OPTIM, RESUME, RUN
 
     return (RUN, COLLECTOR, EVAL, CHECKPOINT, LOGGER, ENV, ALGO, NETWORK, HEAD, OPTIM, BUDGET, RESUME)
 
@@ -446,7 +446,7 @@ def check_video(cfg):
         ...     print(error)
         eval.video = 'yes': must be true or false
     """
-    from pg_modules.trainers.schema import VIDEO
+    from pg_modules.app.schemas.run import VIDEO
 
     VIDEO.check(cfg)
 
@@ -465,14 +465,14 @@ def check_logger(cfg):
         ...     print(error)
         logger.name = 'tb': must be one of csv, tensorboard, wandb
     """
-    from pg_modules.trainers.schema import LOGGER
+    from pg_modules.app.schemas.run import LOGGER
 
     LOGGER.check(cfg)
 
 
 def _validate_model(cfg):
-    """The ``network`` and ``head`` groups (their schemas in :mod:`pg_modules.modules.schema`)."""
-    from pg_modules.modules.schema import HEAD, NETWORK
+    """The ``network`` and ``head`` groups (their schemas in :mod:`pg_modules.app.schemas.network`)."""
+    from pg_modules.app.schemas.network import HEAD, NETWORK
 
     NETWORK.check(cfg)
     HEAD.check(cfg)

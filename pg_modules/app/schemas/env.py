@@ -1,5 +1,5 @@
 """Schema of the ``env`` group, one per ``env.backend`` (``gym``, ``gym_wrapper``, ``pong``,
-``atari``); the schema language is :mod:`pg_modules.config`'s.
+``atari``); the schema language is :mod:`pg_modules.app.config`'s.
 
 Besides the types and ranges: a gym backend's ``env.id`` must be a registered gymnasium id (one
 line naming the closest ids otherwise), ``env.vectorization=vector_entry_point`` needs an env
@@ -8,7 +8,7 @@ the observation/reward normalisation is the gym backends' only.
 
 Example:
     >>> from omegaconf import OmegaConf
-    >>> from pg_modules.config import ConfigError
+    >>> from pg_modules.app.config import ConfigError
     >>> try:
     ...     check_gym_id(OmegaConf.create({"env": {"id": "CartPol-v1"}}))
     ... except ConfigError as error:
@@ -21,8 +21,8 @@ from __future__ import annotations
 import difflib
 import importlib
 
-from pg_modules.config import Bool, Choice, ConfigError, Int, IntList, Options, Real, Schema, Str, _get, fail
-from pg_modules.envs.factory import BACKENDS
+from pg_modules.app.builders.envs import BACKENDS
+from pg_modules.app.config import Bool, Choice, ConfigError, Int, IntList, Options, Real, Schema, Str, _get, fail
 from pg_modules.envs.gym_vector import VECTORIZATIONS
 
 __all__ = ["ENV", "ACTION_SPACES", "PONG_ACTIONS", "check_gym_id"]
@@ -72,8 +72,8 @@ def check_gym_id(cfg):
 
 def _env_installed(cfg):
     """What the env needs beyond gymnasium imports (MuJoCo, Box2D, ale-py and its ROMs): one line
-    naming the package and how to install it (:func:`pg_modules.envs.factory.env_requirement`)."""
-    from pg_modules.envs import factory
+    naming the package and how to install it (:func:`pg_modules.app.builders.envs.env_requirement`)."""
+    from pg_modules.app.builders import envs as factory
 
     env_requirement = getattr(factory, "env_requirement", None)
     hint = None if env_requirement is None else env_requirement(cfg.env)
@@ -95,7 +95,7 @@ def _no_normalisation(cfg):
 
 
 def _atari_game(cfg):
-    from pg_modules.envs.factory import atari_game
+    from pg_modules.app.builders.envs import atari_game
 
     try:
         atari_game(cfg.env)  # env.game: a known ALE game
@@ -147,7 +147,7 @@ _PONG = Schema(
     ),
     (check_gym_id, _no_normalisation, _distinct_actions),
 )
-# the atari keys are optional (defaults: pg_modules.envs.factory.ATARI_KEYS)
+# the atari keys are optional (defaults: pg_modules.app.builders.envs.ATARI_KEYS)
 _ATARI = Schema(
     "env",
     (

@@ -1,12 +1,12 @@
 """Checks a trainer makes once its env exists, before it builds or trains anything big: the env's
 spaces suit the config's head and network, and the networks and the replay buffer fit in the
 machine's memory (and a disk buffer on its disk). Each failure is one
-:class:`~pg_modules.config.ConfigError` line naming the field, which ``train.py`` prints with
+:class:`~pg_modules.app.config.ConfigError` line naming the field, which ``train.py`` prints with
 exit code 2.
 
 Example:
     >>> from tests.helpers import compose_cfg
-    >>> from pg_modules.envs import make_env
+    >>> from pg_modules.app.builders.envs import make_env
     >>> cfg = compose_cfg("env=cartpole", "env.id=Pendulum-v1")
     >>> env = make_env(cfg.env, seed=0)
     >>> try:
@@ -26,9 +26,9 @@ from pathlib import Path
 import torch
 from torchrl.data import Binary, Categorical, MultiCategorical, MultiOneHot, OneHot
 
-from pg_modules.config import ConfigError, fail
+from pg_modules.app.config import ConfigError, fail
+from pg_modules.app.run_folder import existing_ancestor, first_line
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS
-from pg_modules.run_folder import existing_ancestor, first_line
 
 __all__ = ["check_env_fits", "check_memory", "available_memory", "networks_bytes", "env_field", "observations_of"]
 
@@ -133,7 +133,7 @@ def networks_bytes(cfg, env) -> int:
         ConfigError: the network cannot take the env's observations (frames too small for its
             convolutions).
     """
-    from pg_modules.modules.factory import build_network
+    from pg_modules.app.builders.modules import build_network
 
     shape = _observation_shape(env)
     if shape is None:

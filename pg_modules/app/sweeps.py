@@ -47,7 +47,7 @@ from typing import IO, Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from pg_modules.run_folder import resume_override
+from pg_modules.app.run_folder import resume_override
 from pg_modules.utils import atomic_write_text, missing_package
 
 __all__ = [

@@ -14,7 +14,7 @@ uniformly, followed by a Polyak update of the target networks
 Ornstein-Uhlenbeck process's scale) anneals over ``algo.noise_annealing_frames``.
 
 Run folder, seeding, logging, the progress bar, deterministic evaluation, checkpoints, resume
-and their validation are :class:`~pg_modules.trainers.base.Trainer`'s, as for the on-policy
+and their validation are :class:`~pg_modules.app.trainers.base.Trainer`'s, as for the on-policy
 trainer, training rows too (every ``logger.interval_frames`` frames, the means over the updates
 in between).
 
@@ -35,7 +35,7 @@ older rows they overwrote). ``buffer.json`` also holds the manifest: each stored
 and block checksums (``zlib.crc32``; a save checksums only the blocks it wrote). A resume checks
 the copy before training starts (:func:`verify_replay_buffer`): a missing folder, a missing,
 extra, truncated or changed file, or an unreadable ``buffer.json`` or storage ``meta.json``
-refuses the resume in one line naming the file (:class:`~pg_modules.trainers.common.ResumeError`),
+refuses the resume in one line naming the file (:class:`~pg_modules.app.trainers.common.ResumeError`),
 or, with ``algo.buffer_on_resume=refill``, goes on with an empty buffer after a one-line
 warning. With ``algo.save_buffer=false`` (or ``refill``) a resume starts from an empty buffer:
 it collects ``algo.learning_starts`` transitions with the current policy and noise (the uniform
@@ -60,15 +60,15 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import AdditiveGaussianModule
 
-from pg_modules.envs import make_env
+from pg_modules.app.algorithms.factory import build_loss, build_model
+from pg_modules.app.builders.envs import make_env
+from pg_modules.app.schemas.algo import BUFFER_ON_RESUME
+from pg_modules.app.trainers import collectors
+from pg_modules.app.trainers.base import Trainer
+from pg_modules.app.trainers.common import ResumeError, find_checkpoint, make_optimizer
+from pg_modules.app.trainers.on_policy import _device_less_env
 from pg_modules.modules import exploration_noise, noisy_collection_policy
 from pg_modules.objectives import SoftUpdate
-from pg_modules.objectives.factory import build_loss, build_model
-from pg_modules.objectives.schema import BUFFER_ON_RESUME
-from pg_modules.trainers import collectors
-from pg_modules.trainers.base import Trainer
-from pg_modules.trainers.common import ResumeError, find_checkpoint, make_optimizer
-from pg_modules.trainers.on_policy import _device_less_env
 from pg_modules.utils import atomic_write_text, fsync_path
 
 __all__ = [
@@ -98,7 +98,7 @@ class OffPolicyTrainer(Trainer):
     Example:
         >>> import tempfile
         >>> from hydra import compose, initialize_config_dir
-        >>> from pg_modules.config import CONF_DIR
+        >>> from pg_modules.app.config import CONF_DIR
         >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         ...     cfg = compose("config", overrides=["algo=ddpg", "env=pendulum", "total_frames=300",
         ...                   "algo.init_random_frames=100", "algo.learning_starts=100", "algo.batch_size=32",

@@ -14,10 +14,10 @@
   collectors as Ray actors, on the machines of a Ray cluster (``collector.ray_address``; null
   starts a local Ray). Needs ``pip install "ray[default]"``.
 
-The worker processes rebuild the env from its config (:func:`~pg_modules.envs.make_env`), so the
+The worker processes rebuild the env from its config (:func:`~pg_modules.app.builders.envs.make_env`), so the
 training process keeps its env only for the specs. With workers, an env's own state that the
 trainer reads (observation/reward normalisation statistics) would stay in the workers: those
-combinations are refused by :mod:`pg_modules.config`.
+combinations are refused by :mod:`pg_modules.app.config`.
 
 Example:
     >>> COLLECTOR_KINDS
@@ -35,7 +35,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
-from pg_modules.envs import make_env
+from pg_modules.app.builders.envs import make_env
 
 __all__ = [
     "CollectionStopped",

@@ -1,4 +1,4 @@
-"""Aggregate run folders into a report: ``python -m pg_modules.report <run or sweep folder>... [--out DIR]``.
+"""Aggregate run folders into a report: ``python -m pg_modules.app.report <run or sweep folder>... [--out DIR]``.
 
 Finds every run under the folders given (a run folder is one that holds ``.hydra/config.yaml``;
 ``python train.py`` and ``python train.py -m`` sweeps write the same layout), groups the runs by
@@ -19,7 +19,7 @@ the intervals are percentile intervals of a stratified bootstrap over runs (rlia
 ``StratifiedBootstrap``: runs are resampled with replacement within each task; a group here is
 one task), from a fixed RNG seed, so a report is reproducible.
 
-Run folder layout read here (written by :class:`pg_modules.trainers.common.RunLogger` and Hydra)::
+Run folder layout read here (written by :class:`pg_modules.app.trainers.common.RunLogger` and Hydra)::
 
     <run>/.hydra/config.yaml              the composed config (its ``seed``)
     <run>/.hydra/overrides.yaml           the command-line overrides, a YAML list of "key=value"
@@ -102,7 +102,7 @@ CSV_COLUMNS = (
     "wall_time_min_mean",
 )
 
-#: what a ``status.json`` or a summary row may say (``pg_modules.sweeps.STATUSES``; not imported:
+#: what a ``status.json`` or a summary row may say (``pg_modules.app.sweeps.STATUSES``; not imported:
 #: it would load torch); all but ``completed`` count as failed
 STATUSES = ("completed", "failed", "interrupted")
 SCALARS = Path("logs") / "scalars"
@@ -732,7 +732,7 @@ def write_report(*folders, out=None, reps: int = REPS, seed: int = SEED) -> dict
     return paths
 
 
-USAGE = "report: give one or more run or sweep folders, e.g. python -m pg_modules.report multirun/2026-12-21/10-00-00"
+USAGE = "report: give one or more run or sweep folders, e.g. python -m pg_modules.app.report multirun/2026-12-21/10-00-00"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -742,7 +742,7 @@ class _Parser(argparse.ArgumentParser):
         if "required: folders" in message:
             line = USAGE
         else:
-            line = f"report: {message} (python -m pg_modules.report --help)"
+            line = f"report: {message} (python -m pg_modules.app.report --help)"
         print(line, file=sys.stderr)
         raise SystemExit(2)
 
@@ -764,7 +764,7 @@ def main(argv=None) -> int:
     """The command line; returns the exit status (2 with one ``report: ...`` line on stderr for
     no folder or a bad argument, a missing folder, no runs, or a report that cannot be written)."""
     parser = _Parser(
-        prog="python -m pg_modules.report",
+        prog="python -m pg_modules.app.report",
         description="Aggregate run or sweep folders over seeds: report.md, report.csv and curves.png.",
     )
     parser.add_argument("folders", nargs="+", help="run folders, sweep folders (multirun/<date>/<time>) or any folder above them")

@@ -1,0 +1,1 @@
+"""What each ``algo=`` builds: its actor, critic and loss, and its traits."""

@@ -1,0 +1,1 @@
+"""Envs and networks built from their config groups (``env``, ``network``, ``head``)."""
