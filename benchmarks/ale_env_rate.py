@@ -58,12 +58,12 @@ import numpy as np
 import torch
 
 try:
-    import pg_modules  # noqa: F401
+    import benchmarks  # noqa: F401
 except ImportError:  # run from a checkout: python benchmarks/ale_env_rate.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, _ale_gym_wrapper_env, make_native_vector_env  # noqa: E402
-from pg_modules.envs.pong import make_pong_env  # noqa: E402
+from benchmarks.ale_reference import ale_gym_wrapper_env, make_pong_env  # noqa: E402
+from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, make_native_vector_env  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 #: ``env=atari`` (conf/env/atari.yaml) settings, training env
@@ -123,7 +123,7 @@ def make_cases(mode: str, num_envs: int, game: str = "Pong") -> dict:
         "native": lambda: _Native(make_native_vector_env(game, num_envs, **native_settings), np_actions),
         "AleVectorEnv": lambda: _TorchRL(AleVectorEnv(game, num_envs, **settings), t_actions),
         "GymWrapper": lambda: _TorchRL(
-            _ale_gym_wrapper_env(make_native_vector_env(game, num_envs, **native_settings)), t_actions
+            ale_gym_wrapper_env(make_native_vector_env(game, num_envs, **native_settings)), t_actions
         ),
     }
     if mode == "raw":

@@ -14,7 +14,7 @@ Two versions of each:
 
 * ``before``: the previous pipeline, still buildable: TorchRL's ``GymWrapper`` over the same native
   ALE vector env (``make_pong_env(backend="ale_vector_gym_wrapper")`` for REINFORCE,
-  ``pg_modules.envs.ale._ale_gym_wrapper_env`` for PPO, with ``RewardSum`` / ``StepCounter``;
+  ``benchmarks.ale_reference.ale_gym_wrapper_env`` for PPO, with ``RewardSum`` / ``StepCounter``;
   the PPO one without the life-loss ``terminated``, which only AleVectorEnv derives: the same
   steps otherwise), ``precision=float32``; for PPO also the shared trunk run twice per loss step (the loss's
   ``_shared_trunk`` patched to ``None``) and the critic run on every next state
@@ -85,16 +85,16 @@ from torchrl.envs import ExplorationType, set_exploration_type  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 try:
-    import pg_modules  # noqa: F401
+    import benchmarks  # noqa: F401
 except ImportError:  # run from a checkout: python benchmarks/pong_pipeline.py
     sys.path.insert(0, str(ROOT))
 
+from benchmarks.ale_reference import ale_gym_wrapper_env, make_ale_vector_env, make_pong_env  # noqa: E402
 from pg_modules.advantages import temporal_difference  # noqa: E402
 from pg_modules.app.builders.envs import ATARI_KEYS, atari_game  # noqa: E402
 from pg_modules.app.trainers import on_policy  # noqa: E402
 from pg_modules.app.trainers.on_policy import OnPolicyTrainer  # noqa: E402
-from pg_modules.envs.ale import _ale_gym_wrapper_env, make_native_vector_env  # noqa: E402
-from pg_modules.envs.pong import make_ale_vector_env, make_pong_env  # noqa: E402
+from pg_modules.envs.ale import make_native_vector_env  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 PIPELINES = {
@@ -164,7 +164,7 @@ def before_env(env_cfg, *, seed: int = 0, **_):
             device="cpu",
         )
     venv = make_native_vector_env(atari_game(env_cfg), env_cfg.num_envs, **_native_atari_kwargs(env_cfg))
-    return _ale_gym_wrapper_env(venv, seed=seed, device="cpu")
+    return ale_gym_wrapper_env(venv, seed=seed, device="cpu")
 
 
 def raw_env(env_cfg):

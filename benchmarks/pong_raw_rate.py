@@ -3,7 +3,7 @@
 Measures, in one run and with the same env count and frame settings:
 
 (a) the raw :class:`ale_py.vector_env.AtariVectorEnv` (built by
-    :func:`pg_modules.envs.pong.make_ale_vector_env`, raw RGB frames) stepping
+    :func:`benchmarks.ale_reference.make_ale_vector_env`, raw RGB frames) stepping
     random actions from the agent's action subset, no TorchRL;
 (b) :func:`pg_modules.envs.pong.make_pong_env` rolled out by a
     :class:`torchrl.collectors.Collector` with a random policy;
@@ -35,11 +35,11 @@ from pathlib import Path
 import numpy as np
 
 try:
-    import pg_modules  # noqa: F401
+    import benchmarks  # noqa: F401
 except ImportError:  # run from a checkout: python benchmarks/pong_raw_rate.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pg_modules.envs.pong import make_ale_vector_env, make_pong_env  # noqa: E402
+from benchmarks.ale_reference import make_ale_vector_env, make_pong_env  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 

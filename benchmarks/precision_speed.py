@@ -7,7 +7,7 @@ weights, and times on the same uint8 ``[batch, 4, 84, 84]`` batch:
 
 * an A2C update: :class:`pg_modules.objectives.A2CLoss` forward (actor and critic),
   ``backward``, one optimizer step (Adam, or ``--optim rmsprop``), in samples/s;
-* inference: the collector's policy call (:func:`~pg_modules.modules.actors.collection_policy`,
+* inference: the collector's policy call (:func:`~pg_modules.modules.collection.collection_policy`,
   a sampled action and its log-probability, no grad) at ``--inference-batch`` (16), in samples/s.
 
 Median over ``--rounds`` rounds, the two precisions taking turns within each round (a load
@@ -34,7 +34,7 @@ from torchrl.data import Bounded, Categorical
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from pg_modules.app.builders.modules import build_actor_critic
-from pg_modules.modules.actors import collection_policy
+from pg_modules.modules.collection import collection_policy
 from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import A2CLoss
 

@@ -23,6 +23,8 @@ diagnostics:
   out: null                 # output folder of the table, CSV and plot; null: the Hydra run folder
 
 hydra:
+  job:
+    name: diagnostics       # as train.py's runs name theirs: the run folder's diagnostics.log
   run:
     dir: outputs/diagnostics/${now:%Y-%m-%d}/${now:%H-%M-%S}_${hydra:runtime.choices.env}
   sweep:

@@ -49,6 +49,14 @@ def with_params(module: nn.Module, params: TensorDictBase | None):
     (``params.to_module(module) if functional else nullcontext()``). Parameters that are
     already the module's own (a loss's functional parameters usually are: see
     :func:`params_installed`) are not swapped in and out.
+
+    Example:
+        >>> import torch
+        >>> layer = nn.Linear(2, 1)
+        >>> zeros = TensorDict.from_module(layer).apply(torch.zeros_like)
+        >>> with with_params(layer, zeros):
+        ...     layer(torch.ones(1, 2))
+        tensor([[0.]])
     """
     if params is None or params_installed(module, params):
         return nullcontext()
@@ -62,10 +70,8 @@ def params_installed(module: nn.Module, params: TensorDictBase) -> bool:
     under that name, so that ``params.to_module(module)`` would swap each one for itself.
 
     A loss's own functional parameters (``TensorDict.from_module(..., as_module=True)``) are the
-    module's parameters: checking that walks plain dicts (~5 us for a 3-layer MLP), where the
-    swap in and out costs ~70-100 us (three times per A2C update, about -0.2 ms of its ~2.3 ms
-    on CartPole). Anything but a plain ``TensorDict`` (or a ``TensorDictParams`` over one)
-    answers ``False``.
+    module's parameters, and then the swap can be skipped. Anything but a plain ``TensorDict``
+    (or a ``TensorDictParams`` over one) answers ``False``.
 
     Example:
         >>> layer = nn.Linear(2, 1)
@@ -92,8 +98,7 @@ def params_installed(module: nn.Module, params: TensorDictBase) -> bool:
 def tensor_module(module: nn.Module, out_key) -> nn.Module | None:
     """``module.module`` when ``module`` is a plain ``TensorDictModule`` (or ``ValueOperator``)
     from one tensor entry to ``out_key`` with no hooks, so that calling it on that tensor is
-    ``module``'s forward without the tensordict round trip (a select and a dispatch, ~30-100 us
-    on the small batches of A2C); else ``None``.
+    ``module``'s forward without the tensordict round trip (a select and a dispatch); else ``None``.
 
     Example:
         >>> from tensordict.nn import TensorDictModule
@@ -139,7 +144,12 @@ def atomic_write_text(path, text: str) -> None:
 
 def fsync_path(path) -> None:
     """``fsync`` a file, or a folder (its entries: a rename in it is on disk); a file system
-    that cannot (some refuse folders) is left as it is."""
+    that cannot (some refuse folders) is left as it is.
+
+    Example:
+        >>> import tempfile
+        >>> fsync_path(tempfile.gettempdir())
+    """
     import os
 
     try:

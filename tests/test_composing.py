@@ -2,7 +2,7 @@
 
 Every ```python block of the guide runs in a fresh namespace (its own ``assert``s check
 what it shows); every ``pg_modules.*`` and ``torchrl.*`` name the guide cites exists; the
-install note agrees with ``pyproject.toml`` and the README; ``pg_modules.__all__`` and each
+install note states the torch range the installed package requires and the README's pin; ``pg_modules.__all__`` and each
 subpackage's ``__all__`` name only real objects, and the top level re-exports each
 subpackage's main classes without importing torch.
 """
@@ -10,6 +10,7 @@ subpackage's main classes without importing torch.
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import re
 import subprocess
 import sys
@@ -24,11 +25,20 @@ from tests.helpers import ROOT
 GUIDE = ROOT / "docs" / "composing.md"
 
 
+def _section(title: str) -> str:
+    """The text of the guide's ``## <n>. <title>`` section, found by its title."""
+    text = GUIDE.read_text()
+    start = re.search(rf"^## \d+\. {re.escape(title)}$", text, re.M)
+    assert start, title
+    end = re.search(r"^## ", text[start.end() :], re.M)
+    return text[start.end() : start.end() + end.start()] if end else text[start.end() :]
+
+
 def _blocks() -> list[tuple[str, str]]:
-    """``(id, source)`` of each ```python block: the id is its section's number and the block's
-    place in that section (``"1-2"``: section 1's second block)."""
-    blocks, section, count = [], "0", 0
-    for match in re.finditer(r"^## (\d+)\.[^\n]*$|^```python\n(.*?)^```$", GUIDE.read_text(), re.M | re.S):
+    """``(id, source)`` of each ```python block: the id is its section's title and the block's
+    place in that section (``"Our loss in TorchRL's Trainer-2"``: that section's second block)."""
+    blocks, section, count = [], "intro", 0
+    for match in re.finditer(r"^## \d+\. ([^\n]*)$|^```python\n(.*?)^```$", GUIDE.read_text(), re.M | re.S):
         if match.group(1) is not None:
             section, count = match.group(1), 0
         else:
@@ -40,11 +50,12 @@ def _blocks() -> list[tuple[str, str]]:
 BLOCKS = _blocks()
 
 
-def test_guide_has_its_sections():
-    text = GUIDE.read_text()
-    titles = re.findall(r"^## (\d+)\. (.*)$", text, re.M)
-    assert [number for number, _ in titles] == ["1", "2", "3", "4", "5", "6"]
-    assert {section.split("-")[0] for section, _ in BLOCKS} == {"1", "2", "3", "4"}  # 5, 6: a table, a note
+def test_every_how_to_section_has_examples_to_run():
+    """Each section that shows how to use a piece holds examples (run below); the names table and
+    the install note hold none."""
+    titles = re.findall(r"^## \d+\. (.*)$", GUIDE.read_text(), re.M)
+    with_examples = {block_id.rsplit("-", 1)[0] for block_id, _ in BLOCKS}
+    assert with_examples == set(titles) - {"Our names against TorchRL's", "Installing beside another project's torch"}
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -87,14 +98,14 @@ def test_every_cited_name_exists():
 
 
 def test_table_rows_cover_the_losses_and_estimators():
-    """Each loss and estimator class of the two subpackages has its row in section 5."""
+    """Each loss and estimator class of the two subpackages has its row in the names table."""
     from torchrl.objectives import LossModule
     from torchrl.objectives.value import ValueEstimatorBase
 
     import pg_modules.advantages as advantages
     import pg_modules.objectives as objectives
 
-    table = GUIDE.read_text().split("## 5.")[1].split("## 6.")[0]
+    table = _section("Our names against TorchRL's")
     rows = set(re.findall(r"^\| `pg_modules\.\w+\.(\w+)`", table, re.M))
     # by class name: an alias (DDPGLoss, TD0Estimator, ...) is covered by its class's row
     losses = {
@@ -108,15 +119,15 @@ def test_table_rows_cover_the_losses_and_estimators():
     assert (losses - {"PolicyGradientLoss"}) | estimators <= rows
 
 
-def test_install_note_matches_pyproject_and_readme():
-    pyproject = (ROOT / "pyproject.toml").read_text()  # no tomllib: Python 3.10 is supported
-    dependencies = re.findall(r'^\s*"([^"]+)",', pyproject.split("dependencies = [")[1].split("\n]")[0], re.M)
-    (torch_requirement,) = [d for d in dependencies if re.match(r"torch(?![\w-])", d)]
-    assert torch_requirement == "torch>=2.11"  # a range: pg_modules installs beside another project's torch
+def test_the_install_note_states_the_installed_torch_range_and_the_readme_pin():
+    """The installed package requires a torch range, not a pin (it installs beside another
+    project's torch), and the install note names that range and the README's fresh-machine pin."""
+    requirements = [r for r in importlib.metadata.requires("pg_modules") or [] if "extra ==" not in r]
+    (torch_requirement,) = [r for r in requirements if re.match(r"torch(?![\w-])", r)]
+    assert re.fullmatch(r"torch>=[\d.]+", torch_requirement)  # a range: pg_modules installs beside another project's torch
     readme_pin = re.search(r"torch==([\d.]+)", (ROOT / "README.md").read_text()).group(0)
-    note = GUIDE.read_text().split("## 6.")[1]
+    note = _section("Installing beside another project's torch")
     assert f"`{torch_requirement}`" in note and f"`{readme_pin}`" in note
-    assert "torch==" not in "".join(dependencies)  # only the README's command pins the wheel
 
 
 # ------------------------------------------------------------------------------ public API

@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from pg_modules.app.trainers import trainer_class
-from pg_modules.app.trainers.common import load_checkpoint
+from pg_modules.app.trainers.checkpoint import load_checkpoint
 from tests.helpers import compose_cfg, run_cli
 
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")

@@ -4,7 +4,8 @@ and the wheel (``conf/`` inside it) trains, reports and diagnoses without a chec
 The import check reads the installed metadata (``importlib.metadata.requires("pg_modules")``,
 which is ``pyproject.toml`` as pip saw it) and the code's ``import`` statements (``ast``), so a
 package that is only here because another one pulled it in (scipy through optuna) is caught.
-The wheel test (``-m packaging``: it builds a venv, ~2 min) is run by ``.ci/run``.
+A wheel built here holds every module and config; the wheel test (``-m packaging``: it builds
+a venv, ~2 min, run by ``.ci/run``) installs it and trains, reports and diagnoses from ``/``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import ast
 import importlib.metadata
 import os
 import re
+import shutil
 import subprocess
 import sys
 import venv
@@ -113,7 +115,7 @@ def third_party_imports() -> dict[str, dict[str, bool]]:
 def test_the_scan_sees_eager_lazy_and_named_imports():
     found = third_party_imports()
     assert found["torch"]["pg_modules/objectives/ppo.py"] is False  # a module-level import
-    assert found["wandb"]["pg_modules/app/trainers/common.py"] is True  # inside the logger's function
+    assert found["wandb"]["pg_modules/app/trainers/run_logger.py"] is True  # inside the logger's function
     assert found["ray"]["pg_modules/app/schemas/run.py"] is True  # missing_package("...", "ray", ...)
     assert "os" not in found and "pg_modules" not in found
 
@@ -141,20 +143,31 @@ def test_every_import_is_declared():
     assert problems == []
 
 
-def test_the_declared_extras_are_what_the_features_name():
+def test_the_test_extra_brings_every_runtime_extra_and_no_benchmark_package():
     groups = declared_requirements()
     assert {"sweeps", "logging", "video", "ray", "test", "bench", "lint"} <= set(groups)
     assert groups["test"] >= groups["sweeps"] | groups["logging"] | groups["video"]  # the README's test command
     assert "stable-baselines3" not in groups[None] | groups["test"]  # benchmark-only
 
 
-def test_conf_is_a_package_of_the_wheel():
+def test_the_editable_install_finds_the_configs_in_the_checkout():
     """``conf/`` is the package ``pg_modules.conf``: the editable install maps it onto the
-    checkout's folder; the wheel test below checks the built wheel."""
+    checkout's folder; the wheel tests below check the built wheel."""
     from pg_modules.app.config import CONF_DIR
 
     assert CONF_DIR == ROOT / "conf"
     assert (CONF_DIR / "config.yaml").is_file()
+
+
+def missing_from_wheel(names: list[str]) -> list[str]:
+    """What a wheel with the files ``names`` lacks of the checkout's modules and configs (the
+    configs as ``pg_modules/conf/``), and what it holds that is not the package's."""
+    modules = {path.relative_to(ROOT).as_posix() for path in PACKAGE.rglob("*.py")}
+    configs = {
+        "pg_modules/" + path.relative_to(ROOT).as_posix() for ext in ("yaml", "py") for path in (ROOT / "conf").rglob(f"*.{ext}")
+    }
+    strays = [name for name in names if name.startswith(("tests/", "benchmarks/", "conf/", "train.py"))]
+    return sorted((modules | configs) - set(names)) + strays
 
 
 def _run(args, **kwargs) -> subprocess.CompletedProcess:
@@ -174,9 +187,7 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
     (wheel,) = wheels.glob("pg_modules-*.whl")
     import zipfile
 
-    names = zipfile.ZipFile(wheel).namelist()
-    assert "pg_modules/conf/config.yaml" in names and "pg_modules/conf/algo/ppo.yaml" in names
-    assert not [name for name in names if name.startswith(("tests/", "benchmarks/", "conf/", "train.py"))]
+    assert missing_from_wheel(zipfile.ZipFile(wheel).namelist()) == []
 
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
@@ -242,10 +253,23 @@ def test_the_wheel_trains_reports_and_diagnoses_outside_the_checkout(tmp_path):
     assert (diagnostics / "gradient_variance.md").is_file()
 
 
-def test_every_subpackage_is_in_the_wheels_package_list():
-    """``pyproject.toml`` lists the packages (it maps ``pg_modules.conf`` onto ``conf/``, which
-    automatic discovery cannot): a new subpackage must be added there, or the wheel lacks it."""
-    pyproject = (ROOT / "pyproject.toml").read_text()
-    listed = set(re.findall(r'"(pg_modules(?:\.\w+)*)"', pyproject.split("packages = [")[1].split("]")[0]))
-    found = {".".join(path.parent.relative_to(ROOT).parts) for path in PACKAGE.rglob("__init__.py")}
-    assert listed == found | {"pg_modules.conf"}
+def test_the_wheel_holds_every_module_and_config(tmp_path):
+    """A wheel built (without build isolation: no network) from a copy of the package, its configs
+    and ``pyproject.toml`` holds every module and config file; a subpackage missing from
+    ``pyproject.toml``'s package list is missing here."""
+    pytest.importorskip("setuptools")  # the build backend; CI's wheel test above builds it isolated
+    source = tmp_path / "source"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    shutil.copytree(PACKAGE, source / "pg_modules", ignore=ignore)
+    shutil.copytree(ROOT / "conf", source / "conf", ignore=ignore)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    wheels = tmp_path / "wheels"
+    _run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels), str(source)],
+        timeout=300,
+    )
+    (wheel,) = wheels.glob("pg_modules-*.whl")
+    import zipfile
+
+    assert missing_from_wheel(zipfile.ZipFile(wheel).namelist()) == []

@@ -1,6 +1,6 @@
 # @package _global_
 # rl-baselines3-zoo's A2C for Atari (hyperparams/a2c.yml `atari`, SB3's A2C defaults for the rest;
-# tests/test_recipes.py checks each field): SB3's AtariWrapper on *NoFrameskip-v4 (no sticky
+# tests/app/test_recipes.py checks each field): SB3's AtariWrapper on *NoFrameskip-v4 (no sticky
 # actions, noop 30, frame skip 4 with the max of the last two frames, episodic life, fire reset,
 # rewards clipped: in the loss here, logs and evaluation see the raw score; 84x84 grey), 4 frames
 # stacked, CnnPolicy (Nature CNN, one trunk for policy and value, orthogonal init), 16 envs x 5

@@ -1,6 +1,6 @@
 # @package _global_
 # Stable-Baselines3's A2C defaults on CartPole-v1 with rl-baselines3-zoo's CartPole entry
-# (hyperparams/a2c.yml: n_envs 8, n_timesteps 5e5, ent_coef 0; tests/test_recipes.py checks each
+# (hyperparams/a2c.yml: n_envs 8, n_timesteps 5e5, ent_coef 0; tests/app/test_recipes.py checks each
 # field against a table of SB3's values): n_steps 5, RMSprop lr 7e-4 (alpha 0.99, eps 1e-5), gamma
 # 0.99, gae_lambda 1, ent 0, vf 0.5 x MSE, max_grad_norm 0.5, no advantage normalisation (the
 # algo config's defaults), MlpPolicy: separate 64-64 tanh actor and critic with SB3's orthogonal

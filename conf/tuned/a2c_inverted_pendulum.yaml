@@ -5,7 +5,7 @@
 # n_steps 5, gamma 0.99, gae_lambda 1, ent 0, vf 0.5, max_grad_norm 0.5; MlpPolicy 64-64 tanh,
 # log_std_init 0 = head.init_sigma 1) with `normalize: true`, i.e. VecNormalize on observations
 # and rewards (reward scaling with the return discount = gamma).
-# SB3's MlpPolicy init: orthogonal (ortho_init). tests/test_recipes.py checks each field.
+# SB3's MlpPolicy init: orthogonal (ortho_init). tests/app/test_recipes.py checks each field.
 # Deliberate differences:
 # - env.num_envs: 8 (SB3/rl-zoo's A2C count for the classic-control envs; rl-zoo's MuJoCo entries
 #   run 1), 8 envs to use the vectorised env: measured with benchmarks/learning.py (5 seeds,

@@ -1,7 +1,7 @@
 # @package _global_
 # DDPG on Hopper-v5: CleanRL's ddpg_continuous_action (algo=ddpg's defaults) on one env, 1M steps
 # (CleanRL: 1,577 +- 819 on v4; Tianshou 2,197 +- 972).
-# tests/test_recipes.py checks each field against a table of CleanRL's values.
+# tests/app/test_recipes.py checks each field against a table of CleanRL's values.
 # Deliberate differences:
 # - env.id: Hopper-v5 (CleanRL's runs are on -v4).
 env:

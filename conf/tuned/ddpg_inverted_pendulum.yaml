@@ -1,6 +1,6 @@
 # @package _global_
 # DDPG on InvertedPendulum-v5: CleanRL's ddpg_continuous_action (algo=ddpg's defaults) on one env;
-# tests/test_recipes.py checks each field against a table of CleanRL's values.
+# tests/app/test_recipes.py checks each field against a table of CleanRL's values.
 # Deliberate differences:
 # - algo.learning_starts: 10k (CleanRL: 25k), a shorter random start for the short budget;
 # - algo.init_random_frames: 10k uniform random steps, the same;

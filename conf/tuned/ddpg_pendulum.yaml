@@ -3,7 +3,7 @@
 # 10k random steps (learning_starts), Gaussian noise 0.1, lr 1e-3, ReLU 400-300, 20k steps,
 # one env; batch 256, tau 0.005, one update per step (critic, then actor through the updated
 # critic, then the targets) are SB3's DDPG defaults.
-# rl-zoo's benchmark: -152 +- 94 at 20k steps. tests/test_recipes.py checks each field.
+# rl-zoo's benchmark: -152 +- 94 at 20k steps. tests/app/test_recipes.py checks each field.
 # Deliberate differences:
 # - algo.updates_per_frame: one update after every env step; rl-zoo's train_freq [1, "episode"]
 #   with gradient_steps -1 takes the same number of updates in one go at each episode's end.

@@ -1,5 +1,5 @@
 # @package _global_
-# CleanRL's ppo_atari.py (Args, field for field; tests/test_recipes.py checks each against a
+# CleanRL's ppo_atari.py (Args, field for field; tests/app/test_recipes.py checks each against a
 # table of CleanRL's values): Nature CNN with one trunk for policy and value (orthogonal init,
 # policy gain 0.01, value gain 1), 8 envs x 128 steps, 4 epochs of 4 minibatches (256), Adam
 # lr 2.5e-4 (eps 1e-5) annealed to 0 over CleanRL's 9765 iterations of 1024 (10M agent steps), gamma 0.99, GAE lambda 0.95,

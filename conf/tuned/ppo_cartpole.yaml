@@ -1,5 +1,5 @@
 # @package _global_
-# rl-baselines3-zoo's tuned PPO for CartPole-v1 (hyperparams/ppo.yml; tests/test_recipes.py
+# rl-baselines3-zoo's tuned PPO for CartPole-v1 (hyperparams/ppo.yml; tests/app/test_recipes.py
 # checks each field): 8 envs, n_steps 32, batch 256, 20 epochs, gamma 0.98, gae_lambda 0.8, lr 1e-3
 # annealed linearly over the 1e5 steps, clip 0.2, ent 0; SB3's PPO defaults for the rest: vf 0.5 x
 # MSE, max_grad_norm 0.5, advantages normalised per minibatch, no value clipping, Adam eps 1e-5,

@@ -3,7 +3,7 @@
 # gamma 0.98, gae_lambda 0.92, lr 2.06e-5, clip 0.1, ent 4e-4, vf 0.58, max_grad_norm 0.8,
 # log_std_init -2, ReLU 256-256 (separate actor and critic), ortho_init False (PyTorch's init),
 # VecNormalize (observations and rewards, clip 10); SB3's PPO defaults: Adam eps 1e-5, advantages
-# normalised per minibatch, no value clipping (tests/test_recipes.py checks each field).
+# normalised per minibatch, no value clipping (tests/app/test_recipes.py checks each field).
 # Deliberate differences:
 # - env.id: HalfCheetah-v5 (rl-zoo's entry is HalfCheetah-v3, which gymnasium 1.x no longer has);
 # - head.clip: actions outside the bounds are scored by the Gaussian's tail mass (ClippedNormal);

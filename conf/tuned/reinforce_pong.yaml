@@ -1,5 +1,5 @@
 # @package _global_
-# Karpathy's "Pong from Pixels" recipe (pg-pong.py, 2016; tests/test_recipes.py checks each
+# Karpathy's "Pong from Pixels" recipe (pg-pong.py, 2016; tests/app/test_recipes.py checks each
 # field): REINFORCE on 80x80 difference frames (env=pong), 6400-200-1 ReLU net, the probability of
 # UP as a Bernoulli over UP/DOWN, gamma 0.99 with the return restarted at every point, returns
 # standardised, no baseline, an update every 10 episodes, RMSprop lr 1e-4 (decay 0.99, eps 1e-5).

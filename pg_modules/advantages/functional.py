@@ -32,6 +32,8 @@ Example:
 
 from __future__ import annotations
 
+import functools
+import inspect
 import warnings
 from collections.abc import Callable
 
@@ -164,6 +166,11 @@ def discounted_return(
 
     Returns:
         A tensor shaped like ``reward``.
+
+    Example:
+        >>> reward, done = torch.ones(1, 3, 1), torch.zeros(1, 3, 1, dtype=torch.bool)
+        >>> discounted_return(reward, done, 0.5, next_value=torch.full((1, 3, 1), 4.0)).squeeze(-1)  # bootstraps the last step
+        tensor([[2.2500, 2.5000, 3.0000]])
     """
     if reward.shape != done.shape:
         raise ValueError(f"reward and done must share a shape, got {tuple(reward.shape)} and {tuple(done.shape)}")
@@ -399,8 +406,7 @@ def reverse_linear_scan(decay: Tensor | float, value: Tensor, *, time_dim: int =
 
 SHORT_SCAN = 16
 """Up to this many steps :func:`reverse_linear_scan` runs the recurrence as a plain loop (autograd
-through it): cheaper than the scan's doubling steps there (A2C's 5-step batches: ~22 against
-~64 us on CPU, one thread); the two cross near 16-32 steps."""
+through it), cheaper there than the scan's doubling steps (see docs/design.md)."""
 
 
 def _reverse_loop(decay: Tensor, value: Tensor, dim: int) -> Tensor:
@@ -757,76 +763,36 @@ def _refuse_like_torchrls_vec(gamma, lmbda, done: Tensor, terminated: Tensor | N
     )
 
 
-def vec_td_lambda_return_estimate(
-    gamma: float | Tensor,
-    lmbda: float | Tensor,
-    next_state_value: Tensor,
-    reward: Tensor,
-    done: Tensor,
-    terminated: Tensor | None = None,
-    rolling_gamma: bool | None = None,
-    *,
-    time_dim: int = -2,
-) -> Tensor:
-    """:func:`td_lambda_return_estimate` under TorchRL's vectorized name, signature and refusal.
+def _vectorized(estimate: Callable[..., Tensor], *, positional_time_dim: bool = False) -> Callable[..., Tensor]:
+    """``estimate`` under TorchRL's vectorized name: its signature (TorchRL's ``vec_td1_return_estimate``
+    takes ``time_dim`` by position too) and TorchRL's vectorized refusal (:func:`_refuse_like_torchrls_vec`)."""
+    signature = inspect.signature(estimate)
+    if positional_time_dim:
+        parameters = [
+            p.replace(kind=inspect.Parameter.POSITIONAL_OR_KEYWORD) if p.name == "time_dim" else p
+            for p in signature.parameters.values()
+        ]
+        signature = signature.replace(parameters=parameters)
 
-    Example:
-        >>> v, r, d = torch.zeros(1, 2, 1), torch.ones(1, 2, 1), torch.zeros(1, 2, 1, dtype=torch.bool)
-        >>> vec_td_lambda_return_estimate(0.5, 0.9, v, r, d).squeeze(-1)
-        tensor([[1.4500, 1.0000]])
-    """
-    _refuse_like_torchrls_vec(gamma, lmbda, done, terminated, rolling_gamma)
-    return td_lambda_return_estimate(gamma, lmbda, next_state_value, reward, done, terminated, rolling_gamma, time_dim=time_dim)
+    @functools.wraps(estimate)
+    def vectorized(*args, **kwargs) -> Tensor:
+        arguments = signature.bind(*args, **kwargs).arguments
+        _refuse_like_torchrls_vec(
+            arguments["gamma"],
+            arguments.get("lmbda", 1),
+            arguments["done"],
+            arguments.get("terminated"),
+            arguments.get("rolling_gamma"),
+        )
+        return estimate(**arguments)
 
-
-def vec_td_lambda_advantage_estimate(
-    gamma: float | Tensor,
-    lmbda: float | Tensor,
-    state_value: Tensor,
-    next_state_value: Tensor,
-    reward: Tensor,
-    done: Tensor,
-    terminated: Tensor | None = None,
-    rolling_gamma: bool | None = None,
-    time_dim: int = -2,
-) -> Tensor:
-    """:func:`td_lambda_advantage_estimate` under TorchRL's vectorized name, signature and refusal."""
-    _refuse_like_torchrls_vec(gamma, lmbda, done, terminated, rolling_gamma)
-    return td_lambda_advantage_estimate(
-        gamma, lmbda, state_value, next_state_value, reward, done, terminated, rolling_gamma, time_dim
-    )
+    vectorized.__name__ = vectorized.__qualname__ = f"vec_{estimate.__name__}"
+    vectorized.__doc__ = f":func:`{estimate.__name__}` under TorchRL's vectorized name, signature and refusal."
+    vectorized.__signature__ = signature  # type: ignore[attr-defined]
+    return vectorized
 
 
-def vec_td1_return_estimate(
-    gamma: float | Tensor,
-    next_state_value: Tensor,
-    reward: Tensor,
-    done: Tensor,
-    terminated: Tensor | None = None,
-    rolling_gamma: bool | None = None,
-    time_dim: int = -2,
-) -> Tensor:
-    """:func:`td1_return_estimate` under TorchRL's vectorized name, signature and refusal.
-
-    Example:
-        >>> next_value, reward = torch.zeros(1, 2, 1), torch.ones(1, 2, 1)
-        >>> vec_td1_return_estimate(0.5, next_value, reward, torch.zeros(1, 2, 1, dtype=torch.bool)).squeeze(-1)
-        tensor([[1.5000, 1.0000]])
-    """
-    _refuse_like_torchrls_vec(gamma, 1, done, terminated, rolling_gamma)
-    return td1_return_estimate(gamma, next_state_value, reward, done, terminated, rolling_gamma, time_dim=time_dim)
-
-
-def vec_td1_advantage_estimate(
-    gamma: float | Tensor,
-    state_value: Tensor,
-    next_state_value: Tensor,
-    reward: Tensor,
-    done: Tensor,
-    terminated: Tensor | None = None,
-    rolling_gamma: bool | None = None,
-    time_dim: int = -2,
-) -> Tensor:
-    """:func:`td1_advantage_estimate` under TorchRL's vectorized name, signature and refusal."""
-    _refuse_like_torchrls_vec(gamma, 1, done, terminated, rolling_gamma)
-    return td1_advantage_estimate(gamma, state_value, next_state_value, reward, done, terminated, rolling_gamma, time_dim)
+vec_td_lambda_return_estimate = _vectorized(td_lambda_return_estimate)
+vec_td_lambda_advantage_estimate = _vectorized(td_lambda_advantage_estimate)
+vec_td1_return_estimate = _vectorized(td1_return_estimate, positional_time_dim=True)
+vec_td1_advantage_estimate = _vectorized(td1_advantage_estimate)

@@ -173,9 +173,8 @@ class _Estimator:
                 tensordict.set(("next", keys.value), next_value)
                 return value, next_value, None
         if plain is not None:
-            # a one-in one-out TensorDictModule (ValueOperator): stack the two observation
-            # tensors and run its module, where stacking two tensordicts and dispatching costs
-            # ~0.1 ms per A2C update on CartPole; the same inputs and operations
+            # a one-in one-out TensorDictModule (ValueOperator): its module on the two observation
+            # tensors stacked (the same inputs and operations as on two stacked tensordicts)
             key = net.in_keys[0]
             states = torch.stack([tensordict.get(key), tensordict.get("next").get(key)], 0)
         else:

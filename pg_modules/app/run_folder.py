@@ -1,6 +1,18 @@
-"""One writer per run folder: an OS file lock on ``<run folder>/.lock``, held for the life of
-the process (the OS releases it on exit, on a crash and on ``kill -9``), and the one-line
-messages for faults of the machine while a run writes (disk full, read-only, no permission).
+"""The run folder: its layout (the one place that names its files), its scalar-CSV reader, one
+writer per folder (an OS file lock on ``<run folder>/.lock``, held for the life of the process:
+the OS releases it on exit, on a crash and on ``kill -9``), and the one-line messages for faults
+of the machine while a run writes (disk full, read-only, no permission).
+
+Layout (written by the trainers, Hydra and ``train.py``; read by them and by the report)::
+
+    <run>/.hydra/config.yaml, overrides.yaml, hydra.yaml   Hydra's record of the invocation
+    <run>/.hydra/config.<n>.yaml, ...                      an earlier invocation's, kept by a resume
+    <run>/logs/scalars/<name>.csv                          "step,value" rows, step = env frames
+    <run>/checkpoint.pt, checkpoint-<frames>.pt            the latest checkpoint, older numbered ones
+    <run>/status.json                                      how the run ended
+    <run>/learning_curve.png, videos/eval_<frames>.mp4     the curve and evaluation videos
+    <run>/.lock                                            the writer's lock
+    <sweep>/sweep_summary.csv                              one row per finished job
 
 Example:
     >>> import tempfile
@@ -10,6 +22,8 @@ Example:
     >>> lock_run_folder(folder) is None  # again: already this process's
     True
     >>> release_run_folder(folder)
+    >>> str(scalar_path(folder, "eval/reward_mean").relative_to(folder))
+    'logs/scalars/eval/reward_mean.csv'
 """
 
 from __future__ import annotations
@@ -22,9 +36,27 @@ import shlex
 import shutil
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
+    "LOGS_FOLDER",
+    "SCALARS_FOLDER",
+    "CHECKPOINT_NAME",
+    "STATUS_FILE",
+    "STATUSES",
+    "SUMMARY_FILE",
+    "HYDRA_FOLDER",
     "LOCK_FILE",
+    "LEARNING_CURVE",
+    "VIDEOS_FOLDER",
+    "is_run_folder",
+    "hydra_file",
+    "scalar_path",
+    "UnreadableFile",
+    "read_scalar_csv",
     "lock_run_folder",
     "release_run_folder",
     "machine_fault_line",
@@ -36,9 +68,106 @@ __all__ = [
     "first_line",
 ]
 
+#: TorchRL's CSV logger's folder (its ``exp_name``) in a run folder
+LOGS_FOLDER = "logs"
+#: the scalar CSV files, ``<name>.csv`` (a name may hold ``/``: ``eval/reward_mean``)
+SCALARS_FOLDER = Path(LOGS_FOLDER) / "scalars"
+#: the latest checkpoint (``checkpoint.keep`` > 1 adds ``checkpoint-<frames>.pt``)
+CHECKPOINT_NAME = "checkpoint.pt"
+#: how the run ended (:func:`pg_modules.app.sweeps.write_status`)
+STATUS_FILE = "status.json"
+#: what ``status.json`` may say (``interrupted``: SIGINT/SIGTERM, a checkpoint written)
+STATUSES = ("completed", "failed", "interrupted")
+#: a sweep's one row per finished job, in the sweep folder (:class:`pg_modules.app.sweeps.SweepSummary`)
+SUMMARY_FILE = "sweep_summary.csv"
+#: Hydra's record of each invocation (``config.yaml``, ``hydra.yaml``, ``overrides.yaml``)
+HYDRA_FOLDER = ".hydra"
+#: the learning curve drawn at the end of training
+LEARNING_CURVE = "learning_curve.png"
+#: evaluation videos, ``eval_<frames>.mp4``
+VIDEOS_FOLDER = "videos"
 LOCK_FILE = ".lock"
 #: run folder (resolved) -> the open lock file this process holds
 _HELD: dict[str, int] = {}
+
+
+def hydra_file(run_dir, name: str) -> Path:
+    """Returns the path of Hydra's ``<run_dir>/.hydra/<name>.yaml`` (``name``: ``config``,
+    ``overrides``, ``config.1``, ...).
+
+    Example:
+        >>> hydra_file("outputs/run", "overrides").as_posix()
+        'outputs/run/.hydra/overrides.yaml'
+    """
+    return Path(run_dir) / HYDRA_FOLDER / f"{name}.yaml"
+
+
+def is_run_folder(path) -> bool:
+    """Returns whether ``path`` is a run folder: one that holds ``.hydra/config.yaml``.
+
+    Example:
+        >>> is_run_folder("/tmp")
+        False
+    """
+    return hydra_file(path, "config").is_file()
+
+
+def scalar_path(run_dir, name: str) -> Path:
+    """Returns the CSV file of the logged scalar ``name`` (``train/loss``) in ``run_dir``."""
+    return Path(run_dir) / SCALARS_FOLDER / f"{name}.csv"
+
+
+class UnreadableFile(ValueError):
+    """A run's file that cannot be read as what it should be; the message says which and why."""
+
+
+def read_scalar_csv(path, name: str = "") -> np.ndarray | None:
+    """Reads a scalar CSV (``step,value`` rows; a header row or a torn last line skipped).
+
+    Args:
+        path: the CSV file.
+        name: what the error message calls it (default: ``path``).
+
+    Returns:
+        ``[rows, (step, value)]`` as floats, or ``None`` when the file is absent, empty or holds
+        no row; :class:`UnreadableFile` (``"<name> unreadable (...)"``) when it is not a text CSV.
+
+    Example:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "loss.csv"
+        >>> _ = path.write_text("10,0.5\\n20,0.25\\n30,")
+        >>> read_scalar_csv(path).tolist()
+        [[10.0, 0.5], [20.0, 0.25]]
+    """
+    import csv
+    import io
+
+    import numpy as np
+
+    path = Path(path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return None
+    name = name or str(path)
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        raise UnreadableFile(f"{name} unreadable ({error.strerror or error})") from None
+    if b"\0" in data:
+        raise UnreadableFile(f"{name} unreadable (NUL bytes: not a text CSV)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise UnreadableFile(f"{name} unreadable (binary: not UTF-8 text)") from None
+    rows = []
+    try:
+        for row in csv.reader(io.StringIO(text, newline="")):
+            try:
+                rows.append((float(row[0]), float(row[1])))
+            except (ValueError, IndexError):
+                continue  # a header or a half-written last line
+    except csv.Error as error:
+        raise UnreadableFile(f"{name} unreadable (not a CSV: {error})") from None
+    return np.asarray(rows, dtype=float).reshape(-1, 2) if rows else None
 
 
 def first_line(error: BaseException) -> str:
@@ -195,7 +324,7 @@ def disk_problem(folder) -> str | None:
         True
     """
     path = existing_ancestor(folder)
-    checkpoint = Path(folder, "checkpoint.pt")
+    checkpoint = Path(folder, CHECKPOINT_NAME)
     need = max(2 * (checkpoint.stat().st_size if checkpoint.is_file() else 0), 2**20)
     free = shutil.disk_usage(path).free
     if free >= need:

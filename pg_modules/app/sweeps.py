@@ -1,4 +1,5 @@
-"""Sweeps: each job's outcome on record, a summary of the sweep, and parallel jobs pinned to cores.
+"""Sweeps: each job's outcome on record and a summary of the sweep (parallel jobs are pinned to
+cores by :mod:`pg_modules.app.job_cores`).
 
 * Every run folder gets a ``status.json`` (:func:`write_status`): ``{"status": "completed" |
   "failed" | "interrupted", "result": <final evaluation or null>, "error": <one line or null>,
@@ -12,10 +13,6 @@
   again into its folder appends (``invocation`` 2, 3, ...); a job's outcome is its latest row
   (:func:`latest_rows`), and a job refused because its folder already holds a run gets that
   run's record as its row (a completed job stays completed).
-* :func:`pin_job_cores`: under a parallel launcher (``hydra/launcher=joblib``), each running job
-  claims one of ``n_jobs`` slots (a lock file held for the job's life) and is pinned to that
-  slot's share of the usable cores, torch threads included; the ALE's native threads follow
-  the pinning (``env.num_threads=0``: one per usable core).
 
 Example:
     >>> import tempfile
@@ -26,8 +23,6 @@ Example:
     2
     >>> print(resume_override("multirun/x/0_algo=a2c,seed=0"))
     resume="'multirun/x/0_algo=a2c,seed=0'"
-    >>> core_share([0, 1, 2, 3], slots=2, slot=1)
-    [2, 3]
 """
 
 from __future__ import annotations
@@ -42,12 +37,12 @@ import os
 import shlex
 import sys
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from pg_modules.app.run_folder import resume_override
+from pg_modules.app.run_folder import CHECKPOINT_NAME, STATUS_FILE, STATUSES, SUMMARY_FILE, hydra_file, resume_override
 from pg_modules.utils import atomic_write_text, missing_package
 
 __all__ = [
@@ -55,34 +50,24 @@ __all__ = [
     "write_status",
     "read_status",
     "record_job",
-    "pin_job_cores",
-    "core_share",
-    "release_job_cores",
     "read_summary",
     "latest_rows",
     "resume_override",
     "resume_command",
     "SUMMARY_FIELDS",
-    "STATUSES",
 ]
 
 log = logging.getLogger("pg_modules")
 
-STATUS_FILE = "status.json"
-SUMMARY_FILE = "sweep_summary.csv"
 #: the columns of ``sweep_summary.csv``; ``invocation``: 1 for the sweep's first run into its
 #: folder, 2 for the next, ... (a summary written before the column existed reads as 1)
 SUMMARY_FIELDS = ("job", "overrides", "status", "result", "error", "run_dir", "invocation")
-#: what ``status.json`` may say (``interrupted``: SIGINT/SIGTERM, a checkpoint written)
-STATUSES = ("completed", "failed", "interrupted")
 #: (launcher plugin, the package it runs on, our extra that installs it)
 LAUNCHER_PACKAGES = (
     ("hydra_plugins.hydra_joblib_launcher", "joblib", "sweeps"),
     ("hydra_plugins.hydra_submitit_launcher", "submitit", "sweeps"),
     ("hydra_plugins.hydra_ray_launcher", "ray", "ray"),
 )
-#: launchers whose jobs run side by side on this machine, and the config key of their parallelism
-PARALLEL_LAUNCHERS = {"hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher": "n_jobs"}
 
 
 def write_status(
@@ -214,7 +199,7 @@ class SweepSummary(Callback):
                     f"sweep: job {row.get('job')} ({row.get('overrides')}) {row.get('status') or 'failed'}: {error}",
                     file=sys.stderr,
                 )
-                if run_dir and (Path(run_dir) / "checkpoint.pt").is_file():
+                if run_dir and (Path(run_dir) / CHECKPOINT_NAME).is_file():
                     print(f"sweep: resume job {row.get('job')}: {resume_command(run_dir)}", file=sys.stderr)
             sys.exit(1)
 
@@ -345,7 +330,7 @@ def resume_command(run_dir: str | Path, overrides: list[str] | None = None) -> s
     overrides (``.hydra/overrides.yaml``, else ``overrides``) but its ``resume=``, then
     :func:`resume_override` of the folder."""
     try:
-        saved = OmegaConf.load(Path(run_dir) / ".hydra" / "overrides.yaml")
+        saved = OmegaConf.load(hydra_file(run_dir, "overrides"))
         kept = [str(item) for item in saved] if OmegaConf.is_list(saved) else list(overrides or [])
     except Exception:  # noqa: BLE001 - missing or unreadable: the overrides given
         kept = list(overrides or [])
@@ -373,75 +358,3 @@ def job_dirname(num, override_dirname: str) -> str:
 
 if not OmegaConf.has_resolver("job_dirname"):
     OmegaConf.register_new_resolver("job_dirname", job_dirname)
-
-
-# ------------------------------------------------------------------------- core pinning
-def core_share(cores: list[int], slots: int, slot: int) -> list[int]:
-    """Slot ``slot``'s contiguous share of ``cores`` split into ``slots`` near-equal parts
-    (with more slots than cores, slots share cores round-robin)."""
-    cores = sorted(cores)
-    if slots >= len(cores):
-        return [cores[slot % len(cores)]]
-    bounds = [round(i * len(cores) / slots) for i in range(slots + 1)]
-    return cores[bounds[slot] : bounds[slot + 1]]
-
-
-_held_slot: tuple[IO[str], int] | None = None  # (file, slot) of the job running in this process
-_usable: list[int] | None = None  # the cores this process could use before its first job pinned it
-
-
-def pin_job_cores(hydra_cfg) -> list[int] | None:
-    """Pin this job to its share of the cores when a parallel launcher runs it; the cores, or None.
-
-    The job claims the first free one of ``n_jobs`` slots (an exclusive lock on
-    ``<sweep dir>/.cores/slot<i>.lock``, released by :func:`release_job_cores` or at exit), then
-    pins every thread of the process to the slot's cores and sets torch's threads to their number.
-    """
-    import torch
-
-    global _held_slot
-    key = PARALLEL_LAUNCHERS.get(hydra_cfg.launcher.get("_target_", ""))
-    if key is None:
-        return None
-    global _usable
-    if _usable is None:  # the process's cores before any job of it was pinned
-        _usable = sorted(os.sched_getaffinity(0))
-    slots = hydra_cfg.launcher.get(key) or 1
-    slots = len(_usable) if slots < 0 else slots  # joblib's n_jobs=-1: one job per core
-    folder = Path(hydra_cfg.sweep.dir) / ".cores"
-    folder.mkdir(parents=True, exist_ok=True)
-    release_job_cores()
-    for slot in range(slots):
-        file = open(folder / f"slot{slot}.lock", "w")
-        try:
-            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            file.close()
-            continue
-        _held_slot = (file, slot)
-        cores = core_share(_usable, slots, slot)
-        _pin(cores)
-        torch.set_num_threads(len(cores))
-        return cores
-    return None  # more running jobs than slots (n_jobs changed mid-sweep): leave the job unpinned
-
-
-def release_job_cores() -> None:
-    """Release the slot this process holds (the next job of a reused worker claims its own)."""
-    global _held_slot
-    if _held_slot is not None:
-        file, _ = _held_slot
-        fcntl.flock(file, fcntl.LOCK_UN)
-        file.close()
-        _held_slot = None
-        assert _usable is not None  # set before a slot is held
-        _pin(_usable)  # a reused worker's next job starts from all its cores
-
-
-def _pin(cores: list[int]) -> None:
-    """Every thread of this process on ``cores`` (torch's pool may predate the job)."""
-    for thread in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setaffinity(int(thread), cores)
-        except OSError:
-            pass

@@ -26,8 +26,11 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
     from hydra.types import RunMode
     from omegaconf import DictConfig, OmegaConf
 
-    from pg_modules.app.config import CONF_DIR, ConfigError, validate
+    from pg_modules.app.config import CONF_DIR, ConfigError
+    from pg_modules.app.config.validation import validate
+    from pg_modules.app.job_cores import pin_job_cores, release_job_cores
     from pg_modules.app.run_folder import (
+        STATUS_FILE,
         disk_problem,
         first_line,
         folder_problem,
@@ -35,7 +38,7 @@ try:  # Ctrl-C during the imports: one line, not an import traceback
         machine_fault_line,
         release_run_folder,
     )
-    from pg_modules.app.sweeps import STATUS_FILE, pin_job_cores, read_status, record_job, release_job_cores, write_status
+    from pg_modules.app.sweeps import read_status, record_job, write_status
 except KeyboardInterrupt:
     print("interrupted before training started: nothing saved", file=sys.stderr)
     sys.exit(130)
@@ -45,10 +48,10 @@ log = logging.getLogger("pg_modules")
 
 def _resume_dir(resume, default: str) -> str:
     """``hydra.run.dir``'s ``resume_dir`` resolver: the resumed run's folder, else ``default``
-    (:func:`pg_modules.app.trainers.common.resume_run_dir`; torch is imported only on a resume)."""
+    (:func:`pg_modules.app.trainers.resume.resume_run_dir`; torch is imported only on a resume)."""
     if resume is None:
         return default
-    from pg_modules.app.trainers.common import resume_run_dir
+    from pg_modules.app.trainers.resume import resume_run_dir
 
     return resume_run_dir(resume, default)
 
@@ -79,7 +82,7 @@ def main(cfg: DictConfig) -> float | None:
         # a run already in this folder, a refused resume of it, or another process's: its record stays its own
         refused = isinstance(error, FolderBusy) or (error.exit_code == 2 and (cfg.resume or read_status(run_dir) is not None))
         if refused:  # .hydra as it was, status.json untouched
-            from pg_modules.app.trainers.common import restore_hydra_files
+            from pg_modules.app.trainers.resume import restore_hydra_files
 
             restore_hydra_files(run_dir)
         _record(run_dir, "failed", error=str(error), exit_code=error.exit_code, status_file=not refused)
@@ -167,20 +170,20 @@ def run(cfg: DictConfig, run_dir: str, sweep_hydra_cfg=None) -> dict:
             log.info("job %s pinned to cores %s", sweep_hydra_cfg.job.num, cores)
 
     try:
-        from pg_modules.app.trainers import NonFiniteLossError, ResumeError, trainer_class
-        from pg_modules.app.trainers.common import TrainingInterrupted
+        from pg_modules.app.trainers import ResumeError, TrainingDiverged, trainer_class
+        from pg_modules.app.trainers.errors import TrainingInterrupted
 
         try:
             trainer = trainer_class(cfg.algo.name)(cfg, run_dir)
         except (ResumeError, ConfigError) as error:  # a resume that cannot go on; an env the config does not fit
             raise RunFailed(f"config error: {error}", 2) from None
-        except NonFiniteLossError as error:  # a resumed checkpoint with NaN weights
+        except TrainingDiverged as error:  # a resumed checkpoint with NaN weights
             raise RunFailed(f"config error: resume = {cfg.resume!r}: {error}", 2) from None
         if cfg.resume:  # the run goes on (in this folder, by default): no longer completed, failed or interrupted
             (Path(run_dir) / STATUS_FILE).unlink(missing_ok=True)
         try:
             result = trainer.train()
-        except NonFiniteLossError as error:
+        except TrainingDiverged as error:
             raise RunFailed(f"training stopped: {error}", 1) from None
         except TrainingInterrupted as error:
             raise Interrupted(str(error), error.exit_code) from None
@@ -246,7 +249,7 @@ def cli() -> None:
     try:
         # an unknown key or option, or a malformed override: one line and exit 2 (Hydra's own
         # message spans several lines and exits 1)
-        from pg_modules.app.config import override_error
+        from pg_modules.app.config.command_line import override_error
 
         line = override_error(sys.argv[1:], CONF_DIR)
         if line is not None:

@@ -48,7 +48,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase, ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from pg_modules.app.builders.envs import ATARI_KEYS, GYM_BACKENDS, atari_game, make_eval_env
+from pg_modules.app.builders.envs import ATARI_KEYS, GYM_BACKENDS, atari_game, atari_settings, make_eval_env
 from pg_modules.utils import missing_package
 
 __all__ = ["VIDEO_DIR", "VideoEnv", "make_video_env", "record_video", "video_requirement", "write_mp4"]
@@ -60,7 +60,10 @@ HEADLESS_GL = ("egl", "osmesa")
 
 
 def video_requirement() -> str | None:
-    """``None`` when mp4 files can be written here, else a one-line ``pip install`` hint.
+    """Whether mp4 files can be written here (imageio and its ffmpeg plugin import).
+
+    Returns:
+        ``None`` when they can, else a one-line ``pip install`` hint.
 
     Example:
         >>> video_requirement() is None
@@ -70,9 +73,17 @@ def video_requirement() -> str | None:
 
 
 def write_mp4(frames: list[np.ndarray], path: str | Path, fps: float) -> Path:
-    """Writes RGB ``frames`` (uint8 ``[H, W, 3]``) to an H.264 mp4 at ``path``, atomically (a
-    temporary file renamed). Odd heights or widths are padded by one edge row/column (H.264 in
-    yuv420p needs even sizes).
+    """Writes RGB frames to an H.264 mp4, atomically (a temporary file renamed).
+
+    Odd heights or widths are padded by one edge row/column (H.264 in yuv420p needs even sizes).
+
+    Args:
+        frames (list of np.ndarray): uint8 ``[H, W, 3]`` frames.
+        path (str or Path): the mp4 file.
+        fps (float): the frame rate.
+
+    Returns:
+        ``path``, as a :class:`~pathlib.Path`.
 
     Example:
         >>> import tempfile, imageio.v2 as imageio
@@ -161,7 +172,7 @@ class _AleScreen:
     def __init__(self, cfg):
         from pg_modules.envs.ale import RAW_FRAMES, make_native_vector_env
 
-        kwargs = {key: (default if cfg.get(key, None) is None else cfg.get(key)) for key, default in ATARI_KEYS.items()}
+        kwargs = atari_settings(cfg)
         kwargs.pop("episodic_life")
         kwargs.update({key: RAW_FRAMES[key] for key in ("height", "width", "grayscale", "stack", "maxpool")}, num_threads=1)
         self.venv = make_native_vector_env(atari_game(cfg), 1, **kwargs)
@@ -191,8 +202,16 @@ def _gym_vector(env: EnvBase):
 
 
 def make_video_env(cfg, train_env: EnvBase | None = None, *, seed: int = 0) -> VideoEnv:
-    """The :class:`VideoEnv` of an ``env`` config (module docstring); ``train_env`` lends its
-    observation-normalisation statistics (``None``: a fresh env's, for configs without it).
+    """The :class:`VideoEnv` of an ``env`` config (module docstring).
+
+    Args:
+        cfg: the ``env`` config node.
+        train_env (EnvBase, optional): lends its observation-normalisation statistics (``None``: a
+            fresh env's, for configs without it).
+        seed (int, optional): the seed of every seeded reset. Defaults to 0.
+
+    Returns:
+        The :class:`VideoEnv`; a ``ValueError`` for a backend without videos.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -252,10 +271,28 @@ def _render_env(cfg, train_env, seed):
 
 @torch.no_grad()
 def record_video(video_env: VideoEnv, policy, path: str | Path, *, max_steps: int, episodes: int = 1) -> dict:
-    """Plays ``episodes`` deterministic episodes of ``policy`` on ``video_env`` (the first from its
-    seed, each at most ``max_steps`` steps) and writes their frames to the mp4 ``path``.
+    """Plays deterministic episodes of ``policy`` on ``video_env`` and writes their frames to an mp4.
 
-    Returns ``{"path", "frames", "returns"}`` (the raw episode totals).
+    Args:
+        video_env (VideoEnv): the env and its screen; the first episode starts from its seed.
+        policy: the policy (run under ``ExplorationType.DETERMINISTIC``).
+        path (str or Path): the mp4 file.
+        max_steps (int): agent steps per episode at most.
+        episodes (int, optional): how many episodes. Defaults to 1.
+
+    Returns:
+        ``{"path", "frames", "returns"}`` (the raw episode totals).
+
+    Example:
+        >>> import tempfile
+        >>> from omegaconf import OmegaConf
+        >>> from tensordict.nn import TensorDictModule
+        >>> env = make_video_env(OmegaConf.create({"backend": "atari", "game": "Pong", "num_envs": 1}))
+        >>> policy = TensorDictModule(lambda obs: torch.zeros(obs.shape[:-3], dtype=torch.long), ["observation"], ["action"])
+        >>> out = record_video(env, policy, f"{tempfile.mkdtemp()}/pong.mp4", max_steps=5)
+        >>> env.close()
+        >>> out["frames"], out["returns"]
+        (6, [0.0])
     """
     frames: list[np.ndarray] = []
     returns: list[float] = []

@@ -10,7 +10,8 @@ Example:
     >>> env.close()
 """
 
-from pg_modules.envs.ale import AleVectorEnv, ale_game_name
+from pg_modules.envs.ale import AleVectorEnv
+from pg_modules.envs.ale_games import ale_game_name
 from pg_modules.envs.gym_vector import CartPoleMaskedReset, GymVectorEnv, make_vector_env
 from pg_modules.envs.normalization import (
     ObservationRunningNorm,

@@ -1,13 +1,10 @@
 """A lean TorchRL env over ale_py's native multi-threaded :class:`~ale_py.vector_env.AtariVectorEnv`.
 
-:class:`AleVectorEnv` steps the C++ ALE vector env directly: no :class:`~torchrl.envs.GymWrapper`
-and no transforms on the hot path. Its specs are built once, the numpy outputs of the native env
-become tensors with :func:`torch.from_numpy` (no per-step spec checks), and it computes
-``episode_reward`` and ``step_count`` itself. Frame preprocessing (resize, grayscale, frame stack,
-max-pool over the last two frames, no-op starts, FIRE on reset) runs in the native env's C++
-code, never in Python transforms. Any ALE game: ``game`` takes a ROM id (``"breakout"``,
-``"montezuma_revenge"``), its CamelCase name (``"Breakout"``, ``"MontezumaRevenge"``) or a
-gymnasium id (``"ALE/Breakout-v5"``); see :func:`ale_game_name`.
+:class:`AleVectorEnv` steps the C++ ALE vector env directly (no :class:`~torchrl.envs.GymWrapper`,
+no transforms): frame preprocessing (resize, grayscale, frame stack, max-pool, no-op starts, FIRE
+on reset) runs in the native env, and the env computes ``episode_reward`` and ``step_count``
+itself. Any ALE game: ``game`` takes a ROM id (``"breakout"``), its CamelCase name
+(``"MontezumaRevenge"``) or a gymnasium id (``"ALE/Breakout-v5"``); see :func:`ale_game_name`.
 
 Entries (batch size ``[N]`` = ``[num_envs]``)::
 
@@ -23,51 +20,19 @@ Entries (batch size ``[N]`` = ``[num_envs]``)::
 Episode semantics:
 
 * ``terminated``: the game is over, or, with ``episodic_life=True``, a life was lost this step
-  (the number of lives went down and is still > 0, as DeepMind's ``EpisodicLifeEnv``), so that
-  value estimators cut the bootstrap there. ``truncated``: the game reached
-  ``max_episode_frames`` emulator frames (counted from its reset, no-op and FIRE frames not
-  included). ``done = terminated | truncated``.
-* ``game_over``: the real game ended (game over, or truncated): the native env restarted it.
-  Without episodic life ``game_over == done``. A lost life does *not* restart the game: after a
-  life-loss ``done`` the next root observation is simply the current frame and the game goes on
-  (the agent presses FIRE itself where a game needs it to relaunch, e.g. Breakout).
-* ``episode_reward`` / ``step_count`` sum the raw score / count the steps over the whole game
-  (all its lives) and restart at 0 only at ``game_over``; read them at ``("next", "game_over")``
-  for episode totals.
-* Evaluation envs use ``episodic_life=False`` (``make_env(..., evaluation=True)`` does).
+  (the lives went down and are still > 0, as DeepMind's ``EpisodicLifeEnv``). ``truncated``: the
+  game reached ``max_episode_frames`` emulator frames. ``done = terminated | truncated``.
+* ``game_over``: the real game ended (game over, or truncated) and the native env restarted it.
+  A lost life does not restart the game: the next root observation is the current frame.
+* ``episode_reward`` / ``step_count`` run over the whole game (all its lives) and restart at 0
+  only at ``game_over``; read them at ``("next", "game_over")`` for episode totals.
 
-Why not the native ``episodic_life=True``: ale_py 0.12's vector env then ends the episode at a
-life loss *and restarts the whole game* (``reset_game`` with no-ops; measured on Breakout: lives
-never go below 5, every loss is followed by a new game), so an agent would never play past its
-first life and the score of a game could not be summed. We therefore run the native env with
-``episodic_life=False`` and ``life_loss_info=False`` and derive the life-loss flag from its
-``lives`` info (its ``life_loss_info=True`` would flag losses without resetting, but its
-``terminated`` could not then tell a lost life from a game over).
-
-Resets: the native env auto-resets a finished game in the same step
-(``AutoresetMode.SAME_STEP``; it has no disabled mode). TorchRL's semantics are kept: at a done
-step ``("next", "observation")`` is the final observation of the game (the native
-``info["final_obs"]``), and the root observation after
-:meth:`~torchrl.envs.EnvBase.step_and_maybe_reset` (or a ``reset`` with a ``"_reset"`` mask) is
-the first observation of the new game (after a lost life: the current one). A new game's stack
-holds its first frame behind ``stack - 1`` all-zero frames (the native env's choice). A
-``reset()`` without mask starts new games in every sub-env.
-
-What the native env gives as final observation (read in its C++ source, checked in the tests):
-it leaves its frameskip loop at the game-over (or truncation) frame *before* reading the screen,
-so the last frame is never rendered. Raw mode (one frame, no max-pool) repeats the previous
-step's frame exactly; the standard mode gives the previous stack shifted by one with its newest
-frame repeated (when the game ended on the step's last emulator frame, that newest frame is
-max-pooled with the step's third frame, the one frame read).
-
-Seeding: :meth:`set_seed` resets the native env with that seed (sub-env ``i`` gets
-``seed + i``: emulator, sticky actions and no-op draws); the same seed and actions give
-identical rollouts, later auto-resets included.
-
-:meth:`AleVectorEnv._step_and_maybe_reset` (what :class:`~torchrl.collectors.Collector` and
-``rollout`` call) is a fused step + ``step_mdp`` + partial reset; inside a
-:class:`~torchrl.envs.TransformedEnv` TorchRL's generic path runs over the same ``_step`` /
-``_reset`` with the same results.
+Resets follow TorchRL's semantics: at a done step ``("next", "observation")`` is the game's final
+observation (the native ``info["final_obs"]``; the native env never renders the game-over frame,
+so it repeats the previous step's newest frame) and the root observation after
+:meth:`~torchrl.envs.EnvBase.step_and_maybe_reset` is the new game's first. :meth:`set_seed`
+resets the native env with that seed (sub-env ``i`` gets ``seed + i``); the same seed and actions
+give identical rollouts.
 
 Example:
     >>> env = AleVectorEnv("Breakout", num_envs=2, seed=0)
@@ -81,7 +46,6 @@ Example:
 
 from __future__ import annotations
 
-import functools
 import os
 from typing import TYPE_CHECKING, Any
 
@@ -89,14 +53,15 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import Compose, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
-from torchrl.envs.transforms import VecGymEnvTransform
+
+from pg_modules.envs.ale_games import ale_game_name
+from pg_modules.envs.lean import LeanVectorEnv
 
 if TYPE_CHECKING:
     from tensordict import NestedKey
     from tensordict.base import CompatibleType
 
-__all__ = ["AleVectorEnv", "RAW_FRAMES", "ale_game_name", "ale_rom_ids", "game_hint", "make_native_vector_env", "missing_rom"]
+__all__ = ["AleVectorEnv", "NATIVE_SETTINGS", "RAW_FRAMES", "make_native_vector_env"]
 
 _INT64_MAX = torch.iinfo(torch.int64).max
 
@@ -113,95 +78,6 @@ RAW_FRAMES: dict[str, Any] = {
 }
 
 
-#: what to say about an unknown game name (:func:`game_hint` adds the closest names)
-GAME_HINT = (
-    "is not an ALE game: use its CamelCase name (Breakout, MontezumaRevenge, ALE/Breakout-v5) or ROM id "
-    '(breakout, montezuma_revenge); the ROM ids: python -c "import ale_py.roms; print(ale_py.roms.get_all_rom_ids())"'
-)
-
-
-def _camel_case(rom: str) -> str:
-    """``"montezuma_revenge"`` -> ``"MontezumaRevenge"``, ``"tic_tac_toe_3d"`` -> ``"TicTacToe3D"`` (gymnasium's names)."""
-    return "".join(part.upper() if part[:1].isdigit() else part.capitalize() for part in rom.split("_"))
-
-
-def game_hint(game) -> str:
-    """:data:`GAME_HINT` for ``game``, with the (at most three) closest ALE game names first (difflib's
-    near misses, or failing those its looser matches).
-
-    Example:
-        >>> game_hint("Breakuot").split(";")[0]
-        'is not an ALE game: did you mean Breakout? Use its CamelCase name (Breakout, MontezumaRevenge, ALE/Breakout-v5) or ROM id (breakout, montezuma_revenge)'
-    """
-    import difflib
-
-    key = _game_key(game) if isinstance(game, str) and game else ""
-    roms = {rom.replace("_", ""): rom for rom in ale_rom_ids()}
-    close: list[str] = []
-    for cutoff in (0.6, 0.4) if key else ():  # the near misses; failing those, the looser matches
-        close = close or [_camel_case(roms[match]) for match in difflib.get_close_matches(key, roms, n=3, cutoff=cutoff)]
-    if not close:
-        return GAME_HINT
-    names = close[0] if len(close) == 1 else f"{', '.join(close[:-1])} or {close[-1]}"
-    head, tail = GAME_HINT.split(": ", 1)
-    return f"{head}: did you mean {names}? {tail[0].upper()}{tail[1:]}"
-
-
-def _game_key(game: str) -> str:
-    """``game`` without an ``ALE/`` prefix, ``-v<N>`` version, ``NoFrameskip`` / ``Deterministic``
-    suffix, underscores and case: what :func:`ale_game_name` matches against the ROM ids."""
-    name = game.split("/")[-1].split("-")[0]
-    for suffix in ("NoFrameskip", "Deterministic"):
-        name = name.removesuffix(suffix)
-    return name.replace("_", "").lower()
-
-
-def missing_rom(rom: str) -> str | None:
-    """``None`` when the ROM file of ALE game ``rom`` (a ROM id) is where ale_py loads it from (its
-    own ``roms`` folder, or ``$ALE_ROMS_DIR``), else one line naming the game and what to do."""
-    from ale_py import roms
-
-    custom = os.environ.get("ALE_ROMS_DIR")
-    folder = custom or os.path.dirname(roms.__file__)
-    path = os.path.join(folder, f"{rom}.bin")
-    if os.path.isfile(path):
-        return None
-    where = f"ALE_ROMS_DIR={custom}" if custom else "ale_py's ROM folder"
-    fix = "unset ALE_ROMS_DIR or put the ROM there" if custom else "reinstall it: pip install --force-reinstall ale-py"
-    return (
-        f"the ROM of the ALE game {_camel_case(rom)} ({rom}.bin) is missing from {where} ({folder}): "
-        f"ale-py >= 0.9 ships the ROMs of every game; {fix}"
-    )
-
-
-@functools.cache
-def ale_rom_ids() -> tuple[str, ...]:
-    """The ROM ids of the games shipped with ale_py (``"breakout"``, ``"montezuma_revenge"``, ...)."""
-    from ale_py import roms
-
-    return tuple(roms.get_all_rom_ids())
-
-
-def ale_game_name(game: str) -> str:
-    """The ALE ROM id of ``game``: a ROM id, a CamelCase name or a gymnasium ALE id.
-
-    Matching ignores case and underscores, and a gymnasium id loses its ``ALE/`` prefix, its
-    ``-v<N>`` version and the ``NoFrameskip`` / ``Deterministic`` suffixes. Raises ``ValueError``
-    (one line, naming the closest games: :func:`game_hint`) on an unknown name.
-
-    Example:
-        >>> [ale_game_name(g) for g in ("Breakout", "MontezumaRevenge", "ALE/Pong-v5", "ms_pacman", "TicTacToe3D")]
-        ['breakout', 'montezuma_revenge', 'pong', 'ms_pacman', 'tic_tac_toe_3d']
-    """
-    if not isinstance(game, str) or not game:
-        raise ValueError(f"{game!r} {GAME_HINT}")
-    roms = {rom.replace("_", ""): rom for rom in ale_rom_ids()}
-    rom = roms.get(_game_key(game))
-    if rom is None:
-        raise ValueError(f"{game!r} {game_hint(game)}")
-    return rom
-
-
 def _resolve_num_threads(num_threads: int, num_envs: int) -> int:
     """``0`` -> one thread per usable CPU core, at most ``num_envs``."""
     if num_threads > 0:
@@ -213,27 +89,38 @@ def _resolve_num_threads(num_threads: int, num_envs: int) -> int:
     return max(1, min(cores, num_envs))
 
 
-def make_native_vector_env(
-    game: str,
-    num_envs: int,
-    *,
-    frameskip: int = 4,
-    repeat_action_probability: float = 0.25,
-    noop_max: int = 30,
-    stack: int = 4,
-    height: int = 84,
-    width: int = 84,
-    grayscale: bool = True,
-    maxpool: bool = True,
-    fire_reset: bool = True,
-    max_episode_frames: int = 108_000,
-    num_threads: int = 0,
-    full_action_space: bool = False,
-):
+#: the settings of :func:`make_native_vector_env` and their defaults (:class:`AleVectorEnv`'s, the
+#: standard Atari setup)
+NATIVE_SETTINGS: dict[str, Any] = {
+    "frameskip": 4,
+    "repeat_action_probability": 0.25,
+    "noop_max": 30,
+    "stack": 4,
+    "height": 84,
+    "width": 84,
+    "grayscale": True,
+    "maxpool": True,
+    "fire_reset": True,
+    "max_episode_frames": 108_000,
+    "num_threads": 0,
+    "full_action_space": False,
+}
+
+
+def make_native_vector_env(game: str, num_envs: int, **settings):
     """The native :class:`~ale_py.vector_env.AtariVectorEnv` behind :class:`AleVectorEnv`.
 
     Same-step autoreset, raw rewards (``reward_clipping=False``), no native episodic life or
-    life-loss signal. Not seeded: call ``reset(seed=...)``. Arguments: see :class:`AleVectorEnv`.
+    life-loss signal. Not seeded: call ``reset(seed=...)``.
+
+    Args:
+        game (str): ROM id, CamelCase name or gymnasium id of the game (:func:`ale_game_name`).
+        num_envs (int): number of sub-envs.
+        **settings: any of :data:`NATIVE_SETTINGS` (:class:`AleVectorEnv`'s keyword arguments of
+            the same names); the others keep their defaults.
+
+    Returns:
+        The native vector env.
 
     Example:
         >>> import numpy as np
@@ -246,29 +133,33 @@ def make_native_vector_env(
     import gymnasium as gym
     from ale_py.vector_env import AtariVectorEnv
 
+    unknown = sorted(set(settings) - set(NATIVE_SETTINGS))
+    if unknown:
+        raise TypeError(f"make_native_vector_env() got an unexpected keyword argument {unknown[0]!r}")
+    cfg = {**NATIVE_SETTINGS, **settings}
     return AtariVectorEnv(
         ale_game_name(game),
         num_envs,
-        num_threads=_resolve_num_threads(num_threads, num_envs),
-        max_num_frames_per_episode=max_episode_frames,
-        repeat_action_probability=repeat_action_probability,
-        full_action_space=full_action_space,
+        num_threads=_resolve_num_threads(cfg["num_threads"], num_envs),
+        max_num_frames_per_episode=cfg["max_episode_frames"],
+        repeat_action_probability=cfg["repeat_action_probability"],
+        full_action_space=cfg["full_action_space"],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
-        img_height=height,
-        img_width=width,
-        grayscale=grayscale,
-        stack_num=stack,
-        frameskip=frameskip,
-        maxpool=maxpool,
-        noop_max=noop_max,
+        img_height=cfg["height"],
+        img_width=cfg["width"],
+        grayscale=cfg["grayscale"],
+        stack_num=cfg["stack"],
+        frameskip=cfg["frameskip"],
+        maxpool=cfg["maxpool"],
+        noop_max=cfg["noop_max"],
         episodic_life=False,
         life_loss_info=False,
         reward_clipping=False,
-        use_fire_reset=fire_reset,
+        use_fire_reset=cfg["fire_reset"],
     )
 
 
-class AleVectorEnv(EnvBase):
+class AleVectorEnv(LeanVectorEnv):
     """ALE games as a batched TorchRL env over the native ALE vector env (see the module docstring).
 
     Args:
@@ -399,8 +290,8 @@ class AleVectorEnv(EnvBase):
 
     # ------------------------------------------------------------------ state
     def _init_state(self, obs: np.ndarray | None, lives: np.ndarray | None) -> None:
-        """Fresh games in every sub-env (after a full native reset); written through ``__dict__``
-        because ``nn.Module.__setattr__`` costs microseconds on the hot path."""
+        """Fresh games in every sub-env (after a full native reset); the hot-path state is written
+        through ``__dict__``, past ``nn.Module.__setattr__``."""
         n, col = self.num_envs, self._col
         d = self.__dict__
         d["_started"] = obs is not None
@@ -541,10 +432,6 @@ class AleVectorEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self._full_reset(seed)
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        self.is_closed = True
-        self._env.close()
-
     # ------------------------------------------------------------------ fused hot path
     def _step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         """``step`` + ``step_mdp`` + ``maybe_reset`` of :class:`~torchrl.envs.EnvBase` in one pass.
@@ -552,15 +439,9 @@ class AleVectorEnv(EnvBase):
         Same outputs as the generic path for every entry the env owns; root entries written by
         the policy are carried over as ``step_mdp`` does.
         """
-        if (
-            type(tensordict) is not TensorDict
-            or tensordict.batch_size != self.batch_size
-            or not self._on_cpu
-            or "_step" in tensordict.keys()
-        ):
+        next_td = self._fused_step(tensordict)
+        if next_td is None:
             return super()._step_and_maybe_reset(tensordict)
-        next_td = self._step(tensordict)
-        tensordict._set_str("next", next_td, validated=True, inplace=False)
         root = tensordict.exclude("next", "reward", "_reset", *self._flags)
         root._set_str("observation", self._obs, validated=True, inplace=False)
         root._set_str("episode_reward", self._ret, validated=True, inplace=False)
@@ -574,37 +455,3 @@ class AleVectorEnv(EnvBase):
             for key in self._flags:
                 root._set_str(key, next_td._get_str(key, None), validated=True, inplace=False)
         return tensordict, root
-
-
-class _VecGymEnvTransform(VecGymEnvTransform):
-    """:class:`~torchrl.envs.transforms.VecGymEnvTransform` that forgets the last step on
-    explicit full resets.
-
-    TorchRL's version treats a ``reset()`` without ``"_reset"`` entry that follows a step where
-    only some sub-envs were done as a partial reset: the vector env is really reset, but the
-    observations of the sub-envs that were not done are overwritten with their pre-reset values
-    (torchrl 0.15).
-    """
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        if tensordict is None or tensordict.get("_reset", None) is None:
-            self._memo.clear()
-        return super()._reset(tensordict, tensordict_reset)
-
-
-def _ale_gym_wrapper_env(vector_env, *, seed: int | None = None, device="cpu", episode_stats: bool = True) -> EnvBase:
-    """The previous path (benchmarks and reference tests only): TorchRL's
-    :class:`~torchrl.envs.GymWrapper` over a same-step autoreset vector env, then
-    :class:`_VecGymEnvTransform` and, with ``episode_stats``, :class:`~torchrl.envs.RewardSum` +
-    :class:`~torchrl.envs.StepCounter`. The ALE info entries (``lives``, ``frame_number``, ...)
-    stay in the output. At a done step ``("next", "observation")`` is the vector env's
-    ``final_obs`` and the next root observation the reset one, as with :class:`AleVectorEnv`."""
-    wrapper = GymWrapper(vector_env, categorical_action_encoding=True, device=device)
-    # GymWrapper returns TransformedEnv(wrapper, VecGymEnvTransform()); swap in the fixed transform
-    transforms = [_VecGymEnvTransform()]
-    if episode_stats:
-        transforms += [RewardSum(), StepCounter()]
-    env = TransformedEnv(wrapper.base_env, Compose(*transforms) if len(transforms) > 1 else transforms[0])
-    if seed is not None:
-        env.set_seed(seed)
-    return env

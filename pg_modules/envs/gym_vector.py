@@ -54,7 +54,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+
+from pg_modules.envs.lean import LeanVectorEnv
 
 __all__ = ["CartPoleMaskedReset", "GymVectorEnv", "VECTORIZATIONS", "make_vector_env"]
 
@@ -183,7 +184,7 @@ def _space_spec(space: gym.Space, shape, *, what: str):
     )
 
 
-class GymVectorEnv(EnvBase):
+class GymVectorEnv(LeanVectorEnv):
     """A gymnasium vector env as a batched TorchRL env, with ``episode_reward`` and ``step_count``.
 
     Args:
@@ -260,8 +261,8 @@ class GymVectorEnv(EnvBase):
             shape=n,
         )
         self._on_cpu = self.device is None or self.device.type == "cpu"
-        # sub-envs whose last step ended an episode (numpy bool [N] or None); written through
-        # __dict__ because nn.Module.__setattr__ costs microseconds on the hot path
+        # sub-envs whose last step ended an episode (numpy bool [N] or None); hot-path state is
+        # written through __dict__, past nn.Module.__setattr__
         self.__dict__["_finished"] = None
         self._col = (num_envs, 1)
 
@@ -388,10 +389,6 @@ class GymVectorEnv(EnvBase):
         self._env.reset(seed=seed)
         self.__dict__["_finished"] = None
 
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        self.is_closed = True
-        self._env.close()
-
     # ------------------------------------------------------------------ fused hot path
     def _step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
         """``step`` + ``step_mdp`` + ``maybe_reset`` of :class:`~torchrl.envs.EnvBase` in one pass.
@@ -400,15 +397,9 @@ class GymVectorEnv(EnvBase):
         statistics, done flags; root entries written by the policy are carried over as
         ``step_mdp`` does), without its per-step key bookkeeping and checks.
         """
-        if (
-            type(tensordict) is not TensorDict
-            or tensordict.batch_size != self.batch_size
-            or not self._on_cpu
-            or "_step" in tensordict.keys()
-        ):
+        next_td = self._fused_step(tensordict)
+        if next_td is None:
             return super()._step_and_maybe_reset(tensordict)
-        next_td = self._step(tensordict)
-        tensordict._set_str("next", next_td, validated=True, inplace=False)
         # step_mdp: every root entry but "next", reward and done flags, then the env's own
         # entries (a dict built directly: a fifth of the cost of exclude() and six sets)
         root = {key: value for key, value in tensordict._tensordict.items() if key not in _NOT_CARRIED}

@@ -1,21 +1,11 @@
 """Pong from pixels, Karpathy style, as TorchRL components.
 
-This module reproduces the environment of Andrej Karpathy's "Pong from Pixels"
-(2016) blog post with TorchRL building blocks:
-
-* :class:`KarpathyPreprocess` -- the ``prepro`` function of the post (crop,
-  2x downsample, erase background, binarise) as a :class:`~torchrl.envs.Transform`;
-* :class:`FrameDifference` -- the ``x = cur_x - prev_x`` difference frame, with
-  zeros at the first frame of every episode, per sub-environment;
-* :class:`ActionSubset` -- exposes a small discrete action space (by default
-  ``{0: DOWN, 1: UP}``) and maps it onto the ALE action ids;
-* :func:`make_pong_env` -- a batched Pong env built on the native ALE vector
-  environment (:class:`ale_py.vector_env.AtariVectorEnv`), configured to produce
-  the frames of ``gymnasium.make("ALE/Pong-v5")`` (except the final frame of an
-  episode, see its ``backend`` argument), stepped by the lean
-  :class:`~pg_modules.envs.ale.AleVectorEnv` under the transforms above;
-* :func:`make_pong_base_env`, :func:`make_ale_vector_env` -- the untransformed
-  TorchRL env and the raw ALE vector env behind it.
+The environment of Andrej Karpathy's "Pong from Pixels" (2016) with TorchRL building blocks:
+:class:`KarpathyPreprocess` (the post's ``prepro``: crop, 2x downsample, erase background,
+binarise), :class:`FrameDifference` (``x = cur_x - prev_x``, zeros at every episode start),
+:class:`ActionSubset` (``{0: DOWN, 1: UP}`` onto the ALE action ids) and :func:`make_pong_env`,
+the three over :meth:`AleVectorEnv.raw <pg_modules.envs.ale.AleVectorEnv.raw>` (the frames of
+``gymnasium.make("ALE/Pong-v5")`` from the native ALE vector env).
 
 Example:
     >>> from pg_modules.envs.pong import make_pong_env
@@ -33,34 +23,21 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite
-from torchrl.envs import (
-    Compose,
-    EnvBase,
-    ExcludeTransform,
-    RewardSum,
-    StepCounter,
-    Transform,
-    TransformedEnv,
-)
+from torchrl.envs import Compose, Transform, TransformedEnv
 from torchrl.envs.transforms.utils import _get_reset
 
-from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, _ale_gym_wrapper_env, make_native_vector_env
+from pg_modules.envs.ale import AleVectorEnv
 
 __all__ = [
     "ActionSubset",
     "FrameDifference",
     "KarpathyPreprocess",
-    "PONG_BACKENDS",
     "PONG_FRAME_SHAPE",
-    "make_ale_vector_env",
-    "make_pong_base_env",
     "make_pong_env",
 ]
 
 #: Shape of a raw ALE Pong frame (height, width, RGB).
 PONG_FRAME_SHAPE = (210, 160, 3)
-#: ``backend`` values of :func:`make_pong_base_env` / :func:`make_pong_env`
-PONG_BACKENDS = ("ale_vector", "gymnasium", "ale_vector_gym_wrapper")
 
 
 def _mask_like(mask: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
@@ -91,8 +68,8 @@ class KarpathyPreprocess(Transform):
     Args:
         in_keys (sequence of NestedKey, optional): keys holding the raw frames.
             Defaults to the pixel key of the env: ``"observation"`` (the key of
-            the frames of :class:`~pg_modules.envs.ale.AleVectorEnv` and of a
-            GymWrapper'd ALE vector env, as in :func:`make_pong_env`), or ``"pixels"`` if the env has no
+            the frames of :class:`~pg_modules.envs.ale.AleVectorEnv`, as in
+            :func:`make_pong_env`), or ``"pixels"`` if the env has no
             ``"observation"`` but a ``"pixels"`` entry (e.g.
             ``GymEnv("ALE/Pong-v5")``; the raw ``"pixels"`` then stay in the
             output, exclude them if needed).
@@ -148,7 +125,6 @@ class KarpathyPreprocess(Transform):
         lut = self._lut
         if lut.device != x.device:
             lut = lut.to(x.device)
-        # a table lookup is ~1.5x faster than three comparisons on CPU
         out = torch.take(lut, x.long())
         if not self.stacked:
             out = out.unsqueeze(-3)
@@ -208,7 +184,7 @@ class FrameDifference(Transform):
     between the final frame the env reports and the one before it; the
     following root observation of that sub-env (the reset observation) is
     zeros. (The native ALE vector env reports the previous frame as final
-    frame, making that difference zero; see ``backend`` in :func:`make_pong_env`.)
+    frame, making that difference zero; see :func:`make_pong_env`.)
 
     The transform is stateful (it stores the last frame and the last output per
     sub-env) and assumes that the env is used sequentially, as in
@@ -226,9 +202,9 @@ class FrameDifference(Transform):
 
     Example:
         >>> from torchrl.envs import TransformedEnv
-        >>> from pg_modules.envs.pong import make_pong_base_env
+        >>> from pg_modules.envs.ale import AleVectorEnv
         >>> env = TransformedEnv(
-        ...     make_pong_base_env(num_envs=2, seed=0),
+        ...     AleVectorEnv.raw("Pong", 2, seed=0),
         ...     Compose(KarpathyPreprocess(stacked=True), FrameDifference()),
         ...     auto_unwrap=True,
         ... )
@@ -377,133 +353,6 @@ class ActionSubset(Transform):
         return f"{type(self).__name__}(action_subset={self.action_subset})"
 
 
-def make_ale_vector_env(
-    *,
-    env_id: str = "ALE/Pong-v5",
-    num_envs: int = 16,
-    frameskip: int = 4,
-    repeat_action_probability: float = 0.25,
-    max_episode_frames: int = 108_000,
-    num_threads: int = 0,
-):
-    """The raw native ALE vector env behind :func:`make_pong_env` (no TorchRL).
-
-    An :class:`ale_py.vector_env.AtariVectorEnv` returning, like
-    ``gymnasium.make(env_id)``, the raw RGB last frame of each frameskip: no
-    resize, grayscale, max-pool, noop or fire reset, reward clipping or life
-    loss signal; ``stack_num=1``, so observations are uint8
-    ``[num_envs, 1, 210, 160, 3]``; ``autoreset_mode=SAME_STEP``. It is not
-    seeded: call ``reset(seed=...)``. Arguments are those of :func:`make_pong_env`.
-
-    Useful to measure the raw emulator throughput in the same settings.
-
-    Example:
-        >>> import numpy as np
-        >>> venv = make_ale_vector_env(num_envs=2)
-        >>> obs, info = venv.reset(seed=0)
-        >>> obs.shape
-        (2, 1, 210, 160, 3)
-        >>> obs, reward, terminated, truncated, info = venv.step(np.array([2, 3]))
-        >>> venv.close()
-    """
-    return make_native_vector_env(
-        env_id,
-        num_envs,
-        frameskip=frameskip,
-        repeat_action_probability=repeat_action_probability,
-        max_episode_frames=max_episode_frames,
-        num_threads=num_threads,
-        **RAW_FRAMES,
-    )
-
-
-def make_pong_base_env(
-    *,
-    env_id: str = "ALE/Pong-v5",
-    num_envs: int = 16,
-    seed: int | None = 0,
-    frameskip: int = 4,
-    repeat_action_probability: float = 0.25,
-    max_episode_frames: int = 108_000,
-    num_threads: int = 0,
-    backend: str = "ale_vector",
-    device: torch.device | str | None = "cpu",
-) -> EnvBase:
-    """The untransformed batched env used by :func:`make_pong_env`.
-
-    ``backend="ale_vector"``: :class:`~pg_modules.envs.ale.AleVectorEnv` in raw mode
-    (:meth:`~pg_modules.envs.ale.AleVectorEnv.raw`) over the native
-    :class:`ale_py.vector_env.AtariVectorEnv`: the raw last frame of each frameskip (no resize,
-    grayscale, max-pool, noop or fire reset, reward clipping; ``stack_num=1``), observation
-    ``"observation"`` uint8 ``[num_envs, 1, 210, 160, 3]``, plus ``"episode_reward"`` and
-    ``"step_count"`` computed by the env; no ALE info entries. At a done step its frame is the
-    previous one (the native env does not render the final frame; see ``backend`` in
-    :func:`make_pong_env`).
-
-    ``backend="gymnasium"`` (the reference): a :class:`gymnasium.vector.SyncVectorEnv` of
-    ``gymnasium.make(env_id, ...)``, observation uint8 ``[num_envs, 210, 160, 3]``, in
-    :class:`~torchrl.envs.GymWrapper`. ``backend="ale_vector_gym_wrapper"`` (the previous path,
-    kept for benchmarks and tests): the same native vector env as ``"ale_vector"``, in
-    :class:`~torchrl.envs.GymWrapper`. These two use ``autoreset_mode=SAME_STEP`` and a
-    ``VecGymEnvTransform`` that turns the vector env's auto-resets into TorchRL masked resets;
-    they have no ``"episode_reward"`` / ``"step_count"`` (:func:`make_pong_env` adds them) and
-    keep the ALE info entries (``lives``, ``frame_number``, ...).
-
-    All three follow TorchRL's semantics: at a done step ``("next", "observation")`` is the
-    final frame and the next root ``"observation"`` (after ``step_and_maybe_reset``) is the reset
-    frame. The action is ``Categorical`` over the ALE minimal action set. Arguments are those of
-    :func:`make_pong_env`.
-
-    Example:
-        >>> env = make_pong_base_env(num_envs=2, seed=0)
-        >>> env.reset()["observation"].shape
-        torch.Size([2, 1, 210, 160, 3])
-        >>> env.close()
-    """
-    import gymnasium as gym
-
-    if backend == "ale_vector":
-        env = AleVectorEnv.raw(
-            env_id,
-            num_envs,
-            frameskip=frameskip,
-            repeat_action_probability=repeat_action_probability,
-            max_episode_frames=max_episode_frames,
-            num_threads=num_threads,
-            game_over_entry=False,
-            device=device,
-        )
-        if seed is not None:
-            env.set_seed(seed)
-        return env
-    if backend == "ale_vector_gym_wrapper":
-        venv = make_ale_vector_env(
-            env_id=env_id,
-            num_envs=num_envs,
-            frameskip=frameskip,
-            repeat_action_probability=repeat_action_probability,
-            max_episode_frames=max_episode_frames,
-            num_threads=num_threads,
-        )
-    elif backend == "gymnasium":
-        import ale_py
-
-        gym.register_envs(ale_py)
-
-        def _make():
-            return gym.make(
-                env_id,
-                frameskip=frameskip,
-                repeat_action_probability=repeat_action_probability,
-                max_num_frames_per_episode=max_episode_frames,
-            )
-
-        venv = gym.vector.SyncVectorEnv([_make] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
-    else:
-        raise ValueError(f"Unknown backend {backend!r}: use one of {PONG_BACKENDS}.")
-    return _ale_gym_wrapper_env(venv, seed=seed, device=device, episode_stats=False)
-
-
 def make_pong_env(
     *,
     env_id: str = "ALE/Pong-v5",
@@ -514,90 +363,46 @@ def make_pong_env(
     action_subset: Sequence[int] = (3, 2),
     max_episode_frames: int = 108_000,
     num_threads: int = 0,
-    backend: str = "ale_vector",
     observation_dtype: torch.dtype = torch.int8,
     device: torch.device | str | None = "cpu",
-) -> EnvBase:
+) -> TransformedEnv:
     """Batched Karpathy-style Pong-from-pixels env (TorchRL).
 
-    Semantics are those of ``gymnasium.make(env_id)`` (``ALE/Pong-v5``: frameskip
-    4, sticky actions p=0.25, 108k-frame limit, raw RGB frames; no noop/fire
-    reset, no reward clipping), run by default by the native multi-threaded
-    :class:`ale_py.vector_env.AtariVectorEnv` through the lean
-    :class:`~pg_modules.envs.ale.AleVectorEnv` (see :func:`make_pong_base_env`; it
-    computes ``"episode_reward"`` and ``"step_count"`` itself), followed by the
-    transforms:
-
-    1. :class:`KarpathyPreprocess` -- raw frame -> binary float ``[1, 80, 80]``;
-    2. :class:`FrameDifference` -- ``x_t - x_{t-1}``, zeros at episode start;
-    3. :class:`ActionSubset` -- action ``Categorical(len(action_subset))``.
-
-    The GymWrapper backends (``"gymnasium"``, ``"ale_vector_gym_wrapper"``) add
-    :class:`~torchrl.envs.RewardSum`, :class:`~torchrl.envs.StepCounter` and an
-    :class:`~torchrl.envs.ExcludeTransform` dropping the ALE info entries, for the
-    same output keys.
+    The frames of ``gymnasium.make(env_id)`` (``ALE/Pong-v5``: frameskip 4, sticky actions 0.25,
+    108k-frame limit, raw RGB; no noop/fire reset, no reward clipping) from the native ALE vector
+    env in :meth:`AleVectorEnv.raw <pg_modules.envs.ale.AleVectorEnv.raw>` (which computes
+    ``"episode_reward"`` and ``"step_count"``), then :class:`KarpathyPreprocess`,
+    :class:`FrameDifference` and :class:`ActionSubset`. At the step where an episode ends the
+    native env returns the previous frame (it does not render the final one), so ``("next",
+    "observation")`` there is an all-zero difference; policies never act on it.
 
     Output keys (``B = num_envs``): ``"observation"`` ``observation_dtype`` ``[B, 1, 80, 80]``
-    (values in {-1, 0, 1}), ``"action"`` int64 ``[B]``, ``("next", "reward")``
-    float32 ``[B, 1]`` (+1/-1 when a point is scored), ``"done"``,
-    ``"terminated"``, ``"truncated"`` bool ``[B, 1]``, ``"episode_reward"``
-    float32 ``[B, 1]``, ``"step_count"`` int64 ``[B, 1]``. Raw pixels are not in
-    the output.
+    (values in {-1, 0, 1}), ``"action"`` int64 ``[B]``, ``("next", "reward")`` float32 ``[B, 1]``
+    (+1/-1 when a point is scored), ``"done"``, ``"terminated"``, ``"truncated"`` bool ``[B, 1]``,
+    ``"episode_reward"`` float32 ``[B, 1]``, ``"step_count"`` int64 ``[B, 1]``.
 
     Args:
-        env_id (str): ALE environment id, ``"ALE/<Game>-v5"`` style; only the
-            game name is used (the ROM shipped with ale-py). Defaults to
-            ``"ALE/Pong-v5"``.
-        num_envs (int): number of sub-environments (the env batch size).
-            Defaults to 16.
-        seed (int or None): seed; sub-env ``i`` is seeded with ``seed + i``. Two
-            envs built with the same seed produce identical rollouts under
-            identical actions (including later auto-resets and sticky actions).
-            ``None`` leaves the envs unseeded. Defaults to 0.
-        frameskip (int): emulator frames per agent step (the action is repeated;
-            the observation is the last frame). Defaults to 4.
-        repeat_action_probability (float): sticky-action probability, applied per
-            emulator frame as in ALE v5. Defaults to 0.25.
-        action_subset (sequence of int): ALE action ids exposed to the agent, in
-            index order. Defaults to ``(3, 2)``: 0 = DOWN, 1 = UP.
-        max_episode_frames (int): episode truncation limit, in emulator frames
-            (``truncated=True`` after ``max_episode_frames / frameskip`` agent
-            steps). Defaults to 108000 (as ``ALE/Pong-v5``). Episode limits must be
-            set here, not with ``StepCounter(max_steps=...)``: the native vector env
-            decides when an episode ends.
-        num_threads (int): worker threads of the ALE vector env; 0 means auto
-            (one per usable CPU core, capped at ``num_envs``). Ignored by the
-            ``"gymnasium"`` backend. Defaults to 0.
-        backend (str): ``"ale_vector"`` (native
-            :class:`~ale_py.vector_env.AtariVectorEnv` in
-            :class:`~pg_modules.envs.ale.AleVectorEnv`, the fastest) or
-            ``"gymnasium"`` (:class:`gymnasium.vector.SyncVectorEnv` of
-            ``gymnasium.make(env_id)``, single-threaded, in TorchRL's GymWrapper);
-            ``"ale_vector_gym_wrapper"`` (the same native env in GymWrapper, the
-            previous path; for benchmarks and tests) gives exactly the data of
-            ``"ale_vector"``. Frames, rewards and
-            episode ends are the same, with one exception: at the step where an
-            episode ends, the native env returns the frame of the previous step
-            (it does not render the final frame), so ``("next",
-            "observation")`` there is an all-zero difference; the gymnasium
-            backend returns the true final frame. Policies never act on that
-            observation; it only matters for value bootstrapping at truncation
-            (108k frames, which Pong games essentially never reach). The two
-            backends map a seed to different (equally valid) random streams.
-            Defaults to ``"ale_vector"``.
-        observation_dtype (torch.dtype): dtype of the difference frames, whose
-            values are -1, 0 and 1. Defaults to ``torch.int8``: a quarter of
-            float32's memory in collected batches (networks cast to float on
-            input, see :mod:`pg_modules.modules.networks`).
-        device (torch.device or str): device of the output tensors. Defaults to
-            ``"cpu"``.
+        env_id (str): ALE environment id, ``"ALE/<Game>-v5"`` style; only the game name is used.
+            Defaults to ``"ALE/Pong-v5"``.
+        num_envs (int): number of sub-environments (the env batch size). Defaults to 16.
+        seed (int or None): sub-env ``i`` is seeded with ``seed + i``; the same seed and actions
+            give identical rollouts. ``None`` leaves the envs unseeded. Defaults to 0.
+        frameskip (int): emulator frames per agent step. Defaults to 4.
+        repeat_action_probability (float): sticky-action probability, per emulator frame. Defaults to 0.25.
+        action_subset (sequence of int): ALE action ids exposed to the agent, in index order.
+            Defaults to ``(3, 2)``: 0 = DOWN, 1 = UP.
+        max_episode_frames (int): episode truncation limit, in emulator frames (set episode limits
+            here: the native env decides when an episode ends). Defaults to 108000.
+        num_threads (int): worker threads of the ALE vector env; 0: one per usable core, at most
+            ``num_envs``. Defaults to 0.
+        observation_dtype (torch.dtype): dtype of the difference frames. Defaults to ``torch.int8``
+            (networks cast to float on input).
+        device (torch.device or str): device of the output tensors. Defaults to ``"cpu"``.
 
     Returns:
-        A :class:`~torchrl.envs.TransformedEnv` with ``batch_size=[num_envs]``.
-
-    The frame-difference state lives in the env (see :class:`FrameDifference`):
-    use the env sequentially (``rollout``, collectors); an explicit ``reset()``
-    restarts every sub-env.
+        A :class:`~torchrl.envs.TransformedEnv` with ``batch_size=[num_envs]``. The frame
+        difference keeps state (:class:`FrameDifference`): use the env sequentially (``rollout``,
+        collectors); an explicit ``reset()`` restarts every sub-env.
 
     Example:
         >>> import torch
@@ -614,27 +419,18 @@ def make_pong_env(
         (torch.Size([4, 5, 1, 80, 80]), torch.Size([4, 5, 1]))
         >>> env.close()
     """
-    base = make_pong_base_env(
-        env_id=env_id,
-        num_envs=num_envs,
-        seed=seed,
+    base = AleVectorEnv.raw(
+        env_id,
+        num_envs,
         frameskip=frameskip,
         repeat_action_probability=repeat_action_probability,
         max_episode_frames=max_episode_frames,
         num_threads=num_threads,
-        backend=backend,
+        game_over_entry=False,
+        seed=seed,
         device=device,
     )
     transforms = Compose(
-        KarpathyPreprocess(stacked=backend != "gymnasium", dtype=observation_dtype),
-        FrameDifference(),
-        ActionSubset(action_subset),
+        KarpathyPreprocess(stacked=True, dtype=observation_dtype), FrameDifference(), ActionSubset(action_subset)
     )
-    if backend != "ale_vector":  # GymWrapper: episode statistics as transforms
-        transforms.append(RewardSum())
-        transforms.append(StepCounter())
-        # drop the info entries of the vector env (lives, frame numbers, ...)
-        info_keys = [k for k in base.observation_spec.keys() if k != "observation"]
-        if info_keys:
-            transforms.append(ExcludeTransform(*info_keys))
     return TransformedEnv(base, transforms, auto_unwrap=True)

@@ -14,31 +14,29 @@ from pg_modules.modules.actors import (
     HEAD_BUILDERS,
     HEADS,
     SIGMA_MODES,
-    BernoulliAction,
-    CategoricalSampler,
-    ClippedNormal,
-    GaussianScale,
-    OneHotCategoricalAction,
     bernoulli_actor,
     categorical_actor,
-    collection_policy,
     gaussian_actor,
     head_output_features,
     tanh_normal_actor,
-    unbatch_action_spec,
+)
+from pg_modules.modules.collection import (
+    CategoricalSampler,
+    GaussianExplorationSampler,
+    collection_policy,
+    noisy_collection_policy,
 )
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
 from pg_modules.modules.deterministic import (
     NOISES,
     EpisodeStart,
-    GaussianExplorationSampler,
     TanhBounds,
     action_half_range,
     deterministic_actor,
     exploration_noise,
     exploration_policy,
-    noisy_collection_policy,
 )
+from pg_modules.modules.distributions import BernoulliAction, ClippedNormal, GaussianScale, OneHotCategoricalAction
 from pg_modules.modules.networks import (
     ACTIVATIONS,
     POLICY_GAIN,
@@ -53,38 +51,40 @@ from pg_modules.modules.networks import (
     split_output_layer,
 )
 from pg_modules.modules.precision import PRECISIONS, Autocast, autocast, is_autocast, resolve_precision
+from pg_modules.modules.specs import unbatch_action_spec
 
 __all__ = [
+    # heads (actors.py) and their distributions (distributions.py)
     "HEADS",
     "DISCRETE_HEADS",
     "CONTINUOUS_HEADS",
     "SIGMA_MODES",
-    "CRITIC_KINDS",
-    "PRECISIONS",
-    "BernoulliAction",
-    "ClippedNormal",
-    "OneHotCategoricalAction",
-    "GaussianScale",
-    "FlattenBatch",
-    "ConcatInputs",
+    "HEAD_BUILDERS",
     "categorical_actor",
     "bernoulli_actor",
     "gaussian_actor",
     "tanh_normal_actor",
-    "HEAD_BUILDERS",
     "head_output_features",
-    "CategoricalSampler",
-    "collection_policy",
+    "BernoulliAction",
+    "ClippedNormal",
+    "OneHotCategoricalAction",
+    "GaussianScale",
+    "unbatch_action_spec",
+    # DPG's actor and noise (deterministic.py)
     "NOISES",
-    "TanhBounds",
-    "EpisodeStart",
     "deterministic_actor",
+    "TanhBounds",
     "action_half_range",
     "exploration_noise",
+    "EpisodeStart",
     "exploration_policy",
+    # lean collection policies (collection.py)
+    "CategoricalSampler",
+    "collection_policy",
     "GaussianExplorationSampler",
     "noisy_collection_policy",
-    "unbatch_action_spec",
+    # critics (critics.py) and networks (networks.py)
+    "CRITIC_KINDS",
     "value_critic",
     "action_value_critic",
     "state_action_value_critic",
@@ -97,6 +97,10 @@ __all__ = [
     "ACTIVATIONS",
     "POLICY_GAIN",
     "VALUE_GAIN",
+    "FlattenBatch",
+    "ConcatInputs",
+    # mixed precision (precision.py)
+    "PRECISIONS",
     "Autocast",
     "autocast",
     "is_autocast",

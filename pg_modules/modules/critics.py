@@ -38,7 +38,15 @@ CRITIC_KINDS = ("state_value", "action_value", "state_action_value")
 
 
 def value_critic(net: nn.Module, in_key: NestedKey = "observation", *, out_key: NestedKey = "state_value") -> ValueOperator:
-    """``V(s)``: ``net`` maps the observation to one value, written as ``"state_value"``.
+    """``V(s)``: ``net`` maps the observation to one value.
+
+    Args:
+        net (nn.Module): the network, one output.
+        in_key (NestedKey, optional): the observation key. Defaults to ``"observation"``.
+        out_key (NestedKey, optional): the key written. Defaults to ``"state_value"``.
+
+    Returns:
+        A :class:`~torchrl.modules.ValueOperator` writing ``[*B, 1]``.
 
     Example:
         >>> import torch
@@ -55,8 +63,15 @@ def action_value_critic(
 ) -> ValueOperator:
     """``Q(s, .)`` for ``n`` discrete actions: ``net`` maps the observation to ``n`` values.
 
-    Writes ``"action_value"`` ``[*B, n]``; the value of a taken action is
-    ``action_value.gather(-1, index)`` (or ``(action_value * one_hot).sum(-1)``).
+    The value of a taken action is ``action_value.gather(-1, index)`` (or ``(action_value * one_hot).sum(-1)``).
+
+    Args:
+        net (nn.Module): the network, ``n`` outputs.
+        in_key (NestedKey, optional): the observation key. Defaults to ``"observation"``.
+        out_key (NestedKey, optional): the key written. Defaults to ``"action_value"``.
+
+    Returns:
+        A :class:`~torchrl.modules.ValueOperator` writing ``[*B, n]``.
 
     Example:
         >>> import torch
@@ -76,8 +91,14 @@ def state_action_value_critic(
 ) -> ValueOperator:
     """``Q(s, a)`` for continuous (or one-hot) actions: ``net`` maps ``cat(observation, action)`` to one value.
 
-    ``in_keys`` are concatenated along the last dim in their order, so ``net`` takes
-    ``obs_dim + action_dim`` inputs. Writes ``"state_action_value"`` ``[*B, 1]``.
+    Args:
+        net (nn.Module): the network, ``obs_dim + action_dim`` inputs, one output.
+        in_keys (sequence of NestedKey, optional): concatenated along the last dim in their order.
+            Defaults to ``("observation", "action")``.
+        out_key (NestedKey, optional): the key written. Defaults to ``"state_action_value"``.
+
+    Returns:
+        A :class:`~torchrl.modules.ValueOperator` writing ``[*B, 1]``.
 
     Example:
         >>> import torch

@@ -1,23 +1,10 @@
 """The deterministic actor of DPG / DDPG and its exploration noise.
 
-* :func:`deterministic_actor`: ``mu(s)``, a TorchRL :class:`~torchrl.modules.Actor` whose
-  network output is squashed into a ``Bounded`` action spec, ``loc + scale * tanh(x)``
-  (:class:`TanhBounds`; an ``Unbounded`` spec is left as it is). DPG differentiates the critic
-  through this action, so the squashing keeps the gradient alive at the bounds where clipping
-  would zero it.
-* :func:`exploration_noise`: ``"gaussian"`` (TorchRL's
-  :class:`~torchrl.modules.AdditiveGaussianModule`: ``a + sigma * half_range * N(0, 1)``,
-  clipped to the spec; CleanRL's and Stable-Baselines3's DDPG noise), ``"ou"`` (TorchRL's
-  :class:`~torchrl.modules.OrnsteinUhlenbeckProcessModule`, the DDPG paper's temporally
-  correlated noise, restarted at each episode start by :class:`EpisodeStart`), or ``"none"``;
-  ``sigma`` is in units of the action half-range, annealed linearly to ``sigma_end`` over
-  ``annealing_frames`` (the modules' ``step(frames)``).
-* :func:`exploration_policy`: the actor followed by the noise, for a collector. The noise acts
-  only under ``ExplorationType.RANDOM`` (a collector's default): evaluation under
-  ``DETERMINISTIC`` runs ``mu(s)`` alone.
-
-Uniform random actions for the first frames are the collector's ``init_random_frames``
-(TorchRL's :class:`~torchrl.collectors.Collector` draws them from the env's action spec).
+:func:`deterministic_actor` is ``mu(s)``, squashed into a ``Bounded`` action spec by
+:class:`TanhBounds`; :func:`exploration_noise` builds Gaussian or Ornstein-Uhlenbeck noise in
+units of the action half-range; :func:`exploration_policy` chains the two for a collector. The
+noise acts only under ``ExplorationType.RANDOM`` (a collector's default): evaluation under
+``DETERMINISTIC`` runs ``mu(s)`` alone.
 
 Example:
     >>> import torch
@@ -47,7 +34,7 @@ from torch import nn
 from torchrl.data import Bounded, TensorSpec, Unbounded
 from torchrl.modules import Actor, AdditiveGaussianModule, OrnsteinUhlenbeckProcessModule
 
-from pg_modules.modules.actors import unbatch_action_spec
+from pg_modules.modules.specs import unbatch_action_spec
 
 __all__ = [
     "NOISES",
@@ -57,8 +44,6 @@ __all__ = [
     "action_half_range",
     "exploration_noise",
     "exploration_policy",
-    "GaussianExplorationSampler",
-    "noisy_collection_policy",
 ]
 
 #: ``algo.noise``: exploration noise added to ``mu(s)`` while collecting
@@ -66,8 +51,12 @@ NOISES = ("gaussian", "ou", "none")
 
 
 class TanhBounds(nn.Module):
-    """``loc + scale * tanh(x)``: any real ``x`` into ``[low, high]`` (``loc``, ``scale`` the
-    centre and half-width of the bounds, buffers of the action's shape).
+    """Squashes any real ``x`` into ``[low, high]``: ``loc + scale * tanh(x)``.
+
+    Args:
+        low (torch.Tensor): the lower bounds, of the action's shape.
+        high (torch.Tensor): the upper bounds; ``loc`` and ``scale`` (buffers) are the centre and
+            half-width of the bounds.
 
     Example:
         >>> TanhBounds(torch.tensor([-2.0]), torch.tensor([2.0]))(torch.tensor([[0.0], [100.0]]))
@@ -89,9 +78,13 @@ class TanhBounds(nn.Module):
 
 
 class EpisodeStart(TensorDictModuleBase):
-    """Writes ``is_init`` (``step_count == 0``: the first step of an episode) for the
-    Ornstein-Uhlenbeck noise, which restarts its process there (TorchRL's ``InitTracker``
-    entry, from the ``step_count`` our envs keep).
+    """Writes ``is_init`` (``step_count == 0``: an episode's first step), TorchRL's ``InitTracker`` entry.
+
+    The Ornstein-Uhlenbeck noise restarts its process there.
+
+    Args:
+        step_count_key (NestedKey, optional): the step counter read. Defaults to ``"step_count"``.
+        is_init_key (NestedKey, optional): the flag written. Defaults to ``"is_init"``.
 
     Example:
         >>> from tensordict import TensorDict
@@ -128,10 +121,19 @@ def deterministic_actor(
     action_key: NestedKey = "action",
     squash: bool = True,
 ) -> Actor:
-    """``mu(s)``: ``net`` (``action_dim`` outputs) then, for a ``Bounded`` spec and ``squash``,
-    :class:`TanhBounds` into the bounds; a TorchRL :class:`~torchrl.modules.Actor` reading
-    ``in_key`` and writing ``action_key``, deterministic under every exploration type (noise
-    is :func:`exploration_noise`'s). ``spec``: one env's or a batched env's action spec.
+    """DPG's ``mu(s)``: ``net`` then, for a ``Bounded`` spec, :class:`TanhBounds` into the bounds.
+
+    Deterministic under every exploration type (the noise is :func:`exploration_noise`'s).
+
+    Args:
+        net (nn.Module): the network, ``action_dim`` outputs.
+        spec (TensorSpec): one env's or a batched env's ``Bounded`` / ``Unbounded`` float action spec.
+        in_key (NestedKey, optional): the observation key. Defaults to ``"observation"``.
+        action_key (NestedKey, optional): the action key. Defaults to ``"action"``.
+        squash (bool, optional): squash into a ``Bounded`` spec's bounds. Defaults to ``True``.
+
+    Returns:
+        A TorchRL :class:`~torchrl.modules.Actor`.
 
     Example:
         >>> from tensordict import TensorDict
@@ -146,9 +148,15 @@ def deterministic_actor(
 
 
 def action_half_range(spec: TensorSpec) -> torch.Tensor:
-    """Half the width of a ``Bounded`` spec per action dim (ones for ``Unbounded``): the unit of
-    the noise scales, so that ``sigma=0.1`` is 10% of the range on every env (SB3's and
-    CleanRL's convention).
+    """Half the width of a ``Bounded`` spec per action dim (ones for ``Unbounded``), the unit of the noise scales.
+
+    ``sigma=0.1`` is then 10% of the range on every env (SB3's and CleanRL's convention).
+
+    Args:
+        spec (TensorSpec): one env's or a batched env's continuous action spec.
+
+    Returns:
+        A float tensor ``[action_dim]``.
 
     Example:
         >>> action_half_range(Bounded(-2.0, 2.0, (1,)))
@@ -171,17 +179,27 @@ def exploration_noise(
     dt: float = 0.01,
     action_key: NestedKey = "action",
 ) -> AdditiveGaussianModule | _OUNoise | None:
-    """The exploration noise module ``kind`` in :data:`NOISES` for actions of ``spec`` (``None``
-    for ``"none"``).
+    """The exploration noise module of ``kind`` for actions of ``spec``.
 
     * ``"gaussian"``: :class:`~torchrl.modules.AdditiveGaussianModule`, ``a + s * h * N(0, 1)``
-      clipped into the spec, ``h`` the half-range (:func:`action_half_range`), ``s`` from
-      ``sigma`` to ``sigma_end`` linearly over ``annealing_frames`` calls' worth of
-      ``step(frames)`` (``0``: constant);
+      clipped into the spec, ``h`` the half-range (:func:`action_half_range`), ``s`` annealed
+      linearly from ``sigma`` to ``sigma_end`` by ``step(frames)``;
     * ``"ou"``: :class:`EpisodeStart` then :class:`~torchrl.modules.OrnsteinUhlenbeckProcessModule`
-      (``theta``, ``dt``, process scale ``sigma * h``), its output scaled by ``eps`` from 1 to
-      ``sigma_end / sigma`` over ``annealing_frames``, clipped into the spec. The
-      sequence's ``step(frames)`` anneals.
+      (process scale ``sigma * h``), its output scaled by ``eps`` annealed from 1 to
+      ``sigma_end / sigma``, clipped into the spec.
+
+    Args:
+        kind (str): one of :data:`NOISES`.
+        spec (TensorSpec): one env's or a batched env's continuous action spec.
+        sigma (float, optional): the noise scale, in action half-ranges. Defaults to ``0.1``.
+        sigma_end (float, optional): the scale after annealing. Defaults to ``sigma``.
+        annealing_frames (int, optional): frames of linear annealing; ``0``: constant. Defaults to ``0``.
+        theta (float, optional): the OU mean reversion. Defaults to ``0.15``.
+        dt (float, optional): the OU time step. Defaults to ``0.01``.
+        action_key (NestedKey, optional): the action key. Defaults to ``"action"``.
+
+    Returns:
+        The noise module, ``None`` for ``"none"``.
 
     Example:
         >>> noise = exploration_noise("gaussian", Bounded(-1.0, 1.0, (2,)), sigma=0.2, sigma_end=0.1, annealing_frames=10)
@@ -229,65 +247,18 @@ class _OUNoise(TensorDictSequential):
 
 
 def exploration_policy(actor: TensorDictModuleBase, noise: TensorDictModuleBase | None) -> TensorDictModuleBase:
-    """The collection policy: ``actor`` then ``noise`` (the actor itself without noise)."""
-    return actor if noise is None else TensorDictSequential(actor, noise)
+    """The collection policy: ``actor`` then ``noise``.
 
+    Args:
+        actor (TensorDictModuleBase): the deterministic actor.
+        noise (TensorDictModuleBase or None): its exploration noise (:func:`exploration_noise`).
 
-class GaussianExplorationSampler(TensorDictModuleBase):
-    """A lean stand-in for ``exploration_policy(actor, AdditiveGaussianModule)`` in a collector:
-    the actor's network on the observation tensor, then the module's noise, the same draws
-    (``torch.normal(mean, std) * sigma``, clamped into the spec as its ``spec.project`` does),
-    without the two tensordict modules' dispatch and spec lookups (~0.3 -> ~0.1 ms per env step
-    on one HalfCheetah env). The actor and the noise module stay the source of the parameters
-    and of the annealed ``sigma``. Noise only under ``ExplorationType.RANDOM`` (or none set).
+    Returns:
+        ``TensorDictSequential(actor, noise)``, or ``actor`` itself without noise.
 
     Example:
-        >>> from tensordict import TensorDict
-        >>> spec = Bounded(-1.0, 1.0, (2,))
-        >>> actor, noise = deterministic_actor(nn.Linear(3, 2), spec), exploration_noise("gaussian", spec)
-        >>> td = TensorDict({"observation": torch.randn(4, 3)}, [4])
-        >>> _ = torch.manual_seed(0); lean = GaussianExplorationSampler(actor, noise)(td.clone())["action"]
-        >>> _ = torch.manual_seed(0); full = exploration_policy(actor, noise)(td.clone())["action"]
-        >>> torch.equal(lean, full)
+        >>> actor = deterministic_actor(nn.Linear(3, 1), Bounded(-1.0, 1.0, (1,)))
+        >>> exploration_policy(actor, None) is actor
         True
     """
-
-    def __init__(self, actor: Actor, noise: AdditiveGaussianModule):
-        super().__init__()
-        self.actor, self.noise = actor, noise
-        self.in_keys, self.out_keys = list(actor.in_keys), list(actor.out_keys)
-        spec = noise.spec[noise.action_key]
-        self.__dict__["_bounds"] = (spec.space.low, spec.space.high) if isinstance(spec, Bounded) else None
-
-    def forward(self, tensordict):
-        from torchrl.envs.utils import ExplorationType, exploration_type
-
-        action = self.actor.module(tensordict.get(self.in_keys[0]))
-        mode = exploration_type()
-        if mode is ExplorationType.RANDOM or mode is None:
-            noise = self.noise
-            shape = action.shape
-            action = action + torch.normal(mean=noise.mean.expand(shape), std=noise.std.expand(shape)) * noise.sigma
-            if self._bounds is not None:
-                low, high = self._bounds
-                action = torch.clamp(action, low.expand_as(action), high.expand_as(action))
-        tensordict.set(self.out_keys[0], action)
-        return tensordict
-
-
-def noisy_collection_policy(actor: TensorDictModuleBase, noise: TensorDictModuleBase | None) -> TensorDictModuleBase:
-    """The policy a collector should run: :class:`GaussianExplorationSampler` where it reproduces
-    ``exploration_policy(actor, noise)`` exactly (a plain one-input :func:`deterministic_actor`
-    and TorchRL's Gaussian module on float means and stds), else that policy itself."""
-    lean = (
-        isinstance(noise, AdditiveGaussianModule)
-        and type(actor) is Actor
-        and len(actor.in_keys) == 1
-        and len(actor.out_keys) == 1
-        and list(noise.out_keys) == list(actor.out_keys)
-        and not (actor._forward_hooks or actor._forward_pre_hooks or noise._forward_hooks or noise._forward_pre_hooks)
-        and not getattr(actor, "safe", False)
-        and noise.mean.dtype.is_floating_point
-        and noise.std.dtype.is_floating_point
-    )
-    return GaussianExplorationSampler(actor, noise) if lean else exploration_policy(actor, noise)
+    return actor if noise is None else TensorDictSequential(actor, noise)

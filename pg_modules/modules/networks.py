@@ -44,6 +44,12 @@ VALUE_GAIN = 1.0
 def mlp(in_features: int, out_features: int, hidden: Sequence[int] = (64, 64), activation: str = "tanh") -> nn.Module:
     """Fully connected network on flat observations (TorchRL's :class:`~torchrl.modules.MLP`).
 
+    Args:
+        in_features (int): input size.
+        out_features (int): output size.
+        hidden (sequence of int, optional): hidden layer sizes. Defaults to ``(64, 64)``.
+        activation (str, optional): a key of :data:`ACTIVATIONS`. Defaults to ``"tanh"``.
+
     Example:
         >>> mlp(4, 2, hidden=[32])(torch.zeros(3, 4)).shape
         torch.Size([3, 2])
@@ -104,7 +110,12 @@ def karpathy_net(out_features: int = 1, hidden: int = 200, in_shape: Sequence[in
 
 
 def atari_cnn(out_features: int, in_shape: Sequence[int] = (1, 80, 80), hidden: int = 256) -> nn.Module:
-    """Small Atari CNN (Nature-DQN style convolutions) on channel-first frames.
+    """Small Atari CNN (Nature-DQN style convolutions) on channel-first frames, any number of batch dims.
+
+    Args:
+        out_features (int): output size.
+        in_shape (sequence of int, optional): one frame stack's shape. Defaults to ``(1, 80, 80)``.
+        hidden (int, optional): the dense layer's size. Defaults to 256.
 
     Example:
         >>> atari_cnn(2)(torch.zeros(5, 1, 80, 80)).shape
@@ -118,10 +129,14 @@ def atari_cnn(out_features: int, in_shape: Sequence[int] = (1, 80, 80), hidden: 
         nn.ReLU(),
         nn.Flatten(-3),
     )
+    return FlattenBatch(_dense_head(convs, in_shape, hidden, out_features), event_dims=len(in_shape))
+
+
+def _dense_head(convs: nn.Module, in_shape: Sequence[int], hidden: int, out_features: int) -> nn.Sequential:
+    """``convs`` then Linear(flat, ``hidden``) - ReLU - Linear(``hidden``, ``out_features``), ``flat`` measured on ``in_shape``."""
     with torch.no_grad():
         flat = convs(torch.zeros(1, *in_shape)).shape[-1]
-    net = nn.Sequential(convs, nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
-    return FlattenBatch(net, event_dims=len(in_shape))
+    return nn.Sequential(convs, nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
 
 
 def nature_cnn(
@@ -157,9 +172,7 @@ def nature_cnn(
         nn.ReLU(),
         nn.Flatten(-3),
     )
-    with torch.no_grad():
-        flat = convs(torch.zeros(1, *in_shape)).shape[-1]
-    net = nn.Sequential(convs, nn.Linear(flat, hidden), nn.ReLU(), nn.Linear(hidden, out_features))
+    net = _dense_head(convs, in_shape, hidden, out_features)
     for layer in (convs[1], convs[3], convs[5], net[1]):
         orthogonal_init_(layer, math.sqrt(2))
     orthogonal_init_(net[3], output_gain)
@@ -229,9 +242,8 @@ class ToFloat(nn.Module):
     """Casts integer observations (Pong's int8 difference frames) to the default float dtype.
 
     Under autocast (:class:`~pg_modules.modules.precision.Autocast`) they go straight to the
-    autocast dtype, which the next layer would cast them to anyway: one pass over the
-    frames instead of three (a uint8 [256, 4, 84, 84] batch: ~15 -> ~4 ms on one core).
-    Integers up to 256 are exact in bfloat16.
+    autocast dtype, which the next layer would cast them to anyway (integers up to 256 are
+    exact in bfloat16).
 
     Example:
         >>> ToFloat()(torch.tensor([-1, 0, 1], dtype=torch.int8))

@@ -1,38 +1,14 @@
 """Mixed precision for the actor and critic networks: bfloat16 autocast where the hardware has it.
 
-The ``precision`` config key (:data:`PRECISIONS`) is resolved once per run by
-:func:`resolve_precision`: ``auto`` means bfloat16 on CPUs with AMX (Intel Sapphire Rapids
-and later: bfloat16 matrix tiles, several times faster convolutions and matmuls) and on
-CUDA GPUs with bfloat16 support, float32 everywhere else; given the network's name, ``auto``
-keeps float32 for the small MLPs, which autocast slows down (:data:`AUTO_NETWORKS`). The builders of
-:mod:`pg_modules.app.builders.modules` then wrap each *network* (the tensor ``nn.Module`` inside
-an actor's or critic's ``TensorDictModule``, or a shared trunk) in :class:`Autocast`, which
-runs its forward under ``torch.autocast`` and returns float32 outputs. So:
-
-* parameters, optimizer state and gradients stay float32 (autocast casts the weights for
-  each op; the cast's backward returns float32 gradients);
-* the network's ops run in bfloat16 in the forward *and* the backward pass (autograd
-  replays them in the dtype they ran in);
-* everything around the networks (distributions, losses, value estimators, the
-  collector's tensordicts) sees float32 tensors, as with a float32 network.
-
-float32 adds nothing: no wrapper is built (:func:`autocast` returns the network itself).
-
-bfloat16 autocast works on any CPU; bf16 instructions (or a GPU) only make it fast.
-:func:`cpu_bf16_support` tells which this CPU has: AMX tiles, AVX-512 bf16 dot products
-without AMX, or neither (bf16 emulated, slower than float32). ``auto`` keys on AMX alone
-today; where a figure below came from is said beside it (:func:`machine_line` prints the line
-the benchmarks print).
-
-Measured (torch 2.13, ``benchmarks/precision_speed.py`` and timings of the networks alone):
-
-* one core of an Intel Xeon with AMX: Nature CNN A2C update on 256 frames 3.3x faster, its
-  batch-16 inference 1.2x; karpathy / atari_cnn updates on 1000 frames 2.4x / 1.4x
-  (inference at batch 16-32 on a par); a 64-64 tanh MLP 2-4x *slower* (CartPole batches:
-  per-call weight casts and autocast's dispatch cost more than its tiny matmuls save);
-* one core of an AMD EPYC with AVX-512 bf16 and no AMX (``../shared/bench/cnn_bf16_speed.py``):
-  Nature CNN training at batch 256 2.1x faster (1,508 against 711 samples/s), which ``auto``
-  leaves unused there (choosing by measurement is the speed issue's).
+:func:`resolve_precision` turns the ``precision`` config value (:data:`PRECISIONS`) into a dtype
+once per run: ``auto`` means bfloat16 on CPUs with AMX and on CUDA GPUs with bfloat16, float32
+elsewhere and for the small MLPs (:data:`AUTO_NETWORKS`). :func:`autocast` wraps a *network*
+(the tensor ``nn.Module`` inside an actor's or critic's ``TensorDictModule``, or a shared trunk)
+in :class:`Autocast`, which runs its forward under ``torch.autocast`` and returns float32
+outputs: parameters, optimizer state and gradients stay float32, and everything around the
+networks (distributions, losses, estimators, collected data) sees float32 tensors. float32
+builds no wrapper. :func:`cpu_bf16_support` and :func:`machine_line` name the hardware a
+figure came from.
 
 Example:
     >>> import torch
@@ -277,11 +253,10 @@ class Autocast(nn.Module):
 
     def _low_precision_copy(self) -> nn.Module:
         """Without autograd (a collector's or an estimator's calls), a copy of the network with
-        its weights already in ``dtype``: autocast then finds nothing to cast, where it would cast
-        every weight again at each call (~0.1-0.3 ms for the Nature CNN and Karpathy's net). The
-        copy is refreshed from the float32 weights when any of them changed (an optimizer step,
-        parameters swapped in), so it computes what autocast on the network computes. Networks
-        with buffers (batch norm statistics) run as they are."""
+        its weights already in ``dtype``, so autocast has no weight to cast. The copy is refreshed
+        from the float32 weights when any of them changed (an optimizer step, parameters swapped
+        in), so it computes what autocast on the network computes. Networks with buffers (batch
+        norm statistics) run as they are."""
         module = self.module
         params = list(module.parameters())
         if not params or next(module.buffers(), None) is not None:

@@ -10,7 +10,7 @@ Example:
 """
 
 from pg_modules.objectives.a2c import A2CLoss
-from pg_modules.objectives.common import LOSS_NAMES, LOSS_PREFIX, PolicyGradientLoss, estimator_class, total_loss
+from pg_modules.objectives.base import LOSS_NAMES, LOSS_PREFIX, PolicyGradientLoss, estimator_class, total_loss
 from pg_modules.objectives.dpg import DDPGLoss, DPGLoss, SoftUpdate
 from pg_modules.objectives.ppo import ClipPPOLoss, PPOLoss
 from pg_modules.objectives.qac import QActorCriticLoss, SarsaTarget

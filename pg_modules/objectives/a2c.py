@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.modules.value_norm import ValueNorm
 from torchrl.objectives.utils import ValueEstimators
 
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff, sum_heads
+from pg_modules.objectives.base import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff, sum_heads
 
 __all__ = ["A2CLoss"]
 
@@ -30,16 +30,9 @@ class A2CLoss(PolicyGradientLoss):
     modified. The critic regresses ``V(s)`` on ``value_target`` (``critic_coeff`` times
     ``loss_critic_type``, clipped with ``clip_value``).
 
-    Where it sits in the gradient-variance story (the lecture notes' thread): REINFORCE
-    weights ``grad log pi(a_t|s_t)`` by the sampled return ``G_t`` (unbiased, noisy);
-    subtracting ``V(s_t)`` removes the part of that noise that the state alone explains.
-    The advantage estimator then trades variance for bias: the TD(0) advantage
-    ``r_t + gamma V(s_{t+1}) - V(s_t)`` of the *online actor-critic* (``algo=online_ac``:
-    this loss with :class:`~pg_modules.advantages.TD0`, one update per env step) samples a
-    single reward, the least variance and the most bias (it is only as right as ``V``);
-    n-step returns (:class:`~pg_modules.advantages.NStep`) and GAE's ``lambda``
-    (:class:`~pg_modules.advantages.GAE`; ``lambda = 1`` is the Monte-Carlo advantage
-    within the batch) move back towards REINFORCE.
+    With :class:`~pg_modules.advantages.TD0` and one update per env step this is the online
+    actor-critic (``algo=online_ac``); see docs/design.md for where the estimators sit between it
+    and REINFORCE.
 
     Args:
         actor_network: a probabilistic actor.
@@ -52,7 +45,7 @@ class A2CLoss(PolicyGradientLoss):
         critic_coeff: weight of ``loss_critic`` (``1.0``); ``None`` drops the critic loss.
         advantage_norm: a :class:`~torchrl.modules.ValueNorm` dividing the advantage by
             its ``scale()`` (updated with the estimator's value targets in training mode).
-        others: as in TorchRL, see :class:`~pg_modules.objectives.common.PolicyGradientLoss`.
+        others: as in TorchRL, see :class:`~pg_modules.objectives.base.PolicyGradientLoss`.
 
     Example:
         >>> import torch
@@ -107,7 +100,15 @@ class A2CLoss(PolicyGradientLoss):
         entropy_coeff, entropy_coeff_map = check_entropy_coeff(entropy_coeff)
         if actor_network is None or critic_network is None:
             raise TypeError("Missing positional arguments actor_network or critic_network.")
-        super().__init__(actor_network, critic_network, **self.shared_options(locals()))
+        super().__init__(
+            actor_network,
+            critic_network,
+            functional=functional,
+            reduction=reduction,
+            loss_critic_type=loss_critic_type,
+            separate_losses=separate_losses,
+        )
+        self._refuse_deprecated_arguments(gamma, advantage=advantage_key, value_target=value_target_key)
         self._entropy_coeff_map = entropy_coeff_map
         self.samples_mc_entropy = samples_mc_entropy
         # TorchRL keeps the truthy value
@@ -141,12 +142,13 @@ class A2CLoss(PolicyGradientLoss):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
         advantage = self._advantage(tensordict)
-        log_prob, dist = self._policy(tensordict, isolate=True, need_dist=bool(self.entropy_bonus))
+        batch_shape = advantage.shape[:-1]
+        log_prob, dist, trunk_output = self._log_prob_and_trunk(tensordict, isolate=True, need_dist=bool(self.entropy_bonus))
         # a composite action: the heads' joint log-probability (per agent for grouped heads)
-        log_prob = sum_heads(log_prob, advantage.shape[:-1]).unsqueeze(-1)
-        out = TensorDict({self.loss_names["actor"]: -(log_prob * advantage)}, batch_size=[])
+        log_prob = sum_heads(log_prob, batch_shape).unsqueeze(-1)
+        out = TensorDict({"loss_objective": -(log_prob * advantage)}, batch_size=[])
         if self.entropy_bonus:
-            self._add_entropy(out, dist, advantage.shape[:-1])
+            self._add_entropy(out, dist, batch_shape)
         if self.critic_coeff is not None:
-            self._add_critic_loss(out, tensordict)
+            self._add_critic_loss(out, tensordict, trunk_output)
         return self._reduce_losses(out, tensordict)

@@ -25,7 +25,7 @@ from torchrl.modules.tensordict_module.actors import ActorCriticWrapper
 from torchrl.objectives import SoftUpdate as TorchRLSoftUpdate
 from torchrl.objectives.utils import ValueEstimators, _cache_values, distance_loss
 
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientLoss
+from pg_modules.objectives.base import LOSS_NAMES, PolicyGradientLoss
 from pg_modules.utils import with_params
 
 __all__ = ["DPGLoss", "DDPGLoss", "SoftUpdate"]
@@ -212,11 +212,11 @@ class DPGLoss(PolicyGradientLoss):
             functional=True,
             reduction=reduction,
             loss_critic_type=loss_function,
-            gamma=gamma,
             separate_losses=separate_losses,
             delay_actor=delay_actor,
             delay_critic=delay_value,
         )
+        self._refuse_deprecated_arguments(gamma)
         self.loss_function = loss_function
         self.delay_actor = delay_actor
         self.delay_value = delay_value
@@ -427,8 +427,8 @@ DDPGLoss = DPGLoss
 class SoftUpdate(TorchRLSoftUpdate):
     """TorchRL's :class:`~torchrl.objectives.SoftUpdate` (Polyak averaging
     ``target = (1 - tau) * target + tau * source``), every parameter in one
-    ``torch._foreach_lerp_`` call instead of a tensordict ``lerp_`` per network (~0.4 -> ~0.05 ms
-    per DDPG update of two 256-256 MLPs); the same arguments, parameters found and results.
+    ``torch._foreach_lerp_`` call instead of a tensordict ``lerp_`` per network; the same
+    arguments, parameters found and results.
 
     Example:
         >>> from torchrl.data import Bounded

@@ -13,7 +13,7 @@ from tensordict.utils import NestedKey
 from torchrl.modules.value_norm import ValueNorm
 from torchrl.objectives.utils import ValueEstimators
 
-from pg_modules.objectives.common import (
+from pg_modules.objectives.base import (
     LOSS_NAMES,
     PolicyGradientKeys,
     PolicyGradientLoss,
@@ -41,6 +41,17 @@ def _explained_variance(target: torch.Tensor, prediction: torch.Tensor) -> torch
     eps = torch.finfo(total.dtype).eps
     explained = 1.0 - residual / (total + eps)  # TorchRL's numbers where the variance is not 0
     return torch.where(total > eps * target.pow(2).mean(0), explained, torch.full_like(total, float("nan")))
+
+
+def _effective_sample_size(log_weight: torch.Tensor) -> torch.Tensor:
+    """Effective sample size of the importance weights over the first batch dim, divided by its size.
+
+    Example:
+        >>> _effective_sample_size(torch.zeros(4, 1))
+        tensor(1.)
+    """
+    lw = log_weight.squeeze(-1)
+    return (2 * lw.logsumexp(0) - (2 * lw).logsumexp(0)).exp() / log_weight.shape[0]
 
 
 class PPOLoss(PolicyGradientLoss):
@@ -79,7 +90,7 @@ class PPOLoss(PolicyGradientLoss):
         max_importance_ratio: cap of the behaviour ratio (the behaviour log-probability
             is lifted, so capped samples keep a rescaled gradient).
         device: device of the buffers.
-        others: as in TorchRL, see :class:`~pg_modules.objectives.common.PolicyGradientLoss`.
+        others: as in TorchRL, see :class:`~pg_modules.objectives.base.PolicyGradientLoss`.
 
     Example (an advantage computed once per batch, as in an epoch loop):
         >>> import torch
@@ -152,7 +163,16 @@ class PPOLoss(PolicyGradientLoss):
         if max_importance_ratio is not None and max_importance_ratio <= 0:
             raise ValueError(f"max_importance_ratio must be > 0, got {max_importance_ratio}.")
         entropy_coeff, entropy_coeff_map = check_entropy_coeff(entropy_coeff)
-        super().__init__(actor_network, critic_network, delay_actor=delay_actor, **self.shared_options(locals()))
+        super().__init__(
+            actor_network,
+            critic_network,
+            functional=functional,
+            reduction=reduction,
+            loss_critic_type=loss_critic_type,
+            separate_losses=separate_losses,
+            delay_actor=delay_actor,
+        )
+        self._refuse_deprecated_arguments(gamma, advantage=advantage_key, value_target=value_target_key, value=value_key)
         self._entropy_coeff_map = entropy_coeff_map
         self.delay_actor = delay_actor
         self.log_explained_variance = log_explained_variance
@@ -177,7 +197,7 @@ class PPOLoss(PolicyGradientLoss):
     @property
     def _sample_log_prob_key(self) -> NestedKey | list[NestedKey]:
         """The behaviour log-probability's key, or one key per head of a composite action
-        (never ``None``: :class:`~pg_modules.objectives.common.SampleLogProbDefault` sets it)."""
+        (never ``None``: :class:`~pg_modules.objectives.base.SampleLogProbDefault` sets it)."""
         return cast(NestedKey | list, self.tensor_keys.sample_log_prob)
 
     def _extra_in_keys(self) -> list:
@@ -238,27 +258,42 @@ class PPOLoss(PolicyGradientLoss):
         return advantage
 
     # ------------------------------------------------------------------ ratio
-    def _log_weight(self, tensordict: TensorDictBase, batch_shape: torch.Size | None = None):
-        """``log(pi / pi_prox)``, the policy, ``kl_approx = log(pi_prox / pi)`` and the
-        gradient-free correction ``log(pi_prox / pi_behav)`` (``None`` when the proximal
-        policy is the behaviour policy and no ratio cap is set). A composite action's heads
-        are summed down to ``batch_shape`` (the advantage's)."""
+    def _prev_log_prob(self, tensordict: TensorDictBase) -> torch.Tensor | TensorDictBase:
+        """``log pi_old(a|s)``, the behaviour policy's stored log-probability (one per head of a composite action)."""
         key = self._sample_log_prob_key
         if isinstance(key, (str, tuple)):
-            behaviour = tensordict.get(key, None)
+            prev_log_prob = tensordict.get(key, None)
         else:  # a composite action's per-head log-probabilities
-            behaviour = tensordict.select(*key_list(key), strict=False)
-            behaviour = None if behaviour.is_empty() else behaviour
-        if behaviour is None:
+            prev_log_prob = tensordict.select(*key_list(key), strict=False)
+            prev_log_prob = None if prev_log_prob.is_empty() else prev_log_prob
+        if prev_log_prob is None:
             raise KeyError(f"Couldn't find the log-prob {key} in the input data.")
-        if behaviour.requires_grad:
+        if prev_log_prob.requires_grad:
             raise RuntimeError(f"tensordict stored {key} requires grad.")
-        log_prob, dist = self._policy(tensordict, need_dist=bool(self.entropy_bonus))
-        proximal = behaviour
+        return prev_log_prob
+
+    def _log_weight(self, tensordict: TensorDictBase, advantage: torch.Tensor):
+        """The log importance weight of the stored actions under the current policy.
+
+        Args:
+            tensordict: the batch, with the behaviour log-probability ``sample_log_prob``.
+            advantage: the advantage the weight multiplies; a composite action's heads are summed down to
+                its batch shape, and a weight that would broadcast against it to an outer product raises.
+
+        Returns:
+            ``(log_weight, dist, kl_approx, log_is_weight, trunk_output)``: ``log(pi / pi_prox)``, the
+            policy, ``log(pi_prox / pi)``, the gradient-free correction ``log(pi_prox / pi_old)`` (``None``
+            when the proximal policy is the behaviour policy and no ratio cap is set) and the shared
+            trunk's output for the critic (:meth:`_log_prob_and_trunk`). ``pi_prox`` is ``pi_old``
+            unless ``delay_actor``.
+        """
+        prev_log_prob = self._prev_log_prob(tensordict)
+        log_prob, dist, trunk_output = self._log_prob_and_trunk(tensordict, need_dist=bool(self.entropy_bonus))
+        prox_log_prob = prev_log_prob
         if self.delay_actor:
             with torch.no_grad():
-                proximal, _ = self._policy(tensordict, params=self.target_actor_network_params, need_dist=False)
-        if is_tensor_collection(log_prob) and not is_tensor_collection(behaviour) and len(log_prob.keys(True, True)) > 1:
+                prox_log_prob, _ = self._policy(tensordict, params=self.target_actor_network_params, need_dist=False)
+        if is_tensor_collection(log_prob) and not is_tensor_collection(prev_log_prob) and len(log_prob.keys(True, True)) > 1:
             # one tensor for several heads: an aggregate, which the per-head sums below must match
             warnings.warn(
                 "You are using a composite distribution, yet your log-probability is a tensor. Make sure you have "
@@ -268,14 +303,16 @@ class PPOLoss(PolicyGradientLoss):
                 stacklevel=3,
             )
         # per head, then summed over the heads: the joint ratio of a composite action
-        log_prob, proximal, behaviour = (sum_heads(value, batch_shape) for value in (log_prob, proximal, behaviour))
-        log_weight = (log_prob - proximal).unsqueeze(-1)
-        kl_approx = (proximal - log_prob).unsqueeze(-1)
-        log_is_weight = (proximal - behaviour).unsqueeze(-1) if self.delay_actor else None
+        batch_shape = advantage.shape[:-1]
+        log_prob, prox_log_prob, prev_log_prob = (sum_heads(lp, batch_shape) for lp in (log_prob, prox_log_prob, prev_log_prob))
+        log_weight = (log_prob - prox_log_prob).unsqueeze(-1)
+        self._check_broadcast(advantage, log_weight)
+        kl_approx = (prox_log_prob - log_prob).unsqueeze(-1)
+        log_is_weight = (prox_log_prob - prev_log_prob).unsqueeze(-1) if self.delay_actor else None
         if self.max_importance_ratio is not None:
             lifted = self.max_importance_ratio.log() - log_weight.detach()
             log_is_weight = torch.minimum(torch.zeros_like(log_weight) if log_is_weight is None else log_is_weight, lifted)
-        return log_weight, dist, kl_approx, log_is_weight
+        return log_weight, dist, kl_approx, log_is_weight, trunk_output
 
     @staticmethod
     def _check_broadcast(advantage: torch.Tensor, log_weight: torch.Tensor) -> None:
@@ -290,33 +327,35 @@ class PPOLoss(PolicyGradientLoss):
                 "trailing value dimension (advantage.unsqueeze(-1))."
             )
 
-    def _objective(self, advantage, log_weight, log_is_weight) -> TensorDict:
-        """The surrogate and its statistics; unclipped here."""
-        if log_is_weight is not None:
-            log_weight = log_weight + log_is_weight
-        return TensorDict({self.loss_names["actor"]: -log_weight.exp() * advantage}, batch_size=[])
-
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
         advantage = self._normalized_advantage(tensordict)
-        log_weight, dist, kl_approx, log_is_weight = self._log_weight(tensordict, advantage.shape[:-1])
-        self._check_broadcast(advantage, log_weight)
-        out = self._objective(advantage, log_weight, log_is_weight)
-        out.set("kl_approx", kl_approx.detach().mean())
+        log_weight, dist, kl_approx, log_is_weight, trunk_output = self._log_weight(tensordict, advantage)
+        # unclipped: the behaviour ratio pi / pi_old times the advantage
+        log_behav_weight = log_weight if log_is_weight is None else log_weight + log_is_weight
+        gain = log_behav_weight.exp() * advantage
+        out = TensorDict({"loss_objective": -gain, "kl_approx": kl_approx.detach().mean()}, batch_size=[])
         if self.entropy_bonus:
             self._add_entropy(out, dist, advantage.shape[:-1])
         if self._has_critic:
-            self._add_critic_loss(out, tensordict)
+            self._add_critic_loss(out, tensordict, trunk_output)
         return self._reduce_losses(out, tensordict)
 
-    def loss_critic(self, tensordict: TensorDictBase):
-        """``(critic loss, clip fraction, explained variance)``, unreduced (TorchRL's method):
-        the critic reads the whole tensordict, detached with ``separate_losses``."""
+    def loss_critic(self, tensordict: TensorDictBase, trunk_output: torch.Tensor | None = None):
+        """The critic loss (TorchRL's method): the critic reads the whole tensordict, detached with ``separate_losses``.
+
+        Args:
+            tensordict: the batch, with ``value_target`` (and ``state_value`` for ``clip_value``).
+            trunk_output: the shared trunk's output, if the actor just computed it.
+
+        Returns:
+            ``(critic loss, clip fraction, explained variance)``, unreduced; ``None`` for the ones not asked for.
+        """
         if self.separate_losses:
             tensordict = tensordict.detach()
         old_value = self._old_value(tensordict)  # before the critic writes its own value over it
-        value = self._critic_value(tensordict, isolated=False)
+        value = self._critic_value(tensordict, isolated=False, trunk_output=trunk_output)
         loss, clip_fraction, target = self._value_loss(tensordict, value, old_value)
         explained_variance = None
         if self.log_explained_variance:
@@ -333,7 +372,7 @@ class ClipPPOLoss(PPOLoss):
     :class:`torchrl.objectives.ClipPPOLoss` (same arguments, defaults, keys and outputs).
 
     ``r = pi / pi_old`` (``pi / pi_prox`` with ``delay_actor``, the surrogate then weighted
-    by ``pi_prox / pi_behav``). Besides :class:`PPOLoss`'s outputs it writes
+    by ``pi_prox / pi_old``). Besides :class:`PPOLoss`'s outputs it writes
     ``clip_fraction`` (share of clipped ratios), ``ESS`` (effective sample size of the
     behaviour ratios over the first batch dim, divided by its size), ``max_ratio`` and
     ``mean_ratio``.
@@ -462,25 +501,36 @@ class ClipPPOLoss(PPOLoss):
     def _ratio_stats(self) -> list:
         return ["ESS", "kl_approx", "max_ratio", "mean_ratio"]
 
-    def _objective(self, advantage, log_weight, log_is_weight) -> TensorDict:
-        # the clip acts on pi / pi_prox; the surrogate is weighted by pi / pi_behav
-        behaviour = log_weight if log_is_weight is None else log_weight + log_is_weight
-        clipped = log_weight.clamp(*self._clip_bounds)
-        clip_fraction = (clipped != log_weight).to(log_weight.dtype).mean()
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = tensordict.copy()
+        advantage = self._normalized_advantage(tensordict)
+        log_weight, dist, kl_approx, log_is_weight, trunk_output = self._log_weight(tensordict, advantage)
+        # the clip acts on log_weight = log(pi / pi_prox); the surrogate is weighted by pi / pi_old
+        log_behav_weight = log_weight if log_is_weight is None else log_weight + log_is_weight
+        gain1 = log_behav_weight.exp() * advantage
+        log_weight_clip = log_weight.clamp(*self._clip_bounds)
+        clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
         if log_is_weight is not None:
-            clipped = clipped + log_is_weight
-        gain = torch.stack([behaviour.exp() * advantage, clipped.exp() * advantage], -1).min(dim=-1).values
+            log_weight_clip = log_weight_clip + log_is_weight
+        gain2 = log_weight_clip.exp() * advantage
+        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
         with torch.no_grad():
-            lw = behaviour.squeeze(-1)
-            ess = (2 * lw.logsumexp(0) - (2 * lw).logsumexp(0)).exp() / log_weight.shape[0]
-            ratio = behaviour.exp()
-        return TensorDict(
+            ess = _effective_sample_size(log_behav_weight)
+            ratio = log_behav_weight.exp()
+        out = TensorDict(
             {
-                self.loss_names["actor"]: -gain,
+                "loss_objective": -gain,
                 "clip_fraction": clip_fraction,
                 "ESS": ess,
                 "max_ratio": ratio.max(),
                 "mean_ratio": ratio.mean(),
+                "kl_approx": kl_approx.detach().mean(),
             },
             batch_size=[],
         )
+        if self.entropy_bonus:
+            self._add_entropy(out, dist, advantage.shape[:-1])
+        if self._has_critic:
+            self._add_critic_loss(out, tensordict, trunk_output)
+        return self._reduce_losses(out, tensordict)

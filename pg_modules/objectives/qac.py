@@ -19,7 +19,7 @@ from torch import distributions as D
 from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import ValueEstimatorBase
 
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientLoss
+from pg_modules.objectives.base import LOSS_NAMES, PolicyGradientLoss
 from pg_modules.utils import with_params
 
 __all__ = ["QActorCriticLoss", "SarsaTarget", "chosen_action_value", "action_probs"]

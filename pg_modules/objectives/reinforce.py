@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.utils import ValueEstimators
 
 from pg_modules.advantages import MonteCarloReturn
-from pg_modules.objectives.common import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff, sum_heads
+from pg_modules.objectives.base import LOSS_NAMES, PolicyGradientKeys, PolicyGradientLoss, check_entropy_coeff, sum_heads
 
 __all__ = ["ReinforceLoss"]
 
@@ -43,7 +43,7 @@ class ReinforceLoss(PolicyGradientLoss):
             (keys: the heads' entropy keys). Whether the term exists is fixed here: a
             scheduler may change a nonzero coefficient, not turn it on from ``0``.
         critic_coeff: ours: weight of ``loss_value`` (``1.0``, TorchRL's implicit weight).
-        others: TorchRL's, described in :class:`~pg_modules.objectives.common.PolicyGradientLoss`
+        others: TorchRL's, described in :class:`~pg_modules.objectives.base.PolicyGradientLoss`
             (``loss_critic_type``, ``separate_losses``, ``functional``, ``reduction``,
             ``clip_value``, ``samples_mc_entropy``, deprecated ones).
 
@@ -104,7 +104,16 @@ class ReinforceLoss(PolicyGradientLoss):
             raise RuntimeError(
                 "delay_value and ~functional are incompatible, as delayed value currently relies on functional calls."
             )
-        super().__init__(actor_network, critic_network, delay_critic=delay_value, **self.shared_options(locals()))
+        super().__init__(
+            actor_network,
+            critic_network,
+            functional=functional,
+            reduction=reduction,
+            loss_critic_type=loss_critic_type,
+            separate_losses=separate_losses,
+            delay_critic=delay_value,
+        )
+        self._refuse_deprecated_arguments(gamma, advantage=advantage_key, value_target=value_target_key)
         self.delay_value = delay_value
         self.samples_mc_entropy = samples_mc_entropy
         self.register_coeff_buffer("clip_value", clip_value)
@@ -136,15 +145,16 @@ class ReinforceLoss(PolicyGradientLoss):
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         advantage = self._advantage(tensordict)  # estimates stay in the input, as in TorchRL
+        batch_shape = advantage.shape[:-1]
         tensordict = tensordict.copy()
-        log_prob, dist = self._policy(tensordict, need_dist=self.entropy_bonus)
+        log_prob, dist, trunk_output = self._log_prob_and_trunk(tensordict, need_dist=self.entropy_bonus)
         # a composite action: the heads' joint log-probability (per agent for grouped heads)
-        log_prob = sum_heads(log_prob, advantage.shape[:-1])
-        if log_prob.shape == advantage.shape[:-1]:
+        log_prob = sum_heads(log_prob, batch_shape)
+        if log_prob.shape == batch_shape:
             log_prob = log_prob.unsqueeze(-1)
-        out = TensorDict({self.loss_names["actor"]: -log_prob * advantage.detach()}, batch_size=[])
+        out = TensorDict({"loss_actor": -log_prob * advantage.detach()}, batch_size=[])
         if self.entropy_bonus:
-            self._add_entropy(out, dist, advantage.shape[:-1])
+            self._add_entropy(out, dist, batch_shape)
         if self.critic_network is not None:
-            self._add_critic_loss(out, tensordict)
+            self._add_critic_loss(out, tensordict, trunk_output)
         return self._reduce_losses(out, tensordict)

@@ -13,17 +13,14 @@ from torchrl.data import Categorical
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
+from benchmarks.ale_reference import ale_gym_wrapper_env, make_pong_base_env
+from benchmarks.ale_reference import make_pong_env as reference_pong_env
 from pg_modules.app.builders.envs import BACKENDS, make_env, make_eval_env
-from pg_modules.app.config import ConfigError, validate
-from pg_modules.envs.ale import (
-    RAW_FRAMES,
-    AleVectorEnv,
-    _ale_gym_wrapper_env,
-    ale_game_name,
-    ale_rom_ids,
-    make_native_vector_env,
-)
-from pg_modules.envs.pong import make_pong_base_env, make_pong_env
+from pg_modules.app.config import ConfigError
+from pg_modules.app.config.validation import validate
+from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, make_native_vector_env
+from pg_modules.envs.ale_games import ale_game_name, ale_rom_ids
+from pg_modules.envs.pong import make_pong_env
 from tests.helpers import compose_cfg
 
 ale_py = pytest.importorskip("ale_py")
@@ -209,7 +206,7 @@ def test_episodic_life_matches_lives_of_the_reference_path():
     frames, rewards, whole-game statistics; terminated = game over | lives went down (and > 0)."""
     kwargs = dict(seed=5)
     ours = AleVectorEnv("Breakout", 2, episodic_life=True, **kwargs)
-    ref = _ale_gym_wrapper_env(make_native_vector_env("Breakout", 2), **kwargs)
+    ref = ale_gym_wrapper_env(make_native_vector_env("Breakout", 2), **kwargs)
     a, b = rollout(ours, 300, seed=2), rollout(ref, 300, seed=2)
     for key in ("observation", ("next", "observation"), ("next", "reward"), ("next", "episode_reward"), ("next", "step_count")):
         assert torch.equal(a[key], b[key]), key
@@ -303,14 +300,14 @@ def test_raw_mode_equals_gym_wrapper_path():
         assert torch.equal(a[key], b[key]), key
     # the full Karpathy pipeline: same output keys, same data
     a = rollout(make_pong_env(**kwargs), 25)
-    b = rollout(make_pong_env(backend="ale_vector_gym_wrapper", **kwargs), 25)
+    b = rollout(reference_pong_env(backend="ale_vector_gym_wrapper", **kwargs), 25)
     assert set(a.keys(True, True)) == set(b.keys(True, True))
     assert (a == b).all()
 
 
 def test_standard_mode_equals_gym_wrapper_path():
     a = rollout(AleVectorEnv("Breakout", 2, game_over_entry=False, seed=4, max_episode_frames=1000), 400)
-    b = rollout(_ale_gym_wrapper_env(make_native_vector_env("Breakout", 2, max_episode_frames=1000), seed=4), 400)
+    b = rollout(ale_gym_wrapper_env(make_native_vector_env("Breakout", 2, max_episode_frames=1000), seed=4), 400)
     assert a["next", "done"].sum() >= 3
     keys = set(a.keys(True, True))
     assert keys < set(b.keys(True, True))  # + the ALE info entries

@@ -90,7 +90,8 @@ def test_a_missing_rom_names_the_game_and_that_ale_py_ships_it(monkeypatch, tmp_
 
 
 def test_an_unknown_game_is_one_line_with_the_closest_names():
-    from pg_modules.app.config import ConfigError, validate
+    from pg_modules.app.config import ConfigError
+    from pg_modules.app.config.validation import validate
 
     assert env_requirement(compose_cfg("env=atari", "env.game=NoSuchGame").env) is None  # the game check reports it
     tail = (
@@ -132,7 +133,8 @@ needs_the_hook = pytest.mark.skipif(
     [("mujoco", ["env=hopper", "algo=ddpg"]), ("ale_py", ["env=atari", "algo=ppo"]), ("ale_py", ["env=pong", "algo=ppo"])],
 )
 def test_the_validator_reports_them(monkeypatch, module, overrides):
-    from pg_modules.app.config import ConfigError, validate
+    from pg_modules.app.config import ConfigError
+    from pg_modules.app.config.validation import validate
 
     cfg = compose_cfg(*overrides)
     monkeypatch.setitem(sys.modules, module, None)
@@ -161,7 +163,7 @@ def test_train_py_without_mujoco_is_one_line(tmp_path):
 # ------------------------------------------------------------------ loggers, video, Ray
 @pytest.mark.parametrize("backend", ["tensorboard", "wandb"])
 def test_logger_packages(monkeypatch, backend):
-    from pg_modules.app.trainers.common import logger_requirement
+    from pg_modules.app.trainers.run_logger import logger_requirement
 
     monkeypatch.setitem(sys.modules, backend, None)
     assert logger_requirement(backend) == (
@@ -180,7 +182,8 @@ def test_video_packages(monkeypatch, module):
 
 
 def test_ray_collector(monkeypatch):
-    from pg_modules.app.config import ConfigError, validate
+    from pg_modules.app.config import ConfigError
+    from pg_modules.app.config.validation import validate
 
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(ConfigError) as error:

@@ -11,13 +11,8 @@ from torchrl.data import Categorical
 from torchrl.envs import Compose, GymEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from pg_modules.envs.pong import (
-    ActionSubset,
-    FrameDifference,
-    KarpathyPreprocess,
-    make_pong_base_env,
-    make_pong_env,
-)
+from benchmarks.ale_reference import make_pong_base_env
+from pg_modules.envs.pong import ActionSubset, FrameDifference, KarpathyPreprocess, make_pong_env
 
 ale_py = pytest.importorskip("ale_py")
 gym.register_envs(ale_py)

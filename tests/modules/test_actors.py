@@ -389,7 +389,7 @@ def test_clipped_normal_log_prob_has_finite_gradients_far_outside():
 
 # ----------------------------------------------------------------- collection policy
 def _lean_pair(n_actions=3, batch=(8,)):
-    from pg_modules.modules.actors import CategoricalSampler, collection_policy
+    from pg_modules.modules.collection import CategoricalSampler, collection_policy
 
     torch.manual_seed(0)
     net = nn.Sequential(nn.Linear(4, 16), nn.Tanh(), nn.Linear(16, n_actions))
@@ -465,7 +465,7 @@ def test_categorical_sampler_is_deterministic_outside_random_exploration():
 def test_collection_policy_keeps_other_actors():
     from torchrl.data import Bounded, OneHot
 
-    from pg_modules.modules.actors import collection_policy
+    from pg_modules.modules.collection import collection_policy
 
     for actor in (
         categorical_actor(nn.Linear(4, 2), OneHot(2)),

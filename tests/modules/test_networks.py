@@ -10,7 +10,9 @@ from torch import nn
 from torchrl.data import Bounded, Categorical
 
 from pg_modules.app.builders.modules import NETWORKS, build_actor, build_actor_critic, build_critic, build_network
-from pg_modules.app.config import ConfigError, _validate_model, validate
+from pg_modules.app.config import ConfigError
+from pg_modules.app.config.validation import validate
+from pg_modules.app.schemas.network import check_model
 from pg_modules.modules import nature_cnn, split_output_layer
 from pg_modules.modules.networks import POLICY_GAIN, VALUE_GAIN, FlattenBatch
 from tests.helpers import compose_cfg
@@ -96,7 +98,7 @@ def test_factory_and_config():
     assert dict(composed.network) == {"name": "nature_cnn", "hidden": 512, "shared_trunk": True}
     validate(composed)  # pixel frames: accepted
     atari = compose_cfg("env=pong", "network=nature_cnn", "env.backend=atari")
-    _validate_model(atari)  # env=atari's backend (its 4x84x84 stacks)
+    check_model(atari)  # env=atari's backend (its 4x84x84 stacks)
     with pytest.raises(
         ConfigError, match=r"^network.name = 'nature_cnn': reads stacks of 84x84 Atari frames: use it with env=atari"
     ):

@@ -11,10 +11,11 @@ from torchrl.data import Bounded, Categorical, Unbounded
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from pg_modules.app.builders.modules import build_actor, build_actor_critic, build_critic
-from pg_modules.app.config import ConfigError, validate
+from pg_modules.app.config import ConfigError
+from pg_modules.app.config.validation import validate
 from pg_modules.modules import Autocast, autocast, is_autocast, resolve_precision
 from pg_modules.modules import precision as precision_module
-from pg_modules.modules.actors import CategoricalSampler, collection_policy, is_lean_categorical
+from pg_modules.modules.collection import CategoricalSampler, collection_policy, is_lean_categorical
 from pg_modules.objectives import A2CLoss
 from tests.helpers import compose_cfg
 
@@ -309,7 +310,7 @@ def test_bf16_update_stays_close_to_float32(network_cfg, observation):
 @pytest.mark.parametrize("algo", ["reinforce", "a2c", "online_ac", "qac", "ppo"])
 @pytest.mark.parametrize("shared_trunk", [False, True])
 def test_every_loss_and_estimator_stays_float32_around_bf16_networks(algo, shared_trunk):
-    from pg_modules.app.algorithms.factory import build_loss, critic_kind
+    from pg_modules.app.algorithms import build_loss, critic_kind
 
     algo_cfg = compose_cfg(f"algo={algo}", *(["algo.baseline=value"] if algo == "reinforce" else [])).algo
     kind = critic_kind(algo_cfg, "discrete")

@@ -11,7 +11,7 @@ A test class inherits :class:`LossContract` and sets:
   ``precomputed_keys`` (the estimator outputs the loss takes from its input).
 
 The checks mirror TorchRL's own loss tests (test/objectives in pytorch/rl): output names
-from :data:`~pg_modules.objectives.common.LOSS_NAMES`, ``out_keys``, the keyword call and
+from :data:`~pg_modules.objectives.base.LOSS_NAMES`, ``out_keys``, the keyword call and
 ``select_out_keys``, reductions, ``set_keys`` (forwarded to the estimator), precomputed
 ``advantage``/``value_target`` used and not recomputed, gradients only on the right
 parameters (with a shared ``ActorValueOperator`` trunk and ``separate_losses`` too), the

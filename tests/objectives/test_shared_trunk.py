@@ -60,7 +60,7 @@ def test_shared_trunk_runs_once_with_the_same_losses_and_gradients(loss_class, s
     fast, fast_grads, fast_calls, fast_loss = run(True)
     slow, slow_grads, slow_calls, _ = run(False)
     assert (fast_calls, slow_calls) == (1, 2)
-    assert "_trunk_output" not in fast_loss.__dict__, "nothing outlives a forward"
+    assert not any("trunk_output" in name for name in fast_loss.__dict__), "the trunk output is passed, never kept"
     for key in slow.keys():
         torch.testing.assert_close(fast[key], slow[key], msg=key)
     assert fast_grads.keys() == slow_grads.keys()
@@ -77,3 +77,15 @@ def test_separate_losses_keeps_the_critic_out_of_the_trunk_on_the_one_pass():
     trunk = actor.module[0].module
     assert all(p.grad is None or not p.grad.any() for p in trunk.parameters())
     assert any(p.grad is not None and p.grad.any() for p in critic.module[1].parameters())
+
+
+@pytest.mark.parametrize("loss_class", [A2CLoss, ClipPPOLoss])
+def test_the_critic_takes_the_trunk_output_as_an_argument(loss_class):
+    actor, critic = _model()
+    loss = loss_class(actor, critic)
+    data = _batch()
+    loss.value_estimator(data)
+    _, _, trunk_output = loss._log_prob_and_trunk(data.copy(), isolate=True)
+    assert trunk_output is not None
+    with_trunk, without = loss.loss_critic(data.copy(), trunk_output), loss.loss_critic(data.copy())
+    torch.testing.assert_close(with_trunk[0], without[0])

@@ -160,7 +160,7 @@ def test_same_estimator_hyperparameters_by_default(name):
         mine.make_value_estimator(member)
         assert mine.value_type == theirs.value_type
         assert isinstance(mine.value_estimator, type(theirs.value_estimator))  # ours subclass TorchRL's
-        if member in ours.common.OUR_ESTIMATORS:
+        if member in ours.base.OUR_ESTIMATORS:
             assert type(mine.value_estimator).__module__.startswith("pg_modules.advantages")
         for attr in ("gamma", "lmbda", "differentiable", "average_gae"):
             if hasattr(theirs.value_estimator, attr):

@@ -57,16 +57,28 @@ import gymnasium as gym
 import torch
 from torchrl.envs import Compose, DoubleToFloat, EnvBase, GymWrapper, RewardSum, StepCounter, TransformedEnv
 
+from pg_modules.envs.ale import NATIVE_SETTINGS
 from pg_modules.envs.gym_vector import GymVectorEnv
 from pg_modules.envs.normalization import normalization_transforms, share_normalization
 
-__all__ = ["ATARI_KEYS", "BACKENDS", "GYM_BACKENDS", "GYM_EXTRAS", "atari_game", "env_requirement", "make_env", "make_eval_env"]
+__all__ = [
+    "ATARI_KEYS",
+    "BACKENDS",
+    "GYM_BACKENDS",
+    "GYM_EXTRAS",
+    "atari_game",
+    "atari_settings",
+    "env_requirement",
+    "make_env",
+    "make_eval_env",
+]
 
 #: ``env.backend`` values; ``gym`` and ``gym_wrapper`` take any gymnasium id
 BACKENDS = ("gym", "gym_wrapper", "pong", "atari")
 GYM_BACKENDS = ("gym", "gym_wrapper")
 
-_NORM_KEYS = ("normalize_observations", "normalize_rewards")
+#: the gym backends' observation and reward normalisation switches (``env.<key>``)
+NORM_KEYS = ("normalize_observations", "normalize_rewards")
 
 
 def make_env(
@@ -78,15 +90,22 @@ def make_env(
     evaluation: bool = False,
     render: bool = False,
 ) -> EnvBase:
-    """Build the env described by ``cfg`` (an ``env`` config node), seeded with ``seed``.
+    """Builds the env described by an ``env`` config node.
 
-    ``num_envs`` overrides ``cfg.num_envs`` (the evaluation env uses its own count).
-    ``evaluation=True`` builds the normalisation transforms of an evaluation env (observation
-    statistics frozen, no reward normalisation), and an ``atari`` env without episodic life;
-    prefer :func:`make_eval_env`, which also hands it the training statistics.
-    ``render=True`` (gym backends, for videos: :mod:`pg_modules.app.video`): the gymnasium envs
-    are made with ``render_mode="rgb_array"`` in a ``SyncVectorEnv`` (``env.vectorization``
-    ignored: gymnasium's numpy CartPole does not render per sub-env).
+    Args:
+        cfg: the ``env`` config node (module docstring).
+        seed (int, optional): the env's seed. Defaults to 0.
+        num_envs (int, optional): overrides ``cfg.num_envs`` (the evaluation env uses its own count).
+        device (str or torch.device, optional): the env's device. Defaults to ``"cpu"``.
+        evaluation (bool, optional): the normalisation transforms of an evaluation env (observation
+            statistics frozen, no reward normalisation), and an ``atari`` env without episodic life;
+            prefer :func:`make_eval_env`, which also hands it the training statistics. Defaults to ``False``.
+        render (bool, optional): gym backends, for videos (:mod:`pg_modules.app.video`): the gymnasium
+            envs are made with ``render_mode="rgb_array"`` in a ``SyncVectorEnv`` (``env.vectorization``
+            ignored: gymnasium's numpy CartPole does not render per sub-env). Defaults to ``False``.
+
+    Returns:
+        A batched TorchRL env of batch size ``[num_envs]``, seeded.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -120,7 +139,7 @@ def make_env(
         env.set_seed(seed)
         return env
     if cfg.backend == "pong":
-        for key in _NORM_KEYS:
+        for key in NORM_KEYS:
             if cfg.get(key, False):
                 raise ValueError(f"env.{key} is for the gym backends, not {cfg.backend!r}")
         from pg_modules.envs.pong import make_pong_env
@@ -136,7 +155,7 @@ def make_env(
         )
         return env  # seeded by make_pong_env
     if cfg.backend == "atari":
-        for key in _NORM_KEYS:
+        for key in NORM_KEYS:
             if cfg.get(key, False):
                 raise ValueError(f"env.{key} is for the gym backends, not {cfg.backend!r}")
         env = _atari_env(cfg, num_envs, device, evaluation)
@@ -154,9 +173,19 @@ def make_eval_env(
     device: str | torch.device = "cpu",
     render: bool = False,
 ) -> EnvBase:
-    """An evaluation env for ``train_env``: the same env, observation normalisation frozen on the
-    *training* statistics (shared tensors: always the current ones), rewards left raw.
-    ``train_env=None``: the statistics of a fresh env. ``render``: see :func:`make_env`.
+    """An evaluation env for ``train_env``: the same env, rewards left raw, observations normalised with the training statistics.
+
+    Args:
+        cfg: the ``env`` config node.
+        train_env (EnvBase or None): the training env whose observation statistics the evaluation
+            env shares (tensors, frozen: always the current ones); ``None``: a fresh env's.
+        seed (int): the evaluation env's seed.
+        num_envs (int, optional): overrides ``cfg.num_envs``.
+        device (str or torch.device, optional): the env's device. Defaults to ``"cpu"``.
+        render (bool, optional): see :func:`make_env`. Defaults to ``False``.
+
+    Returns:
+        The evaluation env.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -192,21 +221,7 @@ def _gym_wrapper_env(env_id: str, num_envs: int, max_episode_steps: int | None, 
 
 #: optional ``env`` keys of the ``atari`` backend (:class:`~pg_modules.envs.ale.AleVectorEnv`
 #: keyword arguments of the same names) and their defaults
-ATARI_KEYS = {
-    "frameskip": 4,
-    "repeat_action_probability": 0.25,
-    "noop_max": 30,
-    "stack": 4,
-    "height": 84,
-    "width": 84,
-    "grayscale": True,
-    "maxpool": True,
-    "fire_reset": True,
-    "episodic_life": False,
-    "max_episode_frames": 108_000,
-    "num_threads": 0,
-    "full_action_space": False,
-}
+ATARI_KEYS = {**NATIVE_SETTINGS, "episodic_life": False}
 
 
 #: gymnasium env families that need a package beyond gymnasium: (entry-point prefix, the module
@@ -220,12 +235,17 @@ GYM_EXTRAS = (
 
 
 def env_requirement(cfg) -> str | None:
-    """``None`` when what the env of ``cfg`` (an ``env`` config node) needs is installed, else one
-    line naming what is missing and how to install it (for the config validator, before any env
-    is built): MuJoCo for the MuJoCo envs (``env=inverted_pendulum|hopper|halfcheetah``), Box2D
-    for the Box2D ones, ale-py for ``env=pong|atari`` (and ``ALE/...`` ids), and the ROM file of
-    the ALE game. An unknown id or game name answers ``None``: :func:`make_env` and
-    :func:`atari_game` report those.
+    """What the env of an ``env`` config node needs and is not installed, for the config validator.
+
+    MuJoCo for the MuJoCo envs (``env=inverted_pendulum|hopper|halfcheetah``), Box2D for the Box2D
+    ones, ale-py for ``env=pong|atari`` (and ``ALE/...`` ids), and the ROM file of the ALE game.
+
+    Args:
+        cfg: the ``env`` config node.
+
+    Returns:
+        ``None`` when all is installed (or the id or game name is unknown: :func:`make_env` and
+        :func:`atari_game` report those), else one line naming what is missing and how to install it.
 
     Example:
         >>> from omegaconf import OmegaConf
@@ -266,7 +286,7 @@ def env_requirement(cfg) -> str | None:
     hint = missing_package(what, "ale_py", install=_ALE_INSTALL)
     if hint is not None:
         return hint
-    from pg_modules.envs.ale import ale_game_name, missing_rom
+    from pg_modules.envs.ale_games import ale_game_name, missing_rom
 
     try:
         rom = atari_game(cfg) if backend == "atari" else ale_game_name(cfg.get("id", None))
@@ -277,9 +297,21 @@ def env_requirement(cfg) -> str | None:
 
 
 def atari_game(cfg) -> str:
-    """The ALE ROM id of an ``atari`` env config (``env.game``, else ``env.id``); a ``ValueError``
-    naming ``env.game`` when it is not an ALE game."""
-    from pg_modules.envs.ale import ale_game_name, game_hint
+    """The ALE ROM id of an ``atari`` env config: ``env.game``, else ``env.id``.
+
+    Args:
+        cfg: the ``env`` config node.
+
+    Returns:
+        The ROM id; a ``ValueError`` naming ``env.game`` when it is not an ALE game (or names
+        another game than ``env.id``).
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> atari_game(OmegaConf.create({"backend": "atari", "id": "ALE/MsPacman-v5"}))
+        'ms_pacman'
+    """
+    from pg_modules.envs.ale_games import ale_game_name, game_hint
 
     key = "id" if cfg.get("game", None) is None and cfg.get("id", None) is not None else "game"
     game = cfg.get(key, None)
@@ -298,12 +330,28 @@ def atari_game(cfg) -> str:
     return rom
 
 
+def atari_settings(cfg) -> dict[str, Any]:
+    """The :class:`~pg_modules.envs.ale.AleVectorEnv` keyword arguments of an ``atari`` env config.
+
+    Args:
+        cfg: the ``env`` config node.
+
+    Returns:
+        Every key of :data:`ATARI_KEYS`: the config's value, or the default where it is absent or null.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> settings = atari_settings(OmegaConf.create({"game": "Breakout", "stack": 2, "noop_max": None}))
+        >>> settings["stack"], settings["noop_max"]
+        (2, 30)
+    """
+    return {key: (default if cfg.get(key, None) is None else cfg.get(key)) for key, default in ATARI_KEYS.items()}
+
+
 def _atari_env(cfg, num_envs: int, device, evaluation: bool) -> EnvBase:
     from pg_modules.envs.ale import AleVectorEnv
 
-    kwargs: dict[str, Any] = {
-        key: (default if cfg.get(key, None) is None else cfg.get(key)) for key, default in ATARI_KEYS.items()
-    }
+    kwargs = atari_settings(cfg)
     if evaluation:
         kwargs["episodic_life"] = False  # evaluation plays whole games: done == game over
     return AleVectorEnv(atari_game(cfg), num_envs, device=device, **kwargs)

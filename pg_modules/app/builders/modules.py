@@ -12,7 +12,7 @@ Config keys read (``cfg.get`` defaults for the optional ones):
 Specs may be one env's (``env.observation_spec_unbatched["observation"]``,
 ``env.action_spec_unbatched``) or a batched env's (``env.observation_spec["observation"]``,
 ``env.action_spec``): the batch shape is read off the action spec (see
-:func:`~pg_modules.modules.actors.unbatch_action_spec`) and stripped from the observation
+:func:`~pg_modules.modules.specs.unbatch_action_spec`) and stripped from the observation
 spec. An observation spec may also be a ``Composite`` (``env.observation_spec``), whose
 shape is the batch shape; a batched leaf observation spec without an action spec (a
 ``state_value`` critic) needs that form.
@@ -49,7 +49,7 @@ from torch import nn
 from torchrl.data import Categorical, Composite, MultiCategorical, MultiOneHot, TensorSpec
 from torchrl.modules import ActorValueOperator, ProbabilisticActor, ValueOperator
 
-from pg_modules.modules.actors import DISCRETE_HEADS, HEAD_BUILDERS, gaussian_actor, head_output_features, unbatch_action_spec
+from pg_modules.modules.actors import DISCRETE_HEADS, HEAD_BUILDERS, gaussian_actor, head_output_features
 from pg_modules.modules.critics import CRITIC_KINDS, action_value_critic, state_action_value_critic, value_critic
 from pg_modules.modules.deterministic import deterministic_actor
 from pg_modules.modules.networks import (
@@ -65,6 +65,7 @@ from pg_modules.modules.networks import (
     split_output_layer,
 )
 from pg_modules.modules.precision import autocast
+from pg_modules.modules.specs import unbatch_action_spec
 
 __all__ = [
     "NETWORKS",
@@ -309,7 +310,7 @@ def _action_spec(action_spec: TensorSpec, action_key: NestedKey) -> tuple[torch.
 
     A ``Composite`` (``env.full_action_spec``, or ``env.action_spec`` of a ``Dict`` action
     space) says the batch shape: its own. A leaf's is inferred
-    (:func:`~pg_modules.modules.actors.unbatch_action_spec`), which cannot tell a ``Box``
+    (:func:`~pg_modules.modules.specs.unbatch_action_spec`), which cannot tell a ``Box``
     of shape ``(2, 2)`` from two envs' ``(2,)``: a ``Composite`` can."""
     if not isinstance(action_spec, Composite):
         batch_shape, _ = unbatch_action_spec(action_spec)

@@ -1,5 +1,5 @@
 """Schema of the ``env`` group, one per ``env.backend`` (``gym``, ``gym_wrapper``, ``pong``,
-``atari``); the schema language is :mod:`pg_modules.app.config`'s.
+``atari``), in the schema language of :mod:`pg_modules.app.config.fields`.
 
 Besides the types and ranges: a gym backend's ``env.id`` must be a registered gymnasium id (one
 line naming the closest ids otherwise), ``env.vectorization=vector_entry_point`` needs an env
@@ -8,7 +8,7 @@ the observation/reward normalisation is the gym backends' only.
 
 Example:
     >>> from omegaconf import OmegaConf
-    >>> from pg_modules.app.config import ConfigError
+    >>> from pg_modules.app.config.fields import ConfigError
     >>> try:
     ...     check_gym_id(OmegaConf.create({"env": {"id": "CartPol-v1"}}))
     ... except ConfigError as error:
@@ -21,8 +21,23 @@ from __future__ import annotations
 import difflib
 import importlib
 
-from pg_modules.app.builders.envs import BACKENDS
-from pg_modules.app.config import Bool, Choice, ConfigError, Int, IntList, Options, Real, Schema, Str, _get, fail
+import gymnasium as gym
+
+from pg_modules.app.builders.envs import BACKENDS, GYM_BACKENDS, NORM_KEYS, atari_game, env_requirement
+from pg_modules.app.config.fields import (
+    Bool,
+    Choice,
+    ConfigError,
+    Int,
+    IntList,
+    Options,
+    Real,
+    Schema,
+    Str,
+    fail,
+    get,
+    per_option,
+)
 from pg_modules.envs.gym_vector import VECTORIZATIONS
 
 __all__ = ["ENV", "ACTION_SPACES", "PONG_ACTIONS", "check_gym_id"]
@@ -30,14 +45,11 @@ __all__ = ["ENV", "ACTION_SPACES", "PONG_ACTIONS", "check_gym_id"]
 ACTION_SPACES = ("discrete", "continuous")
 #: ALE Pong's minimal action set: NOOP, FIRE, RIGHT (up), LEFT (down), RIGHTFIRE, LEFTFIRE
 PONG_ACTIONS = 6
-_NORM_KEYS = ("normalize_observations", "normalize_rewards")
 
 
 def _spec(env_id: str):
     """gymnasium's spec of ``env_id`` (``module:Name-v0`` imports the module first; ``ALE/``
     ids register ale_py's envs)."""
-    import gymnasium as gym
-
     if ":" in env_id:
         module, env_id = env_id.split(":", 1)
         try:
@@ -57,9 +69,7 @@ def _spec(env_id: str):
 def check_gym_id(cfg):
     """``env.id`` is a gymnasium id that ``gymnasium.make`` knows (a string; close matches
     named when it is not)."""
-    import gymnasium as gym
-
-    env_id = _get(cfg, "env.id")
+    env_id = get(cfg, "env.id")
     if not isinstance(env_id, str) or not env_id:
         fail("env.id", env_id, "must be a gymnasium env id such as CartPole-v1")
     try:
@@ -73,10 +83,7 @@ def check_gym_id(cfg):
 def _env_installed(cfg):
     """What the env needs beyond gymnasium imports (MuJoCo, Box2D, ale-py and its ROMs): one line
     naming the package and how to install it (:func:`pg_modules.app.builders.envs.env_requirement`)."""
-    from pg_modules.app.builders import envs as factory
-
-    env_requirement = getattr(factory, "env_requirement", None)
-    hint = None if env_requirement is None else env_requirement(cfg.env)
+    hint = env_requirement(cfg.env)
     if hint is not None:
         raise ConfigError(hint)
 
@@ -89,14 +96,16 @@ def _vectorization(cfg):
 
 
 def _no_normalisation(cfg):
-    for key in _NORM_KEYS:
+    for key in NORM_KEYS:
         if cfg.env.get(key, False):
-            fail(f"env.{key}", cfg.env[key], f"is for the gym backends (gym, gym_wrapper), not env.backend={cfg.env.backend}")
+            fail(
+                f"env.{key}",
+                cfg.env[key],
+                f"is for the gym backends ({', '.join(GYM_BACKENDS)}), not env.backend={cfg.env.backend}",
+            )
 
 
 def _atari_game(cfg):
-    from pg_modules.app.builders.envs import atari_game
-
     try:
         atari_game(cfg.env)  # env.game: a known ALE game
     except ValueError as error:
@@ -125,7 +134,7 @@ _GYM = Schema(
         Str("id"),
         Choice("vectorization", VECTORIZATIONS, optional=True, if_present=True),
         Int("max_episode_steps", 1, optional=True, if_present=True),
-        *(Bool(key, optional=True, if_present=True) for key in _NORM_KEYS),
+        *(Bool(key, optional=True, if_present=True) for key in NORM_KEYS),
         Real("reward_norm_gamma", 0.0, 1.0, optional=True, if_present=True),
         Bool("reward_clipping", if_present=True),
     ),
@@ -182,11 +191,10 @@ _ATARI = Schema(
 ENV = Options(
     "env",
     "backend",
-    {"gym": _GYM, "gym_wrapper": _GYM, "pong": _PONG, "atari": _ATARI},
+    per_option("env", BACKENDS, {**dict.fromkeys(GYM_BACKENDS, _GYM), "pong": _PONG, "atari": _ATARI}),
     common=Schema(
         "env",
         (Str("name"), Choice("action_space", ACTION_SPACES), Int("num_envs", 1), Real("solved_reward", optional=True)),
         (_env_installed,),  # before the option's checks, which import ale_py for ALE ids and games
     ),
 )
-assert tuple(ENV.options) == BACKENDS

@@ -1,14 +1,16 @@
 """Schemas of the ``network`` group (one per ``network.name``) and the ``head`` group (one per
-``head.name``); the schema language is :mod:`pg_modules.app.config`'s.
+``head.name``), in the schema language of :mod:`pg_modules.app.config.fields`.
 
 The cross-field rules: an image network needs the pixel env backend it reads, a head must suit
 the env's action space (Bernoulli: exactly two actions), and a shared trunk needs a layer.
 
 Example:
-    >>> from tests.helpers import compose_cfg
-    >>> from pg_modules.app.config import ConfigError
+    >>> from hydra import compose, initialize_config_dir
+    >>> from pg_modules.app.config import CONF_DIR, ConfigError
+    >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+    ...     cfg = compose("config", overrides=["env=pendulum", "head=categorical"])
     >>> try:
-    ...     HEAD.check(compose_cfg("env=pendulum", "head=categorical"))
+    ...     HEAD.check(cfg)
     ... except ConfigError as error:
     ...     print(error)
     head.name = 'categorical': is for discrete actions; env=pendulum has continuous actions: use one of gaussian, tanh_normal
@@ -19,11 +21,11 @@ from __future__ import annotations
 import math
 
 from pg_modules.app.builders.modules import NETWORKS
-from pg_modules.app.config import Bool, Choice, Int, IntList, Options, Real, Schema, fail
+from pg_modules.app.config.fields import Bool, Choice, Int, IntList, Options, Real, Schema, fail, per_option
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS, HEADS, SIGMA_MODES
 from pg_modules.modules.networks import ACTIVATIONS, MLP_INITS
 
-__all__ = ["NETWORK", "HEAD", "IMAGE_NETWORKS"]
+__all__ = ["NETWORK", "HEAD", "IMAGE_NETWORKS", "check_model"]
 
 #: networks that read frames, and the pixel env backends each one is for
 IMAGE_NETWORKS = {
@@ -51,21 +53,24 @@ _IMAGE = Schema("network", (Int("hidden", 1), Bool("shared_trunk")), (_reads_fra
 NETWORK = Options(
     "network",
     "name",
-    {
-        "mlp": Schema(
-            "network",
-            (
-                IntList("hidden", 1, math.inf, allowed="must be a list of positive layer widths, e.g. [64, 64]"),
-                Choice("activation", tuple(ACTIVATIONS)),
-                Choice("init", MLP_INITS, if_present=True),
-                Bool("shared_trunk"),
+    per_option(
+        "network",
+        NETWORKS,
+        {
+            "mlp": Schema(
+                "network",
+                (
+                    IntList("hidden", 1, math.inf, allowed="must be a list of positive layer widths, e.g. [64, 64]"),
+                    Choice("activation", tuple(ACTIVATIONS)),
+                    Choice("init", MLP_INITS, if_present=True),
+                    Bool("shared_trunk"),
+                ),
+                (_trunk_has_a_layer,),
             ),
-            (_trunk_has_a_layer,),
-        ),
-        **{name: _IMAGE for name in IMAGE_NETWORKS},
-    },
+            **dict.fromkeys(IMAGE_NETWORKS, _IMAGE),
+        },
+    ),
 )
-assert set(NETWORK.options) == set(NETWORKS)
 
 
 def _suits_the_actions(cfg):
@@ -93,12 +98,34 @@ def _two_actions(cfg):
 HEAD = Options(
     "head",
     "name",
-    {
-        "categorical": Schema("head"),
-        "bernoulli": Schema("head", (), (_two_actions,)),
-        "gaussian": Schema("head", (Choice("sigma", SIGMA_MODES), Real("init_sigma", 0.0, low_open=True), Bool("clip"))),
-        "tanh_normal": Schema("head"),
-    },
+    per_option(
+        "head",
+        HEADS,
+        {
+            "bernoulli": Schema("head", (), (_two_actions,)),
+            "gaussian": Schema("head", (Choice("sigma", SIGMA_MODES), Real("init_sigma", 0.0, low_open=True), Bool("clip"))),
+        },
+    ),
     common=Schema("head", (), (_suits_the_actions,)),
 )
-assert tuple(HEAD.options) == HEADS
+
+
+def check_model(cfg) -> None:
+    """Check the ``network`` and ``head`` groups of ``cfg`` (:data:`NETWORK`, then :data:`HEAD`).
+
+    Args:
+        cfg: a run config.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> from pg_modules.app.config import ConfigError
+        >>> cfg = OmegaConf.create({"env": {"name": "pong", "backend": "atari", "action_space": "discrete"},
+        ...                         "network": {"name": "karpathy", "hidden": 200, "shared_trunk": False}, "head": {"name": "categorical"}})
+        >>> try:
+        ...     check_model(cfg)
+        ... except ConfigError as error:
+        ...     print(error)
+        network.name = 'karpathy': reads 80x80 frames: use it with env=pong, or network=mlp for env=pong
+    """
+    NETWORK.check(cfg)
+    HEAD.check(cfg)

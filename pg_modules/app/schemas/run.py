@@ -1,7 +1,7 @@
 """Schemas of the keys the trainers read: the top level (``seed``, ``device``, ``threads``,
 ``precision``, ``total_frames``), ``eval``, ``checkpoint``, ``collector`` (per ``collector.kind``),
-``logger`` (per ``logger.name``), ``optim`` (per ``optim.name``) and ``resume`` (see
-:mod:`pg_modules.app.config` for the schema language; :func:`pg_modules.app.config.validate` walks them).
+``logger`` (per ``logger.name``), ``optim`` (per ``optim.name``) and ``resume``, in the schema language of
+:mod:`pg_modules.app.config.fields` (:func:`pg_modules.app.config.validation.validate` walks them).
 
 ``resume=`` is checked here to the end, before any env is built: the path holds a checkpoint,
 the file is one that ``torch.load`` reads (not a text file, not truncated or empty), it is a
@@ -20,15 +20,17 @@ Example:
 
 from __future__ import annotations
 
+import netrc
+import os
 import re
 import zipfile
 from pathlib import Path
+from urllib.parse import urlparse
 
 import torch
 
-from pg_modules.app.builders.envs import GYM_BACKENDS
-from pg_modules.app.config import (
-    MAX_SEED,
+from pg_modules.app.builders.envs import GYM_BACKENDS, NORM_KEYS
+from pg_modules.app.config.fields import (
     Bool,
     Choice,
     ConfigError,
@@ -37,15 +39,18 @@ from pg_modules.app.config import (
     Real,
     Schema,
     Str,
-    _get,
     fail,
+    get,
+    per_option,
     refuse_unknown_keys,
 )
 from pg_modules.app.run_folder import quoted_override
-from pg_modules.app.schemas.algo import BUFFER_STORAGES as _ALGO_BUFFER_STORAGES
-from pg_modules.app.trainers.collectors import COLLECTOR_KINDS
-from pg_modules.app.trainers.common import LOGGER_BACKENDS, OPTIMIZERS, WANDB_MODES, find_checkpoint, logger_requirement
-from pg_modules.app.trainers.off_policy import BUFFER_STORAGES
+from pg_modules.app.trainers.base import Trainer, steps_batch_frames
+from pg_modules.app.trainers.checkpoint import find_checkpoint
+from pg_modules.app.trainers.collectors import COLLECTOR_KINDS, COLLECTOR_MODES
+from pg_modules.app.trainers.optim import OPTIMIZERS
+from pg_modules.app.trainers.run_logger import LOGGER_BACKENDS, WANDB_MODES, logger_requirement
+from pg_modules.app.video import make_video_env, video_requirement
 from pg_modules.modules import PRECISIONS
 from pg_modules.utils import missing_package
 
@@ -55,23 +60,22 @@ __all__ = [
     "VIDEO",
     "CHECKPOINT",
     "COLLECTOR",
-    "COLLECTOR_MODES",
     "LOGGER",
     "OPTIM",
     "RESUME",
-    "RESUME_GROUPS",
     "BUDGET",
+    "MAX_SEED",
     "read_checkpoint",
+    "check_video",
+    "check_logger",
 ]
 
-#: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
-COLLECTOR_MODES = ("episodes", "steps")
-#: config groups whose choice a resume must keep (as :attr:`pg_modules.app.trainers.base.Trainer.RESUME_GROUPS`)
-RESUME_GROUPS = ("algo", "env", "network", "head", "optim")
+#: numpy's seeds (``np.random.seed``) are below 2**32
+MAX_SEED = 2**32 - 1
 
 
 def _device(cfg):
-    device = _get(cfg, "device")
+    device = get(cfg, "device")
     if not isinstance(device, str) or not re.fullmatch(r"auto|cpu|cuda(:\d+)?|mps", device):
         fail("device", device, "must be auto, cpu, cuda, cuda:<index> or mps")
     if device.startswith("cuda") and not torch.cuda.is_available():
@@ -120,12 +124,10 @@ def _video_renders(cfg):
     """With videos on: imageio's ffmpeg plugin imports, and a gym env renders a frame."""
     if not cfg.eval.video:
         return
-    from pg_modules.app.video import make_video_env, video_requirement
-
     hint = video_requirement()
     if hint is not None:
         fail("eval.video", True, hint)
-    if _get(cfg, "env.backend") in GYM_BACKENDS:  # a rendered frame, before any training
+    if get(cfg, "env.backend") in GYM_BACKENDS:  # a rendered frame, before any training
         try:
             make_video_env(cfg.env, seed=0).close()
         except RuntimeError as error:
@@ -133,6 +135,28 @@ def _video_renders(cfg):
 
 
 VIDEO = Schema("eval", (Bool("video"), Int("video_episodes", 1)), (_video_renders,))
+
+
+def check_video(cfg) -> None:
+    """Check ``eval.video`` and ``eval.video_episodes`` (:data:`VIDEO`).
+
+    With videos on, imageio's ffmpeg plugin imports (a one-line ``pip install`` hint otherwise)
+    and a gym env renders a frame (``pygame`` for classic control, an OpenGL backend for MuJoCo).
+
+    Args:
+        cfg: a run config.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> try:
+        ...     check_video(OmegaConf.create({"eval": {"video": "yes", "video_episodes": 1}}))
+        ... except ConfigError as error:
+        ...     print(error)
+        eval.video = 'yes': must be true or false
+    """
+    VIDEO.check(cfg)
+
+
 EVAL = Schema(
     "eval",
     (Int("interval_frames", 0), Int("episodes", 1), Int("max_steps", 1), Bool("stop_when_solved"), *VIDEO.fields),
@@ -144,7 +168,7 @@ CHECKPOINT = Schema("checkpoint", (Int("interval_frames", 0), Int("keep", 1, if_
 
 def _workers_keep_no_normalisation(cfg):
     kind = cfg.collector.kind
-    for key in ("normalize_observations", "normalize_rewards"):
+    for key in NORM_KEYS:
         if cfg.env.get(key, False):
             fail(
                 f"env.{key}",
@@ -170,39 +194,37 @@ _MULTI = Schema("collector", (Int("workers", 1),), (_workers_keep_no_normalisati
 COLLECTOR = Options(
     "collector",
     "kind",
-    {
-        "single": Schema("collector"),
-        "multi_sync": _MULTI,
-        "multi_async": _MULTI,
-        "ray": Schema("collector", (*_MULTI.fields, Str("ray_address", optional=True)), (*_MULTI.rules, _ray_imports)),
-    },
+    per_option(
+        "collector",
+        COLLECTOR_KINDS,
+        {
+            "multi_sync": _MULTI,
+            "multi_async": _MULTI,
+            "ray": Schema("collector", (*_MULTI.fields, Str("ray_address", optional=True)), (*_MULTI.rules, _ray_imports)),
+        },
+    ),
     common=Schema("collector", _BATCH),
     hint=" (choose it with collector=<kind>)",
     default="single",
 )
-assert tuple(COLLECTOR.options) == COLLECTOR_KINDS
 
 
 def _logger_installed(cfg):
-    name = _get(cfg, "logger.name")
+    name = get(cfg, "logger.name")
     hint = logger_requirement(name)
     if hint is not None:
         fail("logger.name", name, hint)
 
 
 def _wandb_project(cfg):
-    project = _get(cfg, "logger.project")
+    project = get(cfg, "logger.project")
     if not isinstance(project, str) or not re.fullmatch(r"[\w.-]{1,128}", project):
         fail("logger.project", project, "must be a wandb project name (letters, digits, _ . -)")
 
 
 def _wandb_key(cfg):
     """logger.mode=online needs a wandb API key: ``WANDB_API_KEY`` or ``wandb login``'s netrc entry."""
-    import netrc
-    import os
-    from urllib.parse import urlparse
-
-    if _get(cfg, "logger.mode") != "online" or os.environ.get("WANDB_API_KEY"):
+    if get(cfg, "logger.mode") != "online" or os.environ.get("WANDB_API_KEY"):
         return
     host = urlparse(os.environ.get("WANDB_BASE_URL", "https://api.wandb.ai")).hostname
     try:
@@ -216,17 +238,39 @@ def _wandb_key(cfg):
 LOGGER = Options(
     "logger",
     "name",
-    {
-        "csv": Schema("logger"),
-        "tensorboard": Schema("logger", (), (_logger_installed,)),
-        "wandb": Schema(
-            "logger", (Choice("mode", WANDB_MODES),), (_wandb_project, _logger_installed, _wandb_key), also=("project",)
-        ),
-    },
+    per_option(
+        "logger",
+        LOGGER_BACKENDS,
+        {
+            "tensorboard": Schema("logger", (), (_logger_installed,)),
+            "wandb": Schema(
+                "logger", (Choice("mode", WANDB_MODES),), (_wandb_project, _logger_installed, _wandb_key), also=("project",)
+            ),
+        },
+    ),
     common=Schema("logger", (Bool("progress_bar"), Int("interval_frames", 0))),
     default="csv",
 )
-assert tuple(LOGGER.options) == LOGGER_BACKENDS
+
+
+def check_logger(cfg) -> None:
+    """Check the ``logger`` fields (:data:`LOGGER`), and that the chosen backend's package imports.
+
+    A missing package is a one-line ``pip install`` hint; configs without ``logger.name`` log to CSV.
+
+    Args:
+        cfg: a run config.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"logger": {"name": "tb", "progress_bar": True, "interval_frames": 0}})
+        >>> try:
+        ...     check_logger(cfg)
+        ... except ConfigError as error:
+        ...     print(error)
+        logger.name = 'tb': must be one of csv, tensorboard, wandb
+    """
+    LOGGER.check(cfg)
 
 
 def _no_alpha(cfg):
@@ -247,22 +291,22 @@ _COMMON_OPTIM = (
 OPTIM = Options(
     "optim",
     "name",
-    {
-        "adam": Schema("optim", (_LR, _EPS, *_COMMON_OPTIM), (_no_alpha,), also=("alpha",)),
-        "rmsprop": Schema("optim", (_LR, _EPS, Real("alpha", 0.0, 1.0, high_open=True), *_COMMON_OPTIM)),
-        "sgd": Schema("optim", (_LR, *_COMMON_OPTIM), (_no_alpha,), also=("alpha",)),
-    },
+    per_option(
+        "optim",
+        OPTIMIZERS,
+        {
+            "adam": Schema("optim", (_LR, _EPS, *_COMMON_OPTIM), (_no_alpha,), also=("alpha",)),
+            "rmsprop": Schema("optim", (_LR, _EPS, Real("alpha", 0.0, 1.0, high_open=True), *_COMMON_OPTIM)),
+            "sgd": Schema("optim", (_LR, *_COMMON_OPTIM), (_no_alpha,), also=("alpha",)),
+        },
+    ),
 )
-assert tuple(OPTIM.options) == OPTIMIZERS
-assert _ALGO_BUFFER_STORAGES == BUFFER_STORAGES
 
 
 def _budget_holds_a_batch(cfg):
     """collector.mode=steps: the run trains whole batches within total_frames, so at least one."""
     if cfg.collector.mode != "steps":
         return
-    from pg_modules.app.trainers.base import steps_batch_frames
-
     batch = steps_batch_frames(cfg)
     if cfg.total_frames < batch:
         fail(
@@ -279,7 +323,7 @@ BUDGET = Schema("", (), (_budget_holds_a_batch,))
 
 def read_checkpoint(path) -> dict:
     """The checkpoint ``resume=`` names (a file, or a run folder holding ``checkpoint.pt``), read
-    on the CPU; a one-line :class:`~pg_modules.app.config.ConfigError` naming ``resume`` when there is
+    on the CPU; a one-line :class:`~pg_modules.app.config.fields.ConfigError` naming ``resume`` when there is
     none, the file is not a checkpoint (a text file, an empty or truncated one) or not train.py's.
 
     Example:
@@ -325,12 +369,12 @@ def read_checkpoint(path) -> dict:
 
 
 def _resume(cfg):
-    resume = _get(cfg, "resume")
+    resume = get(cfg, "resume")
     if resume is None:
         return
     state = read_checkpoint(resume)
     saved = state["config"]
-    for group in RESUME_GROUPS:
+    for group in Trainer.RESUME_GROUPS:
         trained = (saved.get(group) or {}).get("name")
         if trained != cfg[group]["name"]:
             fail(

@@ -13,19 +13,19 @@
   deterministic evaluation every ``eval.interval_frames``,
   an atomic checkpoint every ``checkpoint.interval_frames`` (the last ``checkpoint.keep``
   kept), the stop at ``total_frames``, at a new solve or at SIGINT / SIGTERM (the batch ends, a
-  checkpoint is written, :class:`~pg_modules.app.trainers.common.TrainingInterrupted`); the final
+  checkpoint is written, :class:`~pg_modules.app.trainers.errors.TrainingInterrupted`); the final
   evaluation and save; the collector and eval env closed, the curve drawn;
 * the pieces updates share: :meth:`Trainer._gradient_step` (non-finite loss and gradient
   checks, clipping, optimizer step), the learning-rate schedule, the episode statistics of a
   batch; after each batch's updates the parameters are checked finite
   (:meth:`Trainer._check_parameters`), and :meth:`Trainer.save` never writes non-finite ones:
-  a :class:`~pg_modules.app.trainers.common.NonFiniteLossError` names the frame, the update, the
+  a :class:`~pg_modules.app.trainers.errors.TrainingDiverged` names the frame, the update, the
   loss terms and the parameter, and leaves the last checkpoint as it was;
 * checkpoints (:meth:`Trainer.state_dict`, :meth:`Trainer._restore`): weights, optimizer,
   normalisation statistics, counters, RNG (torch, CUDA, numpy, Python) and the config, plus the
   subclass's :meth:`Trainer._extra_state`; a resume refuses another algo, env, network, head or
   optimizer, takes hyperparameters (learning rates, coefficients) from its own config, and cuts
-  the run folder's CSV logs back to the checkpoint's frame (:func:`~pg_modules.app.trainers.common.cut_logs`).
+  the run folder's CSV logs back to the checkpoint's frame (:func:`~pg_modules.app.trainers.resume.cut_logs`).
   The envs are not restored: the collector starts new episodes, seeded with ``seed + frames``.
 
 Subclasses: :class:`~pg_modules.app.trainers.on_policy.OnPolicyTrainer` and
@@ -51,32 +51,26 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from pg_modules.app.algorithms.factory import model_precision
+from pg_modules.app.algorithms import model_precision
 from pg_modules.app.builders.envs import make_env, make_eval_env
 from pg_modules.app.config import ConfigError
-from pg_modules.app.run_folder import first_line, resume_override
-from pg_modules.app.trainers.collectors import CollectionStopped, frames_collected
-from pg_modules.app.trainers.common import (
-    CHECKPOINT_NAME,
-    LOG_NAME,
-    NonFiniteLossError,
-    ResumeError,
-    RunLogger,
-    TrainingInterrupted,
+from pg_modules.app.run_folder import CHECKPOINT_NAME, LOGS_FOLDER, first_line, resume_override
+from pg_modules.app.trainers.checkpoint import (
     check_finite_weights,
     checkpoint_files,
-    clip_grad_norm,
-    cut_logs,
-    evaluate,
     find_checkpoint,
-    flat_optimizer_state,
     load_checkpoint,
     make_latest,
-    rng_state,
     save_checkpoint,
-    set_rng_state,
 )
+from pg_modules.app.trainers.collectors import CollectionStopped, frames_collected
+from pg_modules.app.trainers.errors import ResumeError, TrainingDiverged, TrainingInterrupted
+from pg_modules.app.trainers.evaluation import evaluate
+from pg_modules.app.trainers.optim import clip_grad_norm, flat_optimizer_state
 from pg_modules.app.trainers.preflight import check_env_fits, check_memory, env_field, observations_of
+from pg_modules.app.trainers.resume import cut_logs
+from pg_modules.app.trainers.rng import rng_state, set_rng_state
+from pg_modules.app.trainers.run_logger import RunLogger
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
 from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import total_loss
@@ -113,7 +107,7 @@ class Trainer:
     _frames_left = 0
     #: a fresh run in the folder of one that never saved a checkpoint: its logs are cut at the start
     _start_over = False
-    #: the parameters' one contiguous buffer (:func:`~pg_modules.app.trainers.common.flatten_parameters`)
+    #: the parameters' one contiguous buffer (:func:`~pg_modules.app.trainers.optim.flatten_parameters`)
     #: where the subclass made one; ``parameters`` and the optimizer then hold it alone
     flat_parameters: torch.nn.Parameter | None = None
     # set by the subclass's _build
@@ -125,7 +119,7 @@ class Trainer:
     def __init__(self, cfg: DictConfig, run_dir: str | Path):
         self.cfg = cfg
         self.run_dir = Path(run_dir)
-        if not cfg.resume and (self.run_dir / LOG_NAME).exists():
+        if not cfg.resume and (self.run_dir / LOGS_FOLDER).exists():
             if (self.run_dir / CHECKPOINT_NAME).exists() or checkpoint_files(self.run_dir):
                 # TorchRL's CSV logger appends: a fresh run would mix its curve with the old one's
                 raise ResumeError(
@@ -380,7 +374,7 @@ class Trainer:
         self, batch: TensorDictBase, grad_norm: bool = True, losses: TensorDictBase | None = None
     ) -> tuple[TensorDictBase, torch.Tensor | None]:
         """One optimizer step on the loss of ``batch`` (or on ``losses``, the loss terms the
-        caller computed from it): ``(detached losses, grad norm)``; :class:`NonFiniteLossError`
+        caller computed from it): ``(detached losses, grad norm)``; :class:`TrainingDiverged`
         (nothing stepped) on a NaN or infinite loss. Parameters the loss does not reach keep no
         gradient and are not stepped. Without ``grad_norm`` and without ``optim.max_grad_norm``
         the norm is not computed (``None``)."""
@@ -388,7 +382,7 @@ class Trainer:
             losses = self.loss(batch)
         loss = total_loss(losses)
         if not torch.isfinite(loss):
-            raise NonFiniteLossError(
+            raise TrainingDiverged(
                 f"non-finite loss at frame {self.frames}, update {self.updates + 1} ({self._loss_terms(losses)}); "
                 f"nothing was stepped and {self._kept()}"
             )
@@ -405,7 +399,7 @@ class Trainer:
         if grad_norm or self.max_grad_norm != math.inf:
             norm = clip_grad_norm(self.parameters, self.max_grad_norm)
             if not torch.isfinite(norm):  # a finite loss, a NaN or infinite gradient: nothing stepped
-                raise NonFiniteLossError(
+                raise TrainingDiverged(
                     f"non-finite gradient at frame {self.frames}, update {self.updates + 1} "
                     f"({self._loss_terms(losses)}): {self._non_finite_key(grads=True)}; "
                     f"nothing was stepped and {self._kept()}"
@@ -449,7 +443,7 @@ class Trainer:
         return all(bool(torch.isfinite(p).all()) for p in params)
 
     def _check_parameters(self, frames_before_batch: int, updates_before: int) -> None:
-        """:class:`NonFiniteLossError` when the updates of the last batch left a parameter NaN or
+        """:class:`TrainingDiverged` when the updates of the last batch left a parameter NaN or
         infinite (after finite losses and gradients: an optimizer step that overflowed); the
         checkpoint on disk is not touched."""
         if self.updates == updates_before:
@@ -457,12 +451,12 @@ class Trainer:
         steps = f"update {self.updates}" if self.updates == updates_before + 1 else f"updates {updates_before + 1}-{self.updates}"
         norm = self.parameter_norm()  # finite unless a parameter is (or squares overflow: the exact check tells)
         if not math.isfinite(norm) and not self.parameters_finite():
-            raise NonFiniteLossError(
+            raise TrainingDiverged(
                 f"non-finite parameter after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
                 f"{self._non_finite_key()}; nothing was saved and {self._kept()}"
             )
         if not norm <= DIVERGENCE_GROWTH * max(self.initial_norm, 1.0):  # (an overflowed norm is divergence too)
-            raise NonFiniteLossError(
+            raise TrainingDiverged(
                 f"diverging parameters after {steps} at frame {self.frames} (last losses: {self._loss_terms(self._last_losses)}): "
                 f"their norm grew from {self.initial_norm:.3g} to {norm:.3g}, over {DIVERGENCE_GROWTH:g}x "
                 f"(optim.lr = {self.cfg.optim.lr:g} too large?); nothing was saved and {self._kept()}"
@@ -600,10 +594,10 @@ class Trainer:
 
     def save(self) -> Path:
         """Atomically write ``<run_dir>/checkpoint.pt`` (``checkpoint.keep`` kept); never a
-        checkpoint whose parameters are not finite (:class:`NonFiniteLossError`)."""
+        checkpoint whose parameters are not finite (:class:`TrainingDiverged`)."""
         norm = self.parameter_norm()  # finite unless a parameter is (or squares overflow: the exact check tells)
         if not math.isfinite(norm) and not self.parameters_finite():
-            raise NonFiniteLossError(
+            raise TrainingDiverged(
                 f"non-finite parameter at frame {self.frames}: {self._non_finite_key()}; nothing was saved and {self._kept()}"
             )
         path = save_checkpoint(self.state_dict(), self.run_dir, keep=self.cfg.checkpoint.get("keep", 1))
@@ -689,8 +683,11 @@ def steps_batch_frames(cfg) -> int:
     (times the workers for ``multi_sync``).
 
     Example:
-        >>> from tests.helpers import compose_cfg
-        >>> steps_batch_frames(compose_cfg("algo=ppo", "env=pong"))
+        >>> from hydra import compose, initialize_config_dir
+        >>> from pg_modules.app.config import CONF_DIR
+        >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        ...     cfg = compose("config", overrides=["algo=ppo", "env=pong"])
+        >>> steps_batch_frames(cfg)
         1024
     """
     from pg_modules.app.trainers.collectors import frames_per_batch
@@ -700,7 +697,7 @@ def steps_batch_frames(cfg) -> int:
 
 def resolve_device_and_threads(cfg) -> torch.device:
     """``cfg.device`` resolved, and ``cfg.threads`` torch threads set (0: torch's default)."""
-    from pg_modules.app.trainers.common import resolve_device
+    from pg_modules.app.trainers.device import resolve_device
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)

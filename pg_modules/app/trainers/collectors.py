@@ -41,6 +41,7 @@ __all__ = [
     "CollectionStopped",
     "StoppablePolicy",
     "COLLECTOR_KINDS",
+    "COLLECTOR_MODES",
     "make_collector",
     "frames_per_batch",
     "num_workers",
@@ -49,6 +50,8 @@ __all__ = [
 ]
 
 COLLECTOR_KINDS = ("single", "multi_sync", "multi_async", "ray")
+#: ``collector.mode``: whole episodes per batch, or ``steps_per_env`` steps of every env
+COLLECTOR_MODES = ("episodes", "steps")
 
 
 def in_workers(collector_cfg) -> bool:

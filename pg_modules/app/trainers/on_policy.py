@@ -16,7 +16,7 @@ modes (``collector.mode``), the only difference between the algorithms' loops:
   (A2C's n-step batches, online actor-critic with one step, PPO's rollouts).
 
 An update is one gradient step on the batch (the loss computes its own advantage),
-or, for the algorithms of :data:`~pg_modules.app.algorithms.factory.EPOCH_ALGOS` (PPO: ``algo.epochs``,
+or, for the algorithms with :attr:`~pg_modules.app.algorithms.base.Algorithm.epochs` (PPO: ``algo.epochs``,
 ``algo.minibatch_size``), the advantage is
 computed once on the batch and the loss runs on minibatches drawn without
 replacement from a TorchRL replay buffer, ``epochs`` times over.
@@ -32,7 +32,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
-from pg_modules.app.algorithms.factory import EPOCH_ALGOS, build_loss, build_model
+from pg_modules.app.algorithms import algorithm, build_loss, build_model
 from pg_modules.app.builders.envs import make_env
 from pg_modules.app.trainers import collectors
 from pg_modules.app.trainers.base import (
@@ -43,8 +43,9 @@ from pg_modules.app.trainers.base import (
     run_precision,
     steps_batch_frames,
 )
-from pg_modules.app.trainers.common import evaluate, flatten_parameters, make_optimizer  # noqa: F401  (evaluate: base.Trainer's)
-from pg_modules.modules.actors import collection_policy
+from pg_modules.app.trainers.evaluation import evaluate  # noqa: F401  (base.Trainer's)
+from pg_modules.app.trainers.optim import flatten_parameters, make_optimizer
+from pg_modules.modules.collection import collection_policy
 
 __all__ = ["OnPolicyTrainer", "make_collector", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY"]
 
@@ -95,7 +96,7 @@ class OnPolicyTrainer(Trainer):
         # env.reward_clipping (Atari): the losses see sign(reward); logs and evaluation the raw score
         self.reward_clipping = bool(cfg.env.get("reward_clipping", False))
         self.minibatches = None  # PPO-style updates: a buffer to draw minibatches from
-        if cfg.algo.name in EPOCH_ALGOS:
+        if algorithm(cfg.algo.name).epochs:
             self.epochs, self.minibatch_size = cfg.algo.epochs, cfg.algo.minibatch_size
             self.minibatches = ReplayBuffer(
                 storage=LazyTensorStorage(self.frames_per_batch, device=self.device),

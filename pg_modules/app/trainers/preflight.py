@@ -5,9 +5,11 @@ machine's memory (and a disk buffer on its disk). Each failure is one
 exit code 2.
 
 Example:
-    >>> from tests.helpers import compose_cfg
+    >>> from hydra import compose, initialize_config_dir
     >>> from pg_modules.app.builders.envs import make_env
-    >>> cfg = compose_cfg("env=cartpole", "env.id=Pendulum-v1")
+    >>> from pg_modules.app.config import CONF_DIR
+    >>> with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+    ...     cfg = compose("config", overrides=["env=cartpole", "env.id=Pendulum-v1"])
     >>> env = make_env(cfg.env, seed=0)
     >>> try:
     ...     check_env_fits(cfg, env)
@@ -26,6 +28,7 @@ from pathlib import Path
 import torch
 from torchrl.data import Binary, Categorical, MultiCategorical, MultiOneHot, OneHot
 
+from pg_modules.app.algorithms import algorithm
 from pg_modules.app.config import ConfigError, fail
 from pg_modules.app.run_folder import existing_ancestor, first_line
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS
@@ -145,7 +148,7 @@ def networks_bytes(cfg, env) -> int:
         first = first_line(error)
         raise ConfigError(f"network.name = {cfg.network.name!r}: cannot take {observations_of(cfg, env)}: {first}") from None
     parameters = sum(p.numel() for p in net.parameters())
-    networks = 2 if cfg.algo.name != "ddpg" else 3  # + DDPG's targets: values only (a quarter each)
+    networks = 3 if algorithm(cfg.algo.name).off_policy else 2  # + the off-policy targets: values only (a quarter each)
     return parameters * networks * TRAINING_BYTES_PER_PARAMETER
 
 
@@ -182,7 +185,7 @@ def check_memory(cfg, env, device: torch.device) -> None:
             f"the networks need about {_gb(need)} to train (parameters, gradients, optimizer state), "
             f"{device.type} has {_gb(free)} free: use smaller layers",
         )
-    if cfg.algo.name != "ddpg":
+    if not algorithm(cfg.algo.name).off_policy:
         return
     buffer = _buffer_bytes(cfg, env)
     if cfg.algo.buffer_storage == "memory":

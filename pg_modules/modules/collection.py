@@ -1,0 +1,228 @@
+"""Lean collection policies: stand-ins a collector runs in place of an actor, with the same outputs.
+
+:func:`collection_policy` returns a :class:`CategoricalSampler` for a :func:`~pg_modules.modules.actors.categorical_actor`
+over integer actions, :func:`noisy_collection_policy` a :class:`GaussianExplorationSampler` for a
+:func:`~pg_modules.modules.deterministic.deterministic_actor` with Gaussian noise; any other
+policy is returned as it is. The stand-ins hold the actor (and the noise module), so the
+parameters are the actor's; the losses keep using the actor.
+
+Example:
+    >>> import torch
+    >>> from torch import nn
+    >>> from torchrl.data import Categorical
+    >>> from pg_modules.modules.actors import categorical_actor
+    >>> type(collection_policy(categorical_actor(nn.Linear(4, 2), Categorical(2)))).__name__
+    'CategoricalSampler'
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import InteractionType, TensorDictModule, TensorDictModuleBase, interaction_type
+from torch import distributions as D
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.modules import Actor, AdditiveGaussianModule, ProbabilisticActor
+
+from pg_modules.modules.deterministic import exploration_policy
+
+__all__ = [
+    "CategoricalSampler",
+    "is_lean_categorical",
+    "collection_policy",
+    "GaussianExplorationSampler",
+    "noisy_collection_policy",
+]
+
+
+class CategoricalSampler(TensorDictModuleBase):
+    """A :func:`~pg_modules.modules.actors.categorical_actor` (integer actions) for a collector, without the distribution object.
+
+    Under ``ExplorationType.RANDOM`` it writes the actor's three entries (``logits``, the action,
+    its log-probability) as ``torch.distributions.Categorical(logits=...)`` computes them: one
+    ``torch.multinomial`` draw per row of the softmax, the ``log_softmax`` of the drawn action
+    (equal to the actor's up to float rounding). In any other exploration mode it calls the actor.
+
+    Args:
+        actor (ProbabilisticActor): a categorical actor :func:`is_lean_categorical` accepts.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Categorical
+        >>> from torchrl.envs import ExplorationType, set_exploration_type
+        >>> from pg_modules.modules.actors import categorical_actor
+        >>> actor = categorical_actor(nn.Linear(4, 2), Categorical(2))
+        >>> sampler = CategoricalSampler(actor)
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     td = sampler(TensorDict({"observation": torch.zeros(3, 4)}, [3]))
+        >>> sorted(td.keys())
+        ['action', 'action_log_prob', 'logits', 'observation']
+    """
+
+    def __init__(self, actor: ProbabilisticActor):
+        super().__init__()
+        if not is_lean_categorical(actor):
+            raise ValueError("CategoricalSampler needs a categorical_actor with a Categorical (integer) action spec")
+        self.actor = actor
+        params, probabilistic = actor.module[0], actor.module[1]
+        self.net = params.module
+        self.in_key = params.in_keys[0]
+        self.logits_key = params.out_keys[0]
+        self.action_key = probabilistic.dist_sample_keys[0]
+        self.log_prob_key = probabilistic.log_prob_key
+        self.default_interaction_type = probabilistic.default_interaction_type
+        self.in_keys = list(actor.in_keys)
+        self.out_keys = list(actor.out_keys)
+
+    def forward(self, tensordict):
+        if (interaction_type() or self.default_interaction_type) is not InteractionType.RANDOM:
+            return self.actor(tensordict)
+        logits = self.net(tensordict.get(self.in_key))
+        # torch.distributions.Categorical(logits=logits)'s .logits (normalised), .probs, .sample()
+        # and .log_prob(), with log_softmax for its logits - logsumexp (equal up to rounding)
+        normalized = nn.functional.log_softmax(logits, dim=-1)
+        action = torch.multinomial(normalized.exp().reshape(-1, logits.shape[-1]), 1, True).view(logits.shape[:-1])
+        log_prob = normalized.gather(-1, action.unsqueeze(-1)).squeeze(-1)
+        tensordict.set(self.logits_key, logits)
+        tensordict.set(self.action_key, action)
+        tensordict.set(self.log_prob_key, log_prob)
+        return tensordict
+
+
+def is_lean_categorical(actor) -> bool:
+    """Whether :class:`CategoricalSampler` reproduces ``actor`` exactly.
+
+    Args:
+        actor: any policy.
+
+    Returns:
+        ``True`` for a :func:`~pg_modules.modules.actors.categorical_actor` over integer actions:
+        one net, ``torch.distributions.Categorical``, log-probabilities returned, no hooks, no
+        per-module generator, one sample per call.
+
+    Example:
+        >>> from torchrl.data import Categorical, OneHot
+        >>> from pg_modules.modules.actors import categorical_actor
+        >>> is_lean_categorical(categorical_actor(nn.Linear(4, 2), Categorical(2)))
+        True
+        >>> is_lean_categorical(categorical_actor(nn.Linear(4, 2), OneHot(2)))
+        False
+    """
+    if not isinstance(actor, ProbabilisticActor) or len(actor.module) != 2:
+        return False
+    params, probabilistic = actor.module[0], actor.module[1]
+    return (
+        type(params) is TensorDictModule
+        and getattr(params, "_kwargs", None) is None
+        and not (params._forward_hooks or params._forward_pre_hooks or actor._forward_hooks or actor._forward_pre_hooks)
+        and len(params.in_keys) == 1
+        and list(params.out_keys) == ["logits"]
+        and list(probabilistic.in_keys) == ["logits"]
+        and probabilistic.distribution_class is D.Categorical
+        and not probabilistic.distribution_kwargs
+        and probabilistic.return_log_prob
+        and probabilistic.num_samples is None
+        and len(probabilistic.dist_sample_keys) == 1
+        and getattr(probabilistic, "_generator", None) is None
+        and getattr(probabilistic, "_generator_key", None) is None
+    )
+
+
+def collection_policy(actor):
+    """The policy a collector should run for a stochastic ``actor``.
+
+    Args:
+        actor: the policy the losses train.
+
+    Returns:
+        A :class:`CategoricalSampler` over ``actor`` where :func:`is_lean_categorical` says it
+        reproduces it, else ``actor`` itself.
+
+    Example:
+        >>> from torchrl.data import OneHot
+        >>> from pg_modules.modules.actors import categorical_actor
+        >>> actor = categorical_actor(nn.Linear(4, 2), OneHot(2))
+        >>> collection_policy(actor) is actor
+        True
+    """
+    return CategoricalSampler(actor) if is_lean_categorical(actor) else actor
+
+
+class GaussianExplorationSampler(TensorDictModuleBase):
+    """``exploration_policy(actor, AdditiveGaussianModule)`` for a collector, without the two tensordict modules.
+
+    The actor's network on the observation tensor, then the noise module's draws
+    (``torch.normal(mean, std) * sigma``, clamped into the spec as its ``spec.project`` does).
+    The noise module stays the source of the annealed ``sigma``. Noise only under
+    ``ExplorationType.RANDOM`` (or none set).
+
+    Args:
+        actor (Actor): a one-input :func:`~pg_modules.modules.deterministic.deterministic_actor`.
+        noise (AdditiveGaussianModule): its exploration noise.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from pg_modules.modules.deterministic import deterministic_actor, exploration_noise
+        >>> spec = Bounded(-1.0, 1.0, (2,))
+        >>> actor, noise = deterministic_actor(nn.Linear(3, 2), spec), exploration_noise("gaussian", spec)
+        >>> td = TensorDict({"observation": torch.randn(4, 3)}, [4])
+        >>> _ = torch.manual_seed(0); lean = GaussianExplorationSampler(actor, noise)(td.clone())["action"]
+        >>> _ = torch.manual_seed(0); full = exploration_policy(actor, noise)(td.clone())["action"]
+        >>> torch.equal(lean, full)
+        True
+    """
+
+    def __init__(self, actor: Actor, noise: AdditiveGaussianModule):
+        super().__init__()
+        self.actor, self.noise = actor, noise
+        self.in_keys, self.out_keys = list(actor.in_keys), list(actor.out_keys)
+        spec = noise.spec[noise.action_key]
+        self.__dict__["_bounds"] = (spec.space.low, spec.space.high) if isinstance(spec, Bounded) else None
+
+    def forward(self, tensordict):
+        from torchrl.envs.utils import ExplorationType, exploration_type
+
+        action = self.actor.module(tensordict.get(self.in_keys[0]))
+        mode = exploration_type()
+        if mode is ExplorationType.RANDOM or mode is None:
+            noise = self.noise
+            shape = action.shape
+            action = action + torch.normal(mean=noise.mean.expand(shape), std=noise.std.expand(shape)) * noise.sigma
+            if self._bounds is not None:
+                low, high = self._bounds
+                action = torch.clamp(action, low.expand_as(action), high.expand_as(action))
+        tensordict.set(self.out_keys[0], action)
+        return tensordict
+
+
+def noisy_collection_policy(actor: TensorDictModuleBase, noise: TensorDictModuleBase | None) -> TensorDictModuleBase:
+    """The policy a collector should run for a deterministic ``actor`` and its exploration ``noise``.
+
+    Args:
+        actor (TensorDictModuleBase): the deterministic actor.
+        noise (TensorDictModuleBase or None): its exploration noise.
+
+    Returns:
+        A :class:`GaussianExplorationSampler` where it reproduces ``exploration_policy(actor, noise)``
+        exactly (a plain one-input actor and TorchRL's Gaussian module on float means and stds),
+        else that policy.
+
+    Example:
+        >>> from pg_modules.modules.deterministic import deterministic_actor, exploration_noise
+        >>> spec = Bounded(-1.0, 1.0, (2,))
+        >>> actor = deterministic_actor(nn.Linear(3, 2), spec)
+        >>> type(noisy_collection_policy(actor, exploration_noise("gaussian", spec))).__name__
+        'GaussianExplorationSampler'
+    """
+    lean = (
+        isinstance(noise, AdditiveGaussianModule)
+        and type(actor) is Actor
+        and len(actor.in_keys) == 1
+        and len(actor.out_keys) == 1
+        and list(noise.out_keys) == list(actor.out_keys)
+        and not (actor._forward_hooks or actor._forward_pre_hooks or noise._forward_hooks or noise._forward_pre_hooks)
+        and not getattr(actor, "safe", False)
+        and noise.mean.dtype.is_floating_point
+        and noise.std.dtype.is_floating_point
+    )
+    return GaussianExplorationSampler(actor, noise) if lean else exploration_policy(actor, noise)
