@@ -122,9 +122,7 @@ def make_cases(mode: str, num_envs: int, game: str = "Pong") -> dict:
     cases = {
         "native": lambda: _Native(make_native_vector_env(game, num_envs, **native_settings), np_actions),
         "AleVectorEnv": lambda: _TorchRL(AleVectorEnv(game, num_envs, **settings), t_actions),
-        "GymWrapper": lambda: _TorchRL(
-            ale_gym_wrapper_env(make_native_vector_env(game, num_envs, **native_settings)), t_actions
-        ),
+        "GymWrapper": lambda: _TorchRL(ale_gym_wrapper_env(make_native_vector_env(game, num_envs, **native_settings)), t_actions),
     }
     if mode == "raw":
         subset = torch.from_numpy(rng.integers(0, 2, size=(4096, num_envs)))
