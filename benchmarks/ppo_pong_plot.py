@@ -1,10 +1,14 @@
-"""The PPO Pong curve of a ``benchmarks/ppo_pong.sh`` run folder, against agent steps and wall time.
+"""The PPO Pong curves of ``benchmarks/ppo_pong.sh`` run folders, against agent steps and wall time.
 
-Draws the 10-episode deterministic evaluations (mean +- std) and the training episodes, the
-issue's goal (+18 within 2.5M agent steps, every later evaluation >= +15) and CleanRL's
-published final score (20.36 +- 0.20 after 10M agent steps), and prints the goal's figures:
+Draws, for each run (one colour each: the bfloat16 and float32 pair, say), the 10-episode
+deterministic evaluations (mean +- std) and the training episodes, the goal (+18 within 2.5M
+agent steps, every later evaluation >= +15) and CleanRL's published final score (20.36 +- 0.20
+after 10M agent steps), and prints each run's goal figures:
 
-    python benchmarks/ppo_pong_plot.py benchmarks/runs/ppo_pong/seed0_bfloat16 [--out docs/ppo_pong.png]
+    python benchmarks/ppo_pong_plot.py benchmarks/runs/ppo_pong/seed0_bfloat16 benchmarks/runs/ppo_pong/seed0_float32 \
+        [--out docs/ppo_pong.png]
+
+A run's label is its folder's name.
 """
 
 from __future__ import annotations
@@ -44,24 +48,39 @@ def summary(evals: np.ndarray, walls: np.ndarray) -> str:
     return "\n".join(lines)
 
 
+COLOURS = ("tab:green", "tab:purple", "tab:brown", "tab:cyan")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run", type=Path)
+    parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, default=Path("docs/ppo_pong.png"))
     parser.add_argument("--title", default="PPO on Pong, CleanRL's ppo_atari recipe")
     args = parser.parse_args()
-    evals, stds, walls = load(args.run, "eval/reward_mean"), load(args.run, "eval/reward_std"), load(args.run, "eval/wall_time")
-    episodes, train_walls = load(args.run, "train/episode_reward"), load(args.run, "train/wall_time")
-    episode_minutes = np.interp(episodes[:, 0], train_walls[:, 0], train_walls[:, 1]) / 60
-    figure, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
-    for ax, x_eval, x_train, label in (
-        (axes[0], evals[:, 0] / 1e6, episodes[:, 0] / 1e6, "agent steps (millions; 4 emulator frames each)"),
-        (axes[1], walls[:, 1] / 60, episode_minutes, "training wall time (minutes, one core)"),
+    figure, axes = plt.subplots(1, 2, figsize=(12, 4.6), sharey=True)
+    for run, colour in zip(args.runs, COLOURS, strict=False):
+        evals, stds, walls = load(run, "eval/reward_mean"), load(run, "eval/reward_std"), load(run, "eval/wall_time")
+        episodes, train_walls = load(run, "train/episode_reward"), load(run, "train/wall_time")
+        episode_minutes = np.interp(episodes[:, 0], train_walls[:, 0], train_walls[:, 1]) / 60
+        for ax, x_eval, x_train in (
+            (axes[0], evals[:, 0] / 1e6, episodes[:, 0] / 1e6),
+            (axes[1], walls[:, 1] / 60, episode_minutes),
+        ):
+            ax.plot(x_train, episodes[:, 1], color=colour, alpha=0.15, lw=0.8)
+            ax.errorbar(
+                x_eval,
+                evals[:, 1],
+                yerr=stds[:, 1],
+                color=colour,
+                marker="o",
+                ms=4,
+                capsize=2,
+                label=f"{run.name}: evaluation (10 episodes); faint: training episodes",
+            )
+        print(f"{run}:\n{summary(evals, walls)}")
+    for ax, label in zip(
+        axes, ("agent steps (millions; 4 emulator frames each)", "training wall time (minutes, one core)"), strict=True
     ):
-        ax.plot(x_train, episodes[:, 1], color="tab:blue", alpha=0.25, lw=0.8, label="training episodes")
-        ax.errorbar(
-            x_eval, evals[:, 1], yerr=stds[:, 1], color="tab:green", marker="o", ms=4, capsize=2, label="evaluation (10 episodes)"
-        )
         ax.axhline(GOAL, color="tab:red", ls="--", lw=1, label=f"goal +{GOAL:.0f}")
         ax.axhline(FLOOR, color="tab:orange", ls=":", lw=1, label=f"no later evaluation below +{FLOOR:.0f}")
         ax.set_xlabel(label)
@@ -69,11 +88,10 @@ def main() -> None:
     axes[0].axvline(BUDGET / 1e6, color="grey", lw=0.8)
     axes[0].set_ylabel("episode reward (raw game score)")
     axes[0].set_title(f"CleanRL's final: {CLEANRL_FINAL[0]} +- {CLEANRL_FINAL[1]} at 10M agent steps", fontsize=9)
-    axes[1].legend(loc="lower right", fontsize=8)
+    axes[1].legend(loc="lower right", fontsize=7)
     figure.suptitle(args.title)
     figure.tight_layout()
     figure.savefig(args.out, dpi=100)
-    print(summary(evals, walls))
     print(f"curve: {args.out}")
 
 

@@ -139,8 +139,7 @@ class OnPolicyTrainer(Trainer):
             with torch.no_grad():
                 self.loss.value_estimator(batch)
             self.minibatches.empty()
-            # the minibatches need no next states once the advantage is in (Atari: half the
-            # copies of every draw, about -175 us per agent step on PPO Pong)
+            # the minibatches need no next states once the advantage is in (docs/design.md)
             self.minibatches.extend(batch.exclude("next").reshape(-1))
             steps = []
             for _ in range(self.epochs * math.ceil(batch.numel() / self.minibatch_size)):
