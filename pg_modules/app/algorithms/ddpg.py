@@ -23,6 +23,7 @@ import torch
 from pg_modules.app.algorithms.base import BATCH_MODE, GAMMA, LOSS_TYPES, Algorithm
 from pg_modules.app.builders.modules import build_critic, build_deterministic_actor
 from pg_modules.app.config.fields import Bool, Choice, Int, Real, Str, fail
+from pg_modules.app.run_folder import folder_problem
 from pg_modules.modules import NOISES
 from pg_modules.objectives.dpg import DPGLoss
 
@@ -62,8 +63,6 @@ def _pairings(cfg) -> None:
 
 def _buffer_dir(cfg) -> None:
     """algo.buffer_dir: a folder the disk buffer can write (only algo.buffer_storage=disk reads it)."""
-    from pg_modules.app.run_folder import folder_problem
-
     folder = cfg.algo.buffer_dir
     if folder is None:
         return

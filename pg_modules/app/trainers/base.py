@@ -63,7 +63,8 @@ from pg_modules.app.trainers.checkpoint import (
     make_latest,
     save_checkpoint,
 )
-from pg_modules.app.trainers.collectors import CollectionStopped, frames_collected
+from pg_modules.app.trainers.collectors import CollectionStopped, frames_collected, frames_per_batch
+from pg_modules.app.trainers.device import resolve_device
 from pg_modules.app.trainers.errors import ResumeError, TrainingDiverged, TrainingInterrupted
 from pg_modules.app.trainers.evaluation import evaluate
 from pg_modules.app.trainers.optim import clip_grad_norm, flat_optimizer_state
@@ -690,15 +691,11 @@ def steps_batch_frames(cfg) -> int:
         >>> steps_batch_frames(cfg)
         1024
     """
-    from pg_modules.app.trainers.collectors import frames_per_batch
-
     return frames_per_batch(cfg.collector, cfg.env.num_envs * cfg.collector.steps_per_env)
 
 
 def resolve_device_and_threads(cfg) -> torch.device:
     """``cfg.device`` resolved, and ``cfg.threads`` torch threads set (0: torch's default)."""
-    from pg_modules.app.trainers.device import resolve_device
-
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     return resolve_device(cfg.device)

@@ -43,7 +43,6 @@ from pg_modules.app.trainers.base import (
     run_precision,
     steps_batch_frames,
 )
-from pg_modules.app.trainers.evaluation import evaluate  # noqa: F401  (base.Trainer's)
 from pg_modules.app.trainers.optim import flatten_parameters, make_optimizer
 from pg_modules.modules.collection import collection_policy
 

@@ -29,6 +29,7 @@ import torch
 from torchrl.data import Binary, Categorical, MultiCategorical, MultiOneHot, OneHot
 
 from pg_modules.app.algorithms import algorithm
+from pg_modules.app.builders.modules import build_network
 from pg_modules.app.config import ConfigError, fail
 from pg_modules.app.run_folder import existing_ancestor, first_line
 from pg_modules.modules.actors import CONTINUOUS_HEADS, DISCRETE_HEADS
@@ -136,8 +137,6 @@ def networks_bytes(cfg, env) -> int:
         ConfigError: the network cannot take the env's observations (frames too small for its
             convolutions).
     """
-    from pg_modules.app.builders.modules import build_network
-
     shape = _observation_shape(env)
     if shape is None:
         return 0

@@ -9,6 +9,7 @@ import torch
 from pg_modules.app.builders.envs import make_eval_env
 from pg_modules.app.trainers import OnPolicyTrainer
 from pg_modules.app.trainers.checkpoint import load_checkpoint
+from pg_modules.app.trainers.evaluation import evaluate
 from tests.helpers import compose_cfg, run_cli
 
 TINY_CARTPOLE = [
@@ -368,7 +369,7 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
     returns = []
     for trainer in (lean, plain, lean):
         env = make_eval_env(trainer.cfg.env, trainer.env, seed=7, num_envs=2)
-        returns.append(on_policy.evaluate(env, trainer.actor, 100))
+        returns.append(evaluate(env, trainer.actor, 100))
         env.close()
     assert torch.equal(returns[0], returns[1]) and torch.equal(returns[0], returns[2])
 
@@ -397,7 +398,6 @@ def test_evaluate_returns_the_first_episode_of_every_sub_env_without_storing_the
     from torchrl.envs import ExplorationType, set_exploration_type
 
     from pg_modules.app.builders.envs import make_env
-    from pg_modules.app.trainers.evaluation import evaluate
 
     cfg = compose_cfg("env=cartpole", "env.num_envs=4")
     from pg_modules.app.algorithms import build_model
