@@ -1,19 +1,24 @@
-"""A2C and PPO on Pong (standard Atari setup, Nature CNN) against Stable-Baselines3's A2C, in one run.
+"""A2C and PPO on Pong (standard Atari setup, Nature CNN) against Stable-Baselines3's A2C and PPO, in one run.
 
 Agent steps/s of training, each run in its own child process for ``--frames`` agent steps:
 
 * SB3 ``A2C("CnnPolicy")`` with rl-zoo's Atari settings (16 envs, n_steps 5, frame stack 4,
   ``AtariWrapper``: noop 30, frame skip 4, fire reset, episodic life, 84x84 grayscale, reward
   clipping; RMSprop lr 7e-4, ent 0.01, vf 0.25) on ``ALE/Pong-v5`` (frameskip 1 underneath, the
-  wrapper skips; sticky actions 0.25 as v5);
-* ours: ``train.py algo=a2c env=pong`` and ``algo=ppo env=pong`` (``conf/tuned/{a2c,ppo}_pong.yaml``:
-  the same standard setup from the native ALE vector env, Nature CNN, ``precision=auto``).
+  wrapper skips; sticky actions 0.25 as v5), against ours ``train.py algo=a2c env=pong``
+  (``conf/tuned/a2c_pong.yaml``: the same setup);
+* SB3 ``PPO("CnnPolicy")`` with CleanRL's ppo_atari recipe, ours' (``conf/tuned/ppo_atari.yaml``):
+  8 envs x 128 steps, 4 epochs of 4 minibatches of 256, clip 0.1 (value clipped by 0.1 too),
+  ent 0.01, value coefficient 0.25 on SB3's full MSE (CleanRL's 0.5 x 0.5 MSE), GAE 0.95, Adam
+  2.5e-4 with eps 1e-5, grad norm 0.5, no sticky actions; against ours ``train.py algo=ppo env=pong``.
 
-Prints each rate and its ratio to SB3's (goal: at least 5x). SB3 is a benchmark-only extra
-(``pip install -e .[bench]``). Runs one after the other, never side by side; ``--threads``
-torch threads for every run (SB3 included).
+Ours run in ``precision=auto`` unless an override says otherwise (the precision each run used is
+printed from its log); SB3 in float32, which is all it has. Prints the machine line, each rate
+and each ratio to its SB3 peer (goals: A2C >= 1.6x at 1 thread and >= 2x at 2; PPO >= 1.5x).
+SB3 is a benchmark-only extra (``pip install -e .[bench]``). Runs one after the other, never
+side by side; ``--threads`` torch threads for every run (SB3 included).
 
-    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1] [--skip-sb3] [override ...]
+    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1] [--algos a2c ppo] [--skip-sb3] [override ...]
 """
 
 from __future__ import annotations
@@ -39,21 +44,29 @@ from pg_modules.modules.precision import machine_line  # noqa: E402
 SB3_CHILD = r"""
 import sys, time, torch
 import ale_py, gymnasium as gym
-from stable_baselines3 import A2C
+from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.env_util import make_atari_env
 from stable_baselines3.common.vec_env import VecFrameStack
 gym.register_envs(ale_py)
-frames, threads = int(sys.argv[1]), int(sys.argv[2])
+algo, frames, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 torch.set_num_threads(threads)
-env = make_atari_env("ALE/Pong-v5", n_envs=16, seed=0, env_kwargs={"frameskip": 1, "repeat_action_probability": 0.25})
-env = VecFrameStack(env, n_stack=4)
-model = A2C("CnnPolicy", env, ent_coef=0.01, vf_coef=0.25,
-            policy_kwargs=dict(optimizer_class=torch.optim.RMSprop, optimizer_kwargs=dict(eps=1e-5, alpha=0.99)),
-            seed=0, device="cpu", verbose=0)
+if algo == "a2c":
+    env = make_atari_env("ALE/Pong-v5", n_envs=16, seed=0, env_kwargs={"frameskip": 1, "repeat_action_probability": 0.25})
+    model = A2C("CnnPolicy", VecFrameStack(env, n_stack=4), ent_coef=0.01, vf_coef=0.25,
+                policy_kwargs=dict(optimizer_class=torch.optim.RMSprop, optimizer_kwargs=dict(eps=1e-5, alpha=0.99)),
+                seed=0, device="cpu", verbose=0)
+else:
+    env = make_atari_env("ALE/Pong-v5", n_envs=8, seed=0, env_kwargs={"frameskip": 1, "repeat_action_probability": 0.0})
+    model = PPO("CnnPolicy", VecFrameStack(env, n_stack=4), n_steps=128, batch_size=256, n_epochs=4,
+                learning_rate=lambda remaining: 2.5e-4 * remaining, clip_range=0.1, clip_range_vf=0.1,
+                ent_coef=0.01, vf_coef=0.25, max_grad_norm=0.5, gamma=0.99, gae_lambda=0.95,
+                seed=0, device="cpu", verbose=0)
 start = time.perf_counter()
 model.learn(total_timesteps=frames)
 print(frames / (time.perf_counter() - start))
 """
+#: SB3's peer of each of our algorithms, and the goal for ours / SB3 at 1 thread and at 2 or more
+PEERS = {"a2c": ("A2C, rl-zoo's 16 envs", 1.6, 2.0), "ppo": ("PPO, CleanRL's recipe", 1.5, 1.5)}
 
 
 def require_sb3() -> None:
@@ -66,12 +79,14 @@ def require_sb3() -> None:
         sys.exit(f"{hint} (or run with --skip-sb3)")
 
 
-def sb3_rate(frames: int, threads: int) -> float:
-    out = subprocess.run([sys.executable, "-c", SB3_CHILD, str(frames), str(threads)], check=True, capture_output=True, text=True)
+def sb3_rate(algo: str, frames: int, threads: int) -> float:
+    cmd = [sys.executable, "-c", SB3_CHILD, algo, str(frames), str(threads)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> float:
+def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> tuple[float, str]:
+    """Agent steps/s of ``train.py algo=<algo> env=pong``, and the precision line of its log."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
             sys.executable,
@@ -90,16 +105,19 @@ def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> floa
         ]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         fps = np.loadtxt(Path(tmp) / "run" / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
-    return float(fps[-1, 1])
+        log = (Path(tmp) / "run" / "train.log").read_text()
+    machine = next((line for line in log.splitlines() if " - machine: " in line and "precision=" in line), None)
+    return float(fps[-1, 1]), machine[machine.index("precision=") :] if machine else "precision not logged"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=20_000, help="agent steps per run")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--algos", nargs="+", choices=sorted(PEERS), default=sorted(PEERS))
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our runs")
-    args = parser.parse_args()
+    args = parser.parse_intermixed_args()
     if not args.skip_sb3:
         require_sb3()
     # every run is a child process with --threads torch threads: this one takes the same count,
@@ -107,14 +125,16 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     print(machine_line(), flush=True)
     start = time.perf_counter()
-    sb3 = None if args.skip_sb3 else sb3_rate(args.frames, args.threads)
-    if sb3 is not None:
-        print(f"SB3 A2C Pong (16 envs, Nature CNN): {sb3:,.0f} agent steps/s", flush=True)
-    for algo in ("a2c", "ppo"):
-        ours = our_rate(algo, args.frames, args.threads, args.overrides)
-        ratio = f", {ours / sb3:.1f}x SB3 (goal >= 5)" if sb3 else ""
-        print(f"ours {algo} Pong: {ours:,.0f} agent steps/s{ratio}", flush=True)
-    print(f"({args.frames} agent steps per run, {time.perf_counter() - start:.0f} s in all)")
+    for algo in args.algos:
+        peer, goal_one, goal_more = PEERS[algo]
+        sb3 = None if args.skip_sb3 else sb3_rate(algo, args.frames, args.threads)
+        if sb3 is not None:
+            print(f"SB3 {peer} (float32): {sb3:,.0f} agent steps/s", flush=True)
+        ours, precision = our_rate(algo, args.frames, args.threads, args.overrides)
+        goal = goal_one if args.threads == 1 else goal_more
+        ratio = f", {ours / sb3:.2f}x SB3 (goal >= {goal} at {args.threads} thread(s))" if sb3 else ""
+        print(f"ours {algo} Pong ({precision}): {ours:,.0f} agent steps/s{ratio}", flush=True)
+    print(f"({args.frames} agent steps per run, {args.threads} torch thread(s), {time.perf_counter() - start:.0f} s in all)")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """DDPG training steps/s on HalfCheetah-v5 against its limit and against Stable-Baselines3, in one run.
 
 One update per env step, batch 256, ReLU 256-256 actor and critic, Adam 3e-4, tau 0.005, one env,
-Gaussian noise 0.1, one torch thread. Three loops, each timed over ``--steps`` env steps of its
+Gaussian noise 0.1, one torch thread, the networks in ``--precision`` (``auto``: what
+``precision=auto`` picks for this network on this machine, float32 or bfloat16 autocast; the
+bare loop computes in the same). Three loops, each timed over ``--steps`` env steps of its
 learning phase (after ``--warmup`` uniform random steps that fill the buffer):
 
 * ``ours``: ``python train.py algo=ddpg env=halfcheetah``'s trainer
@@ -10,15 +12,16 @@ learning phase (after ``--warmup`` uniform random steps that fill the buffer):
 * ``bare``: the limit, plain PyTorch and gymnasium: the update of ``../shared/bench/ddpg_update_limit.py``
   (CleanRL's order: critic step, actor step, Polyak) on a preallocated tensor buffer, plus the raw
   env step and the actor's forward for the action (``--bare-adam``: PyTorch's default Adam, the
-  limit's, or ``fused``);
-* ``sb3``: Stable-Baselines3's ``DDPG`` with the same settings (``pip install -e ".[bench]"``).
+  limit's, or ``fused``), its forwards under ``torch.autocast`` in bfloat16;
+* ``sb3``: Stable-Baselines3's ``DDPG`` with the same settings (``pip install -e ".[bench]"``), in
+  float32 (it has no mixed precision).
 
 The loops run in ``--rounds`` alternating rounds (the machine's load varies) and the best round of
 each counts, in steps per wall second and per second of the process's own CPU time (which other
-load on a shared core does not inflate). Printed: both for each, ``ours / bare`` (goal >= 0.9) and
-``ours / sb3`` (goal >= 1.5).
+load on a shared core does not inflate). Printed: the machine line, the precision, both rates for
+each, ``ours / bare`` (goal >= 0.95) and ``ours / sb3`` (goal >= 1.2).
 
-    OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/ddpg_speed.py --steps 3000 --rounds 3 [--also-steps-per-env 8]
+    OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/ddpg_speed.py --steps 3000 --rounds 3 [--precision auto] [--also-steps-per-env 8]
 
 ``--also-steps-per-env 8`` adds our trainer collecting 8 steps per batch and then taking their 8
 updates (still one update per env step; the collector's and the buffer's per-call costs spread
@@ -94,8 +97,9 @@ def ours(steps: int, warmup: int, seed: int, overrides=()) -> tuple[float, float
     return _rates(clock["start"], clock["end"], clock["last"] - clock["frames"])
 
 
-def bare(steps: int, warmup: int, seed: int, adam: str) -> float:
+def bare(steps: int, warmup: int, seed: int, adam: str, dtype: torch.dtype) -> float:
     torch.manual_seed(seed)
+    low_precision = dtype != torch.float32
     env = gym.make(ENV_ID)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = torch.as_tensor(env.action_space.low), torch.as_tensor(env.action_space.high)
@@ -117,19 +121,23 @@ def bare(steps: int, warmup: int, seed: int, adam: str) -> float:
         zip([*actor.parameters(), *critic.parameters()], [*target_actor.parameters(), *target_critic.parameters()], strict=True)
     )
 
+    def net_forward(net, x):  # the network in the run's precision, its output in float32
+        with torch.autocast("cpu", dtype=dtype, enabled=low_precision):
+            return net(x).float()
+
     def mu(net, s):
-        return loc + scale * torch.tanh(net(s))
+        return loc + scale * torch.tanh(net_forward(net, s))
 
     def update(n):
         idx = torch.randint(0, n, (BATCH,))
         s, a, r, s2, d = (buf[k][idx] for k in ("s", "a", "r", "s2", "d"))
         with torch.no_grad():
-            y = r + GAMMA * (1 - d) * target_critic(torch.cat([s2, mu(target_actor, s2)], -1))
-        critic_loss = ((critic(torch.cat([s, a], -1)) - y) ** 2).mean()
+            y = r + GAMMA * (1 - d) * net_forward(target_critic, torch.cat([s2, mu(target_actor, s2)], -1))
+        critic_loss = ((net_forward(critic, torch.cat([s, a], -1)) - y) ** 2).mean()
         critic_optim.zero_grad()
         critic_loss.backward()
         critic_optim.step()
-        actor_loss = -critic(torch.cat([s, mu(actor, s)], -1)).mean()
+        actor_loss = -net_forward(critic, torch.cat([s, mu(actor, s)], -1)).mean()
         actor_optim.zero_grad()
         actor_loss.backward()
         actor_optim.step()
@@ -158,6 +166,20 @@ def bare(steps: int, warmup: int, seed: int, adam: str) -> float:
         if t >= warmup:
             update(t + 1)
     return _rates(start, _clock(), size - mark)
+
+
+def run_precision(name: str):
+    """precision=name resolved as our run resolves it (:func:`~pg_modules.app.builders.precision.precision_choice`)."""
+    from pg_modules.app.builders.envs import make_env
+    from pg_modules.app.builders.precision import precision_choice
+    from tests.helpers import compose_cfg
+
+    cfg = compose_cfg("algo=ddpg", "env=halfcheetah", f"precision={name}", "threads=1")
+    env = make_env(cfg.env, seed=0)
+    try:
+        return precision_choice(cfg, env, torch.device("cpu"))
+    finally:
+        env.close()
 
 
 def require_sb3() -> None:
@@ -212,6 +234,12 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=1000, help="uniform random steps before learning")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--bare-adam", choices=["default", "fused"], default="default")
+    parser.add_argument(
+        "--precision",
+        choices=["auto", "float32", "bfloat16"],
+        default="auto",
+        help="the networks' precision in ours and the bare loop (auto: precision=auto's choice on this machine)",
+    )
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("--skip-bare", action="store_true")
     parser.add_argument(
@@ -227,12 +255,16 @@ def main() -> None:
         require_sb3()
     torch.set_num_threads(1)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    loops = {"ours": lambda: ours(args.steps, args.warmup, 0, args.overrides)}
+    choice = run_precision(args.precision)
+    dtype = choice.dtype
+    precision = f"precision={str(dtype).removeprefix('torch.')}"
+    overrides = [precision, *args.overrides]
+    loops = {"ours": lambda: ours(args.steps, args.warmup, 0, overrides)}
     if args.also_steps_per_env:
         k = args.also_steps_per_env
-        loops[f"ours_k{k}"] = lambda: ours(args.steps, args.warmup, 0, [*args.overrides, f"collector.steps_per_env={k}"])
+        loops[f"ours_k{k}"] = lambda: ours(args.steps, args.warmup, 0, [*overrides, f"collector.steps_per_env={k}"])
     if not args.skip_bare:
-        loops["bare"] = lambda: bare(args.steps, args.warmup, 0, args.bare_adam)
+        loops["bare"] = lambda: bare(args.steps, args.warmup, 0, args.bare_adam, dtype)
     if not args.skip_sb3:
         loops["sb3"] = lambda: sb3(args.steps, args.warmup, 0)
     rates: dict[str, list[tuple[float, float]]] = {name: [] for name in loops}
@@ -242,6 +274,7 @@ def main() -> None:
             wall, cpu = rates[name][-1]
             print(f"round {r}: {name} {wall:.1f} steps/s wall, {cpu:.1f} per CPU second", flush=True)
     print(f"\n{machine_line()}")
+    print(f"precision: ours and bare {str(dtype).removeprefix('torch.')} ({choice.note}); sb3 float32")
     print(f"DDPG {ENV_ID}, 1 update/step, batch {BATCH}, {HIDDEN}-{HIDDEN}, Adam; best of {args.rounds} rounds")
     print("(wall: steps per second; CPU: steps per second of the process's own CPU time, the figure that")
     print(" other load on the core does not move)")
@@ -252,7 +285,7 @@ def main() -> None:
             f"  {name:7s} wall {best[name][0]:7.1f}   CPU {best[name][1]:7.1f}   (rounds: {', '.join(f'{w:.0f}/{c:.0f}' for w, c in values)})"
         )
     for mine in [name for name in best if name.startswith("ours")]:
-        for other, goal in (("bare", 0.9), ("sb3", 1.5)):
+        for other, goal in (("bare", 0.95), ("sb3", 1.2)):
             if other in best:
                 print(
                     f"  {mine} / {other:4s} = {best[mine][0] / best[other][0]:.2f} wall, "

@@ -17,7 +17,7 @@ defaults:
 seed: 0
 device: auto              # auto: CUDA when present, else CPU; or cpu, cuda, cuda:1 ...
 threads: 1                # torch CPU threads; 0: torch's default. The envs' own threads come on top
-precision: auto           # networks' compute dtype: auto (bfloat16 autocast of image networks on AMX CPUs or bf16 GPUs, else float32) | float32 | bfloat16
+precision: auto           # networks' compute dtype: auto (bfloat16 autocast where it times >= 1.1x faster for this network on this machine, else float32; docs/guide.md) | float32 | bfloat16
 total_frames: 300000      # budget in env frames (agent steps, all envs together)
 resume: null              # a run folder (or its checkpoint.pt) to continue
 

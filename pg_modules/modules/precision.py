@@ -1,8 +1,11 @@
-"""Mixed precision for the actor and critic networks: bfloat16 autocast where the hardware has it.
+"""Mixed precision for the actor and critic networks: bfloat16 autocast where it measures faster.
 
 :func:`resolve_precision` turns the ``precision`` config value (:data:`PRECISIONS`) into a dtype
-once per run: ``auto`` means bfloat16 on CPUs with AMX and on CUDA GPUs with bfloat16, float32
-elsewhere and for the small MLPs (:data:`AUTO_NETWORKS`). :func:`autocast` wraps a *network*
+once per run: ``auto`` times a forward and backward of the network in float32 and under
+bfloat16 autocast (:func:`time_precisions`) and takes bfloat16 where it is at least
+:data:`AUTO_MARGIN` times faster (:func:`fastest_precision`), on devices with bfloat16
+instructions (:func:`bf16_capable`: AMX or AVX-512 bf16 CPUs, CUDA GPUs with native bfloat16);
+elsewhere float32. :func:`autocast` wraps a *network*
 (the tensor ``nn.Module`` inside an actor's or critic's ``TensorDictModule``, or a shared trunk)
 in :class:`Autocast`, which runs its forward under ``torch.autocast`` and returns float32
 outputs: parameters, optimizer state and gradients stay float32, and everything around the
@@ -15,6 +18,9 @@ Example:
     >>> from torch import nn
     >>> resolve_precision("float32", torch.device("cpu"))
     torch.float32
+    >>> mlp = nn.Sequential(nn.Linear(4, 64), nn.Tanh(), nn.Linear(64, 2))
+    >>> resolve_precision("auto", "cpu", network=mlp, example=torch.zeros(32, 4)) in (torch.float32, torch.bfloat16)
+    True
     >>> net = autocast(nn.Linear(4, 2), torch.bfloat16)
     >>> net
     Autocast(
@@ -31,17 +37,23 @@ Example:
 
 from __future__ import annotations
 
+import time
+
 import torch
 from torch import nn
 
 __all__ = [
     "PRECISIONS",
-    "AUTO_NETWORKS",
+    "AUTO_MARGIN",
     "BF16_SUPPORT",
     "cpu_has_amx",
     "cpu_bf16_support",
     "cuda_has_bf16",
+    "bf16_capable",
+    "cpu_model",
     "machine_line",
+    "time_precisions",
+    "fastest_precision",
     "resolve_precision",
     "autocast",
     "is_autocast",
@@ -51,9 +63,8 @@ __all__ = [
 #: values of the ``precision`` config key
 PRECISIONS = ("auto", "float32", "bfloat16")
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
-#: ``network.name`` s for which ``precision=auto`` picks bfloat16 on capable hardware: the
-#: image networks, whose convolutions and large matmuls bfloat16 speeds up
-AUTO_NETWORKS = ("karpathy", "atari_cnn", "nature_cnn")
+#: how many times faster than float32 bfloat16 autocast must time for ``precision=auto`` to take it
+AUTO_MARGIN = 1.1
 
 
 def cpu_has_amx() -> bool:
@@ -107,7 +118,8 @@ def cpu_bf16_support() -> str:
     return "avx512_bf16" if capabilities.get("avx512_bf16", False) else "none"
 
 
-def _cpu_model() -> str:
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``, else :mod:`platform`'s)."""
     try:
         with open("/proc/cpuinfo") as cpuinfo:
             for line in cpuinfo:
@@ -133,7 +145,7 @@ def machine_line(device: torch.device | str = "cpu") -> str:
 
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     line = (
-        f"machine: {_cpu_model()}, {BF16_SUPPORT[cpu_bf16_support()]}, {cores} cores available, "
+        f"machine: {cpu_model()}, {BF16_SUPPORT[cpu_bf16_support()]}, {cores} cores available, "
         f"torch {torch.__version__}, torch threads: {torch.get_num_threads()}"
     )
     device = torch.device(device)
@@ -155,35 +167,105 @@ def cuda_has_bf16(device: torch.device) -> bool:
         return torch.cuda.is_bf16_supported(including_emulation=False)
 
 
-def resolve_precision(name: str, device: torch.device | str, network: str | None = None) -> torch.dtype:
+def bf16_capable(device: torch.device | str) -> bool:
+    """Whether ``device`` has bfloat16 instructions that can make autocast faster than float32:
+    a CPU with AMX or AVX-512 bf16 (:func:`cpu_bf16_support`), a CUDA GPU with native bfloat16
+    (:func:`cuda_has_bf16`). Elsewhere bfloat16 is emulated and ``precision=auto`` does not time it.
+
+    Example:
+        >>> bf16_capable("meta")
+        False
+    """
+    device = torch.device(device)
+    if device.type == "cpu":
+        return cpu_bf16_support() != "none"
+    return device.type == "cuda" and cuda_has_bf16(device)
+
+
+def time_precisions(network: nn.Module, example: torch.Tensor, min_seconds: float = 0.05) -> dict[str, float]:
+    """Seconds per forward and backward of ``network`` on ``example``, in float32 and under bfloat16 autocast.
+
+    The two are timed in turns (two untimed calls each first, for the kernels' set-up), at
+    least three times each and until each has run ``min_seconds``; the fastest call of each
+    counts, the figure that other load on the machine inflates least. The gradients are
+    cleared afterwards; the parameters are untouched.
+
+    Args:
+        network: a float32 network (not an :class:`Autocast`), on the device to time.
+        example: an input batch for it, on the same device.
+        min_seconds: the least time spent timing each precision.
+
+    Returns:
+        ``{"float32": seconds, "bfloat16": seconds}``.
+
+    Example:
+        >>> timings = time_precisions(nn.Linear(8, 8), torch.zeros(16, 8), min_seconds=0.0)
+        >>> sorted(timings), all(t > 0 for t in timings.values())
+        (['bfloat16', 'float32'], True)
+    """
+    device = example.device
+    runs = {"float32": network, "bfloat16": Autocast(network, torch.bfloat16)}
+    best = dict.fromkeys(runs, float("inf"))
+    spent = dict.fromkeys(runs, 0.0)
+    calls = 0
+    while calls < 5 or min(spent.values()) < min_seconds:
+        for name, run in runs.items():
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            start = time.perf_counter()
+            run(example).float().sum().backward()
+            if device.type == "cuda":
+                torch.cuda.synchronize(device)
+            seconds = time.perf_counter() - start
+            if calls >= 2:  # the first calls set kernels up
+                best[name] = min(best[name], seconds)
+                spent[name] += seconds
+        calls += 1
+    network.zero_grad(set_to_none=True)
+    return best
+
+
+def fastest_precision(timings: dict[str, float], margin: float = AUTO_MARGIN) -> torch.dtype:
+    """``torch.bfloat16`` when :func:`time_precisions`' ``timings`` have it at least ``margin``
+    times faster than float32, else ``torch.float32`` (a bare tie is not worth bfloat16's rounding).
+
+    Example:
+        >>> fastest_precision({"float32": 2.0e-3, "bfloat16": 1.0e-3})
+        torch.bfloat16
+        >>> fastest_precision({"float32": 2.0e-3, "bfloat16": 1.9e-3})
+        torch.float32
+    """
+    return torch.bfloat16 if timings["float32"] >= margin * timings["bfloat16"] else torch.float32
+
+
+def resolve_precision(
+    name: str, device: torch.device | str, network: nn.Module | None = None, example: torch.Tensor | None = None
+) -> torch.dtype:
     """The dtype the networks compute in for ``precision=name`` on ``device``.
 
     * ``"float32"``: ``torch.float32`` (no autocast);
-    * ``"bfloat16"``: ``torch.bfloat16`` on any device and network (on a CPU without bf16
-      instructions it works, slowly);
-    * ``"auto"``: ``torch.bfloat16`` on a CPU with AMX (:func:`cpu_has_amx`) or a CUDA GPU
-      with bfloat16 (:func:`cuda_has_bf16`), else ``torch.float32``. With ``network`` (the
-      ``network.name``), only for those in :data:`AUTO_NETWORKS`: an ``mlp`` stays float32.
+    * ``"bfloat16"``: ``torch.bfloat16`` on any device (on a CPU without bf16 instructions it
+      works, slowly);
+    * ``"auto"``: on a :func:`bf16_capable` device, :func:`fastest_precision` of
+      :func:`time_precisions` of ``network`` on ``example`` (both needed there); elsewhere
+      ``torch.float32``.
 
-    Raises ``ValueError`` naming ``precision`` and the allowed values for anything else.
+    Raises:
+        ValueError: naming ``precision`` and the allowed values for anything else, or
+            ``network`` when ``auto`` has nothing to time.
 
     Example:
         >>> resolve_precision("bfloat16", "cpu")
         torch.bfloat16
-        >>> resolve_precision("auto", "cpu") in (torch.float32, torch.bfloat16)
-        True
-        >>> resolve_precision("auto", "cpu", network="mlp")
+        >>> resolve_precision("auto", "meta")
         torch.float32
     """
-    device = torch.device(device)
     if name == "auto":
-        if network is not None and network not in AUTO_NETWORKS:
+        if not bf16_capable(device):
             return torch.float32
-        if device.type == "cpu" and cpu_has_amx():
-            return torch.bfloat16
-        if device.type == "cuda" and cuda_has_bf16(device):
-            return torch.bfloat16
-        return torch.float32
+        if network is None or example is None:
+            raise ValueError("precision = 'auto': times the network on this bf16-capable device: pass network and example")
+        return fastest_precision(time_precisions(network, example))
     if isinstance(name, str) and name in _DTYPES:
         return _DTYPES[name]
     raise ValueError(f"precision = {name!r}: must be one of {', '.join(PRECISIONS)}")

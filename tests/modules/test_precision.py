@@ -1,6 +1,7 @@
-"""Mixed precision: resolving ``precision``, the Autocast wrapper, the builders' wrapping, and a
-bfloat16 A2C update against the float32 one. bfloat16 autocast runs on any CPU (AMX only
-makes it fast), so nothing here needs AMX; ``cpu_has_amx`` is monkeypatched for ``auto``."""
+"""Mixed precision: timing and resolving ``precision``, the Autocast wrapper, the builders'
+wrapping, and a bfloat16 A2C update against the float32 one. bfloat16 autocast runs on any CPU
+(bf16 instructions only make it fast), so nothing here needs them; ``cpu_bf16_support`` is
+monkeypatched to take each branch of ``auto``."""
 
 import pytest
 import torch
@@ -35,46 +36,80 @@ CATEGORICAL = OmegaConf.create({"name": "categorical"})
 FRAMES = Bounded(0, 255, (4, 84, 84), dtype=torch.uint8)
 
 
-@pytest.fixture
-def amx(monkeypatch):
-    def set_amx(present: bool):
-        monkeypatch.setattr(precision_module, "cpu_has_amx", lambda: present)
-
-    return set_amx
+def support(monkeypatch, kind: str) -> None:
+    """Makes this CPU report ``kind`` bf16 support (``amx``, ``avx512_bf16`` or ``none``)."""
+    monkeypatch.setattr(precision_module, "cpu_bf16_support", lambda: kind)
 
 
-# ----------------------------------------------------------------------------- resolve_precision
-@pytest.mark.parametrize("present, expected", [(True, BF16), (False, torch.float32)])
-def test_auto_follows_amx_on_cpu(amx, present, expected):
-    amx(present)
-    assert resolve_precision("auto", CPU) == expected
-    assert resolve_precision("auto", "cpu", network="nature_cnn") == expected
+def mlp(hidden=64):
+    return nn.Sequential(nn.Linear(4, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 2))
 
 
-def test_auto_keeps_mlps_float32(amx):
-    amx(True)
-    assert resolve_precision("auto", CPU, network="mlp") == torch.float32
-    assert resolve_precision("auto", CPU, network="karpathy") == BF16
+# ----------------------------------------------------------------------------- time_precisions / resolve_precision
+def test_time_precisions_times_both_and_leaves_the_network_as_it_was():
+    net = mlp()
+    before = [p.detach().clone() for p in net.parameters()]
+    timings = precision_module.time_precisions(net, torch.randn(64, 4), min_seconds=0.01)
+    assert set(timings) == {"float32", "bfloat16"}
+    assert all(0 < t < 1 for t in timings.values())
+    assert all(p.grad is None for p in net.parameters())
+    assert all(torch.equal(p, b) for p, b in zip(net.parameters(), before, strict=True))
+    assert not isinstance(net, Autocast) and all(not isinstance(m, Autocast) for m in net.modules())
 
 
-@pytest.mark.parametrize("bf16, expected", [(True, BF16), (False, torch.float32)])
-def test_auto_follows_bf16_support_on_cuda(monkeypatch, amx, bf16, expected):
-    amx(True)  # the CPU's AMX says nothing about a GPU
-    monkeypatch.setattr(precision_module, "cuda_has_bf16", lambda device: bf16)
-    assert resolve_precision("auto", torch.device("cuda:0")) == expected
+def test_time_precisions_tells_a_slower_network_apart():
+    """A network 16x wider takes longer in both precisions: the timings measure the work."""
+    x = torch.randn(128, 4)
+    small = precision_module.time_precisions(mlp(16), x, min_seconds=0.02)
+    large = precision_module.time_precisions(mlp(512), x, min_seconds=0.02)
+    assert large["float32"] > small["float32"] and large["bfloat16"] > small["bfloat16"]
 
 
-def test_auto_is_float32_elsewhere(amx):
-    amx(True)
+@pytest.mark.parametrize(
+    "timings, expected",
+    [
+        ({"float32": 2.0, "bfloat16": 1.0}, BF16),
+        ({"float32": 1.1, "bfloat16": 1.0}, BF16),  # the margin itself
+        ({"float32": 1.09, "bfloat16": 1.0}, torch.float32),  # a near tie is not worth the rounding
+        ({"float32": 1.0, "bfloat16": 2.0}, torch.float32),
+    ],
+)
+def test_fastest_precision_takes_bf16_from_the_margin(timings, expected):
+    assert precision_module.AUTO_MARGIN == 1.1
+    assert precision_module.fastest_precision(timings) == expected
+
+
+@pytest.mark.parametrize("kind", ["amx", "avx512_bf16"])
+def test_auto_times_the_network_on_bf16_cpus(monkeypatch, kind):
+    support(monkeypatch, kind)
+    assert precision_module.bf16_capable(CPU)
+    net, x = mlp(), torch.randn(32, 4)
+    assert resolve_precision("auto", CPU, network=net, example=x) in (torch.float32, BF16)
+    with pytest.raises(ValueError, match=r"^precision = 'auto': times the network .*: pass network and example$"):
+        resolve_precision("auto", CPU)
+
+
+def test_auto_is_float32_without_bf16_instructions(monkeypatch):
+    support(monkeypatch, "none")  # plain AVX2: bf16 is emulated, nothing to time
+    assert not precision_module.bf16_capable(CPU)
+    assert resolve_precision("auto", CPU) == torch.float32
     assert resolve_precision("auto", "meta") == torch.float32
 
 
-@pytest.mark.parametrize("present", [True, False])
-def test_explicit_precisions_ignore_the_hardware(amx, present):
-    amx(present)
+@pytest.mark.parametrize("bf16", [True, False])
+def test_auto_on_cuda_follows_its_bf16_support(monkeypatch, bf16):
+    support(monkeypatch, "amx")  # the CPU's AMX says nothing about a GPU
+    monkeypatch.setattr(precision_module, "cuda_has_bf16", lambda device: bf16)
+    assert precision_module.bf16_capable(torch.device("cuda:0")) is bf16
+    if not bf16:
+        assert resolve_precision("auto", torch.device("cuda:0")) == torch.float32
+
+
+@pytest.mark.parametrize("kind", ["amx", "avx512_bf16", "none"])
+def test_explicit_precisions_ignore_the_hardware(monkeypatch, kind):
+    support(monkeypatch, kind)
     assert resolve_precision("float32", CPU) == torch.float32
     assert resolve_precision("bfloat16", CPU) == BF16
-    assert resolve_precision("bfloat16", CPU, network="mlp") == BF16
 
 
 @pytest.mark.parametrize("bad", ["fp16", "float16", "BF16", "", 16, None])

@@ -29,15 +29,16 @@ from __future__ import annotations
 import torch
 
 from pg_modules.app.algorithms.a2c import A2C
-from pg_modules.app.algorithms.base import Algorithm, model_precision
+from pg_modules.app.algorithms.base import Algorithm
 from pg_modules.app.algorithms.ddpg import DDPG
 from pg_modules.app.algorithms.online_ac import ONLINE_AC
 from pg_modules.app.algorithms.ppo import PPO
 from pg_modules.app.algorithms.qac import QAC
 from pg_modules.app.algorithms.reinforce import REINFORCE
+from pg_modules.app.builders.precision import precision_choice
 from pg_modules.app.config.fields import Options
 
-__all__ = ["ALGORITHMS", "ALGO", "Algorithm", "algorithm", "critic_kind", "build_model", "build_loss", "model_precision"]
+__all__ = ["ALGORITHMS", "ALGO", "Algorithm", "algorithm", "critic_kind", "build_model", "build_loss"]
 
 #: every ``algo=`` option by its ``algo.name``
 ALGORITHMS: dict[str, Algorithm] = {algorithm.name: algorithm for algorithm in (REINFORCE, A2C, ONLINE_AC, QAC, PPO, DDPG)}
@@ -64,8 +65,8 @@ def critic_kind(cfg, action_space: str) -> str | None:
 
 def build_model(cfg, env, device: torch.device | str = "cpu", precision: torch.dtype | None = None):
     """``(actor, critic)`` for a run config on a (batched) env; the critic may be ``None``. The networks
-    compute in ``precision``, by default :func:`model_precision`'s."""
-    precision = model_precision(cfg, device) if precision is None else precision
+    compute in ``precision``, by default the run's (:func:`~pg_modules.app.builders.precision.precision_choice`)."""
+    precision = precision_choice(cfg, env, torch.device(device)).dtype if precision is None else precision
     return algorithm(cfg.algo.name).build_model(cfg, env, precision)
 
 

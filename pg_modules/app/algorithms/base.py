@@ -17,7 +17,6 @@ import torch
 from pg_modules.advantages import CRITIC_TARGETS, GAE, TD0, TD1, MonteCarloReturn, NStep, TDLambda
 from pg_modules.app.builders.modules import build_actor, build_actor_critic
 from pg_modules.app.config.fields import Bool, Choice, Field, Int, Real, Rule, Schema, fail
-from pg_modules.modules.precision import resolve_precision
 from pg_modules.objectives.base import LOSS_CRITIC_TYPES
 
 __all__ = [
@@ -32,7 +31,6 @@ __all__ = [
     "make_estimator",
     "nstep_within_rollout",
     "stochastic_model",
-    "model_precision",
 ]
 
 #: ``algo.loss_critic_type`` (``algo.loss_function`` of DDPG): the critic's regression loss, the losses' own list
@@ -144,12 +142,6 @@ def stochastic_model(cfg, env, critic_kind: str | None, precision: torch.dtype |
     return build_actor_critic(
         cfg.network, cfg.head, env.observation_spec, action_spec, critic_kind=critic_kind, precision=precision
     )
-
-
-def model_precision(cfg, device: torch.device | str = "cpu") -> torch.dtype:
-    """The dtype a run's networks compute in: ``cfg.precision`` on ``device`` for
-    ``cfg.network.name`` (see :func:`~pg_modules.modules.precision.resolve_precision`)."""
-    return resolve_precision(cfg.get("precision", "float32"), device, network=cfg.network.name)
 
 
 def loss_coefficients(cfg) -> dict:

@@ -51,8 +51,8 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from pg_modules.app.algorithms import model_precision
 from pg_modules.app.builders.envs import make_env, make_eval_env
+from pg_modules.app.builders.precision import precision_choice
 from pg_modules.app.config import ConfigError
 from pg_modules.app.run_folder import CHECKPOINT_NAME, LOGS_FOLDER, first_line, resume_override
 from pg_modules.app.trainers.checkpoint import (
@@ -148,7 +148,7 @@ class Trainer:
         # a resume keeps the checkpoint's precision under precision=auto (the wrapped networks'
         # parameter names depend on it; auto may resolve otherwise on another machine)
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
-        self.precision = run_precision(cfg, self.device, saved)
+        self.precision, self.precision_note = run_precision(cfg, self.env, self.device, saved)
         self._build()
         try:
             self._act_once()
@@ -247,7 +247,7 @@ class Trainer:
         """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
         cfg = self.cfg
         # which hardware the run's figures come from (a refused resume never gets here: its logs stay as they were)
-        logging.getLogger("pg_modules").info("%s; precision %s", machine_line(self.device), self.precision)
+        logging.getLogger("pg_modules").info("%s; %s", machine_line(self.device), self.precision_note)
         total_frames, stop_when_solved = cfg.total_frames, cfg.eval.stop_when_solved
         logger = RunLogger.from_config(cfg, self.run_dir, self.frames)  # CSV, + TensorBoard / wandb (logger.name)
         frames_before = self.frames
@@ -701,15 +701,16 @@ def resolve_device_and_threads(cfg) -> torch.device:
     return resolve_device(cfg.device)
 
 
-def run_precision(cfg, device: torch.device, saved: dict | None) -> torch.dtype:
-    """The networks' dtype: the checkpoint's when resuming under ``precision=auto``; an explicit
+def run_precision(cfg, env, device: torch.device, saved: dict | None) -> tuple[torch.dtype, str]:
+    """The networks' dtype and how it was chosen: the checkpoint's when resuming under
+    ``precision=auto`` (not measured again), else :func:`precision_choice`'s; an explicit
     ``precision`` must match the checkpoint's (else :class:`ResumeError`)."""
-    precision = model_precision(cfg, device)
     trained = None if saved is None else saved.get("precision")
-    if trained is None or str(precision).removeprefix("torch.") == trained:
-        return precision
-    if cfg.precision == "auto":
-        return getattr(torch, trained)
+    if trained is not None and cfg.precision == "auto":
+        return getattr(torch, trained), f"precision=auto: {trained}, the checkpoint's"
+    choice = precision_choice(cfg, env, device)
+    if trained is None or str(choice.dtype).removeprefix("torch.") == trained:
+        return choice.dtype, choice.note
     raise ResumeError(
         f"resume = {cfg.resume}: the checkpoint's networks computed in {trained}, this run asks for "
         f"precision={cfg.precision}: resume with precision={trained} or precision=auto"

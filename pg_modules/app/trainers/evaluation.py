@@ -1,4 +1,4 @@
-"""Deterministic evaluation of a policy.
+"""Evaluation of a policy: deterministic (the training runs' figure), or sampled.
 
 Example:
     >>> from tensordict.nn import TensorDictModule
@@ -20,8 +20,10 @@ __all__ = ["evaluate"]
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy: TensorDictModule, max_steps: int) -> torch.Tensor:
-    """Returns the deterministic-policy return of the first episode of every sub-env of ``env``.
+def evaluate(
+    env: EnvBase, policy: TensorDictModule, max_steps: int, exploration: ExplorationType = ExplorationType.DETERMINISTIC
+) -> torch.Tensor:
+    """Returns the policy's return of the first episode of every sub-env of ``env``.
 
     Sub-envs run in parallel until each has finished one episode (or ``max_steps``); an
     unfinished episode counts with the reward collected so far. Only the episode totals are kept,
@@ -29,14 +31,16 @@ def evaluate(env: EnvBase, policy: TensorDictModule, max_steps: int) -> torch.Te
 
     Args:
         env: the evaluation env; it must write ``("next", "episode_reward")`` (TorchRL's ``RewardSum``).
-        policy: the policy, run under ``ExplorationType.DETERMINISTIC``.
+        policy: the policy.
         max_steps: the most steps per sub-env (at least 1).
+        exploration: how the policy picks actions: ``DETERMINISTIC`` (the default: its mode, as
+            the training runs evaluate), or ``RANDOM`` (sampled, as it collects).
 
     Returns:
         ``[sub-envs]`` returns, as floats.
     """
     returns = finished = None
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    with set_exploration_type(exploration):
         tensordict = env.reset()
         for _ in range(max_steps):
             tensordict, next_tensordict = env.step_and_maybe_reset(policy(tensordict))

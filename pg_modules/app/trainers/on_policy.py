@@ -39,18 +39,12 @@ from pg_modules.app.trainers.base import (
     CONFIG_BUFFERS,
     RUNNING_REWARD_DECAY,
     Trainer,
-    next_multiple,
-    run_precision,
     steps_batch_frames,
 )
 from pg_modules.app.trainers.optim import flatten_parameters, make_optimizer
 from pg_modules.modules.collection import collection_policy
 
 __all__ = ["OnPolicyTrainer", "make_collector", "CONFIG_BUFFERS", "RUNNING_REWARD_DECAY"]
-
-# kept for importers of the former names
-_next_multiple = next_multiple
-_run_precision = run_precision
 
 
 class OnPolicyTrainer(Trainer):

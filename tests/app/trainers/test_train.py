@@ -417,3 +417,32 @@ def test_evaluate_returns_the_first_episode_of_every_sub_env_without_storing_the
         )
         torch.testing.assert_close(got, totals.gather(-1, first.unsqueeze(-1)).squeeze(-1).float())
     env.close()
+
+
+def test_evaluate_samples_actions_when_asked():
+    """exploration=RANDOM evaluates the sampled policy: the same returns as a sampled rollout
+    from the same seeds, and not the deterministic policy's."""
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    from pg_modules.app.algorithms import build_model
+    from pg_modules.app.builders.envs import make_env
+
+    cfg = compose_cfg("env=cartpole", "env.num_envs=8")
+    env = make_env(cfg.env, seed=3, num_envs=8)
+    actor, _ = build_model(cfg, env)
+    env.set_seed(11)
+    deterministic = evaluate(env, actor, 200)
+    env.set_seed(11)
+    torch.manual_seed(5)
+    sampled = evaluate(env, actor, 200, exploration=ExplorationType.RANDOM)
+    env.set_seed(11)
+    torch.manual_seed(5)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        rollout = env.rollout(200, actor, break_when_any_done=False)
+    done = rollout.get(("next", "done")).squeeze(-1)
+    first = done.float().argmax(-1)
+    assert done.any(-1).all()
+    totals = rollout.get(("next", "episode_reward")).squeeze(-1)
+    torch.testing.assert_close(sampled, totals.gather(-1, first.unsqueeze(-1)).squeeze(-1).float())
+    assert not torch.equal(sampled, deterministic)
+    env.close()
