@@ -5,7 +5,7 @@ SB3 ``A2C("MlpPolicy")`` with its defaults (8 envs, n_steps 5, RMSprop lr 7e-4, 
 critic) and ``train.py algo=a2c env=cartpole`` (the same settings: conf/algo/a2c.yaml,
 conf/tuned/a2c_cartpole.yaml), 100k env steps each, seeds taking turns. Prints the
 steps/s of both (training time, the final evaluation excluded), their ratio, and the
-final deterministic 10-episode evaluation of both. Goal: ratio >= 1.2, ours reaching
+final deterministic 10-episode evaluation of both. Goal: ratio >= 1.4, ours reaching
 475 in at least 4 of 5 seeds. SB3 is a benchmark-only extra (``pip install -e .[bench]``).
 
     python benchmarks/a2c_cartpole_sb3.py --seeds 0 1 2 3 4 [--frames 100000] [override ...]
@@ -30,7 +30,8 @@ from pg_modules.modules.precision import machine_line  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float]:
+def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float, str]:
+    """(steps/s, final evaluation, how the precision was chosen) of one run of ours."""
     from pg_modules.app.trainers import OnPolicyTrainer
 
     with initialize_config_dir(config_dir=os.path.join(ROOT, "conf"), version_base=None):
@@ -51,7 +52,7 @@ def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float
         )
     trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="a2c_bench_"))
     result = trainer.train()  # its fps covers collection and updates, not the final evaluation
-    return result["fps"], result["eval_reward"]
+    return result["fps"], result["eval_reward"], trainer.precision_note
 
 
 def require_sb3() -> None:
@@ -98,7 +99,8 @@ def main() -> None:
     ours_fps, sb3_fps = statistics.median(o[0] for o in ours), statistics.median(s[0] for s in sb3)
     solved = sum(o[1] >= 475 for o in ours)
     print(machine_line())  # after our runs: the trainer has set cfg.threads
-    print(f"median steps/s: ours {ours_fps:,.0f}, SB3 {sb3_fps:,.0f}, ratio {ours_fps / sb3_fps:.2f} (goal >= 1.2)")
+    print(f"precision: ours {ours[-1][2]}; SB3 float32")
+    print(f"median steps/s: ours {ours_fps:,.0f}, SB3 {sb3_fps:,.0f}, ratio {ours_fps / sb3_fps:.2f} (goal >= 1.4)")
     print(f"final eval >= 475: ours {solved}/{len(ours)} seeds (goal >= 4), SB3 {sum(s[1] >= 475 for s in sb3)}/{len(sb3)}")
 
 

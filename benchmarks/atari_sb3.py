@@ -34,11 +34,9 @@ import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-try:
-    import pg_modules  # noqa: F401
-except ImportError:  # run from a checkout: python benchmarks/atari_sb3.py
-    sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT))  # run from a checkout: python benchmarks/atari_sb3.py
 
+from benchmarks import logged_precision  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 SB3_CHILD = r"""
@@ -105,9 +103,8 @@ def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> tupl
         ]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         fps = np.loadtxt(Path(tmp) / "run" / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
-        log = (Path(tmp) / "run" / "train.log").read_text()
-    machine = next((line for line in log.splitlines() if " - machine: " in line and "precision=" in line), None)
-    return float(fps[-1, 1]), machine[machine.index("precision=") :] if machine else "precision not logged"
+        precision = logged_precision(Path(tmp) / "run")
+    return float(fps[-1, 1]), precision
 
 
 def main() -> None:

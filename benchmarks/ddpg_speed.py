@@ -7,7 +7,7 @@ bare loop computes in the same). Three loops, each timed over ``--steps`` env st
 learning phase (after ``--warmup`` uniform random steps that fill the buffer):
 
 * ``ours``: ``python train.py algo=ddpg env=halfcheetah``'s trainer
-  (:class:`~pg_modules.app.trainers.OffPolicyTrainer`: TorchRL Collector, TensorDictReplayBuffer,
+  (:class:`~pg_modules.app.trainers.OffPolicyTrainer`: TorchRL Collector, ReplayBuffer,
   DPGLoss, SoftUpdate; evaluation and checkpoints off), steps/s from its ``train/wall_time`` rows;
 * ``bare``: the limit, plain PyTorch and gymnasium: the update of ``../shared/bench/ddpg_update_limit.py``
   (CleanRL's order: critic step, actor step, Polyak) on a preallocated tensor buffer, plus the raw

@@ -26,12 +26,13 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks import logged_precision  # noqa: E402
 from benchmarks.pong_raw_rate import raw_ale_rate  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 
-def training_rate(num_envs: int, frames: int, out: Path, overrides: list[str]) -> tuple[float, float, float]:
-    """(agent steps/s of the training loop, wall seconds, peak RSS in GB) of one train.py run."""
+def training_rate(num_envs: int, frames: int, out: Path, overrides: list[str]) -> tuple[float, float, float, str]:
+    """(agent steps/s of the training loop, wall seconds, peak RSS in GB, the precision its log names) of one train.py run."""
     cmd = [
         sys.executable,
         str(ROOT / "train.py"),
@@ -51,7 +52,7 @@ def training_rate(num_envs: int, frames: int, out: Path, overrides: list[str]) -
     wall = time.perf_counter() - start
     fps = np.loadtxt(out / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
     peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024**2  # KB on Linux
-    return float(fps[-1, 1]), wall, peak_gb
+    return float(fps[-1, 1]), wall, peak_gb, logged_precision(out)
 
 
 def main() -> None:
@@ -64,7 +65,7 @@ def main() -> None:
 
     raw_before = raw_ale_rate(args.num_envs, 4, 0.25, args.raw_seconds)
     with tempfile.TemporaryDirectory() as tmp:
-        train, wall, peak_gb = training_rate(args.num_envs, args.frames, Path(tmp) / "run", args.overrides)
+        train, wall, peak_gb, precision = training_rate(args.num_envs, args.frames, Path(tmp) / "run", args.overrides)
     raw_after = raw_ale_rate(args.num_envs, 4, 0.25, args.raw_seconds)
     raw = (raw_before + raw_after) / 2
     # the training child runs its config's torch threads (1, or a threads= override; 0: torch's default,
@@ -77,7 +78,8 @@ def main() -> None:
         f"raw ALE vector env, {args.num_envs} envs, random actions: {raw_before:.0f} / {raw_after:.0f} agent steps/s (before / after)"
     )
     print(
-        f"REINFORCE training, {args.num_envs} envs: {train:.0f} agent steps/s ({args.frames} steps, {wall:.0f} s with start-up)"
+        f"REINFORCE training, {args.num_envs} envs, {precision}: {train:.0f} agent steps/s "
+        f"({args.frames} steps, {wall:.0f} s with start-up)"
     )
     print(f"ratio training / raw: {train / raw:.2f} (goal >= 0.60)")
     print(f"peak memory of the training process: {peak_gb:.2f} GB (goal < 3 GB)")

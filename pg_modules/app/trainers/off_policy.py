@@ -4,7 +4,7 @@ Each batch of ``env.num_envs x collector.steps_per_env`` frames from TorchRL's
 :class:`~torchrl.collectors.Collector` (the deterministic actor plus exploration noise,
 :func:`~pg_modules.modules.exploration_policy`; uniform random actions for the first
 ``algo.init_random_frames`` frames, the collector's ``init_random_frames``) goes into a
-:class:`~torchrl.data.TensorDictReplayBuffer` (``algo.buffer_size`` transitions in a
+:class:`~torchrl.data.ReplayBuffer` (``algo.buffer_size`` transitions in a
 ``LazyTensorStorage`` in memory, or a ``LazyMemmapStorage`` on disk with
 ``algo.buffer_storage=disk``; only the entries the loss reads are stored). Once the buffer holds
 more than ``algo.learning_starts`` transitions, every collected frame earns ``algo.updates_per_frame``

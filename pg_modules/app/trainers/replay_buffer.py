@@ -35,7 +35,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, ReplayBuffer
 
 from pg_modules.utils import atomic_write_text, fsync_path
 
@@ -54,15 +54,17 @@ BUFFER_DIR = "replay_buffer"
 log = logging.getLogger(__name__)
 
 
-def make_replay_buffer(algo, device) -> TensorDictReplayBuffer:
+def make_replay_buffer(algo, device) -> ReplayBuffer:
     """``algo.buffer_size`` transitions, uniform sampling of ``algo.batch_size``: in memory
     (``LazyTensorStorage``) or memory-mapped on disk (``LazyMemmapStorage`` in ``algo.buffer_dir``,
-    a temporary folder when ``null``) per ``algo.buffer_storage``."""
+    a temporary folder when ``null``) per ``algo.buffer_storage``. TorchRL's plain
+    :class:`~torchrl.data.ReplayBuffer` over TensorDicts: uniform sampling needs none of
+    :class:`~torchrl.data.TensorDictReplayBuffer`'s priority keys (docs/design.md)."""
     if algo.buffer_storage == "disk":
         storage = LazyMemmapStorage(algo.buffer_size, scratch_dir=algo.buffer_dir, device=device)
     else:
         storage = LazyTensorStorage(algo.buffer_size, device=device)
-    return TensorDictReplayBuffer(storage=storage, batch_size=algo.batch_size)
+    return ReplayBuffer(storage=storage, batch_size=algo.batch_size)
 
 
 def previous_copy(folder: Path) -> Path:
@@ -181,8 +183,8 @@ def _incremental_copy(folder: Path, saved: dict | None, meta: dict, live, since:
     return copy if set(copy.keys(True, True)) == set(live.keys(True, True)) else None
 
 
-def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, since: int | None = None) -> Path:
-    """Save ``buffer`` (a round-robin :class:`~torchrl.data.TensorDictReplayBuffer`) into
+def save_replay_buffer(buffer: ReplayBuffer, folder: str | Path, since: int | None = None) -> Path:
+    """Save ``buffer`` (a round-robin :class:`~torchrl.data.ReplayBuffer` of TensorDicts) into
     ``folder``: ``storage/`` (TensorDict memmaps of the whole capacity) and ``buffer.json``
     (capacity, written count, cursor, length, and the manifest: each stored file's size and the
     ``zlib.crc32`` of each of its :data:`CHECKSUM_BLOCK`-byte blocks, which
@@ -199,12 +201,12 @@ def save_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, since
     Example:
         >>> import tempfile
         >>> from torchrl.data import LazyTensorStorage
-        >>> buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> buffer = ReplayBuffer(storage=LazyTensorStorage(8))
         >>> _ = buffer.extend(TensorDict({"x": torch.arange(5.0)}, [5]))
         >>> folder = save_replay_buffer(buffer, Path(tempfile.mkdtemp()) / "rb")
         >>> _ = buffer.extend(TensorDict({"x": torch.arange(5.0, 9.0)}, [4]))
         >>> _ = save_replay_buffer(buffer, folder, since=5)  # rows 5, 6, 7 and 0 only
-        >>> copy = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> copy = ReplayBuffer(storage=LazyTensorStorage(8))
         >>> load_replay_buffer(copy, folder), copy.write_count, copy.storage[:8]["x"].tolist()
         (True, 9, [8.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
     """
@@ -384,7 +386,7 @@ def verify_replay_buffer(folder: str | Path, write_count: int | None = None) -> 
     Example:
         >>> import tempfile
         >>> from torchrl.data import LazyTensorStorage
-        >>> buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> buffer = ReplayBuffer(storage=LazyTensorStorage(8))
         >>> _ = buffer.extend(TensorDict({"x": torch.arange(5.0)}, [5]))
         >>> folder = save_replay_buffer(buffer, Path(tempfile.mkdtemp()) / "rb")
         >>> verify_replay_buffer(folder)["write_count"]
@@ -415,7 +417,7 @@ def verify_replay_buffer(folder: str | Path, write_count: int | None = None) -> 
     return meta
 
 
-def load_replay_buffer(buffer: TensorDictReplayBuffer, folder: str | Path, write_count: int | None = None) -> bool:
+def load_replay_buffer(buffer: ReplayBuffer, folder: str | Path, write_count: int | None = None) -> bool:
     """Fill the empty ``buffer`` from a :func:`save_replay_buffer` copy in ``folder`` (or one of
     TorchRL's ``ReplayBuffer.dumps``, the format of earlier checkpoints), checked first by
     :func:`verify_replay_buffer` (:class:`ReplayBufferError`: nothing loaded). ``write_count``: the
