@@ -404,3 +404,46 @@ def test_inference_runs_a_low_precision_copy_that_follows_the_weights():
         optimizer.zero_grad()
     assert set(net.state_dict()) == keys and all(p.dtype == torch.float32 for p in net.parameters())
     assert len(list(net.parameters())) == len(list(net.module.parameters())), "the copy is no submodule"
+
+
+def test_target_weights_written_through_data_are_seen_without_autograd():
+    """Weights that do not require grad (target networks, moved by TorchRL's SoftUpdate through
+    ``.data``, which no version counter sees) run as autocast runs them: never a stale copy."""
+    from pg_modules.modules.precision import Autocast
+
+    net = Autocast(nn.Sequential(nn.Linear(4, 8), nn.ReLU(), nn.Linear(8, 1)), torch.bfloat16)
+    for p in net.parameters():
+        p.requires_grad_(False)
+    x = torch.randn(16, 4)
+    with torch.no_grad():
+        before = net(x)
+        for p in net.parameters():
+            p.data.mul_(2.0)
+        after = net(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            expected = net.module(x).float()
+    assert torch.equal(after, expected) and not torch.equal(after, before)
+
+
+def test_refresh_low_precision_after_a_load_the_versions_do_not_see():
+    """TensorDictParams' load_state_dict writes in place without a version bump: after
+    refresh_low_precision the copy computes with the loaded weights."""
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictParams
+
+    from pg_modules.modules.precision import Autocast, refresh_low_precision
+
+    net = Autocast(nn.Sequential(nn.Linear(4, 8), nn.ReLU(), nn.Linear(8, 1)), torch.bfloat16)
+    params = TensorDictParams(TensorDict.from_module(net.module))
+    params.to_module(net.module)
+    x = torch.randn(16, 4)
+    with torch.no_grad():
+        stale = net(x)
+    params.load_state_dict({k: v * 3 for k, v in params.state_dict().items()})
+    with torch.no_grad():
+        assert torch.equal(net(x), stale), "the load is unseen until the refresh"
+        refresh_low_precision(net)
+        refreshed = net(x)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            expected = net.module(x).float()
+    assert torch.equal(refreshed, expected) and not torch.equal(refreshed, stale)

@@ -308,6 +308,31 @@ def test_fused_soft_update_equals_torchrls():
             assert_same(getattr(ours, name), getattr(other, name))
 
 
+@pytest.mark.parametrize("updater", [FusedSoftUpdate, SoftUpdate])
+def test_bf16_targets_follow_the_soft_update(updater):
+    """Under bf16 autocast the TD target reads the target networks as they are after each Polyak
+    step (TorchRL's SoftUpdate writes them through ``.data``, which no version counter sees):
+    with tau=1 the targets become the online networks, and so does the target value."""
+    from pg_modules.modules.precision import autocast
+
+    torch.manual_seed(0)
+    bf16 = torch.bfloat16
+    actor = deterministic_actor(autocast(mlp(OBS, ACT_DIM), bf16), Bounded(-1.0, 1.0, (ACT_DIM,)))
+    critic = state_action_value_critic(autocast(mlp(OBS + ACT_DIM, 1), bf16))
+    loss = DPGLoss(actor, critic, delay_actor=True, delay_value=True).make_value_estimator(gamma=0.99)
+    batch = replay_batch().reshape(-1)
+    before = loss.loss_value(batch.clone())[1]["target_value"]
+    with torch.no_grad():
+        for p in loss.parameters():
+            p.add_(0.5 * torch.randn_like(p))
+    updater(loss, tau=1.0).step()
+    after = loss.loss_value(batch.clone())[1]["target_value"]
+    twin = DPGLoss(actor, critic, delay_actor=False, delay_value=False).make_value_estimator(gamma=0.99)
+    online = twin.loss_value(batch.clone())[1]["target_value"]  # the target from the online networks
+    assert not torch.equal(after, before)
+    torch.testing.assert_close(after, online)
+
+
 def test_losses_train_a_one_step_bandit():
     """Q learns r(a) = -(a - 0.5)^2 and mu climbs it to a = 0.5 (terminal steps: y = r)."""
     torch.manual_seed(0)
