@@ -58,7 +58,6 @@ __all__ = [
     "autocast",
     "is_autocast",
     "Autocast",
-    "refresh_low_precision",
 ]
 
 #: values of the ``precision`` config key
@@ -337,12 +336,11 @@ class Autocast(nn.Module):
     def _low_precision_copy(self) -> nn.Module:
         """Without autograd (a collector's or an estimator's calls), a copy of the network with
         its weights already in ``dtype``, so autocast has no weight to cast. The copy is refreshed
-        from the float32 weights when any of them changed as autograd sees it (an optimizer step,
-        parameters swapped in), so it computes what autocast on the network computes. Writes that
-        autograd does not see (through ``.data``, or TensorDictParams' ``load_state_dict``) need
-        :func:`refresh_low_precision` afterwards. Networks with buffers (batch norm statistics),
-        and weights that do not require grad (target networks, updated through ``.data`` by
-        TorchRL's target updaters), run as they are."""
+        from the float32 weights when any of them changed as autograd's version counters see it
+        (an optimizer step, ``load_state_dict``, parameters swapped in), so it computes what
+        autocast on the network computes; a write through ``.data`` bumps no version and is not
+        seen. Networks with buffers (batch norm statistics), and weights that do not require grad
+        (target networks, which TorchRL's target updaters move through ``.data``), run as they are."""
         module = self.module
         params = list(module.parameters())
         if not params or next(module.buffers(), None) is not None or not all(p.requires_grad for p in params):
@@ -373,28 +371,6 @@ class Autocast(nn.Module):
 
     def extra_repr(self) -> str:
         return f"dtype={self.dtype}" + (f", device_type={self.device_type!r}" if self.device_type else "")
-
-
-def refresh_low_precision(module: nn.Module) -> None:
-    """Drops the low-precision copies of every :class:`Autocast` in ``module``: the next call
-    without autograd copies the current weights. Call it after writing weights in a way that
-    autograd's version counters do not see (``load_state_dict`` of TensorDictParams, writes
-    through ``.data``).
-
-    Example:
-        >>> net = Autocast(nn.Linear(2, 2), torch.bfloat16)
-        >>> with torch.no_grad():
-        ...     _ = net(torch.zeros(1, 2))
-        ...     _ = net.module.weight.data.fill_(1.0)  # not seen by the copy's version check
-        >>> refresh_low_precision(net)
-        >>> with torch.no_grad():
-        ...     net(torch.ones(1, 2)).sub(net.module.bias).round().tolist()
-        [[2.0, 2.0]]
-    """
-    for sub in module.modules():
-        if isinstance(sub, Autocast):
-            for name in ("_copy", "_copy_device", "_copy_key"):
-                sub.__dict__.pop(name, None)
 
 
 def copy_module(module: nn.Module, dtype: torch.dtype) -> nn.Module:

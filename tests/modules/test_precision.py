@@ -423,27 +423,3 @@ def test_target_weights_written_through_data_are_seen_without_autograd():
         with torch.autocast("cpu", dtype=torch.bfloat16):
             expected = net.module(x).float()
     assert torch.equal(after, expected) and not torch.equal(after, before)
-
-
-def test_refresh_low_precision_after_a_load_the_versions_do_not_see():
-    """TensorDictParams' load_state_dict writes in place without a version bump: after
-    refresh_low_precision the copy computes with the loaded weights."""
-    from tensordict import TensorDict
-    from tensordict.nn import TensorDictParams
-
-    from pg_modules.modules.precision import Autocast, refresh_low_precision
-
-    net = Autocast(nn.Sequential(nn.Linear(4, 8), nn.ReLU(), nn.Linear(8, 1)), torch.bfloat16)
-    params = TensorDictParams(TensorDict.from_module(net.module))
-    params.to_module(net.module)
-    x = torch.randn(16, 4)
-    with torch.no_grad():
-        stale = net(x)
-    params.load_state_dict({k: v * 3 for k, v in params.state_dict().items()})
-    with torch.no_grad():
-        assert torch.equal(net(x), stale), "the load is unseen until the refresh"
-        refresh_low_precision(net)
-        refreshed = net(x)
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            expected = net.module(x).float()
-    assert torch.equal(refreshed, expected) and not torch.equal(refreshed, stale)

@@ -19,7 +19,6 @@ from pg_modules.app.config.fields import ConfigError
 from pg_modules.app.diagnostics.schema import checkpoint_file
 from pg_modules.app.trainers.checkpoint import load_checkpoint
 from pg_modules.envs.normalization import load_normalization_state_dict
-from pg_modules.modules.precision import refresh_low_precision
 
 __all__ = ["read_snapshot", "check_snapshot_config", "snapshot_env", "fresh_snapshot", "load_snapshot"]
 
@@ -139,7 +138,6 @@ def load_snapshot(saved: dict, env, *, where: str = "checkpoint"):
     loss = build_loss(trained.algo, actor, critic)
     try:
         loss.load_state_dict(saved["loss"])
-        refresh_low_precision(loss)
     except (RuntimeError, KeyError, ValueError) as error:
         raise ConfigError(
             f"{where}: its weights do not fit the model of its own config: {str(error).strip().splitlines()[0]}"

@@ -73,7 +73,7 @@ from pg_modules.app.trainers.resume import cut_logs
 from pg_modules.app.trainers.rng import rng_state, set_rng_state
 from pg_modules.app.trainers.run_logger import RunLogger
 from pg_modules.envs.normalization import load_normalization_state_dict, normalization_state_dict
-from pg_modules.modules.precision import machine_line, refresh_low_precision
+from pg_modules.modules.precision import machine_line
 from pg_modules.objectives import total_loss
 
 if TYPE_CHECKING:
@@ -632,8 +632,6 @@ class Trainer:
         }
         try:
             self.loss.load_state_dict(saved_loss)
-            refresh_low_precision(self.loss)  # TensorDictParams load in place, unseen by autograd's versions
-            refresh_low_precision(self.actor)
             self.optimizer.load_state_dict(self._saved_optimizer_state(state["optimizer"]))
         except (RuntimeError, ValueError, KeyError) as error:
             first_line = str(error).strip().splitlines()[0]
