@@ -12,7 +12,7 @@ learning phase (after ``--warmup`` uniform random steps that fill the buffer):
 * ``bare``: the limit, plain PyTorch and gymnasium: the update of ``../shared/bench/ddpg_update_limit.py``
   (CleanRL's order: critic step, actor step, Polyak) on a preallocated tensor buffer, plus the raw
   env step and the actor's forward for the action (``--bare-adam``: PyTorch's default Adam, the
-  limit's, or ``fused``), its forwards under ``torch.autocast`` in bfloat16;
+  limit's, or ``fused``), its forwards under ``torch.autocast`` when the precision is bfloat16;
 * ``sb3``: Stable-Baselines3's ``DDPG`` with the same settings (``pip install -e ".[bench]"``), in
   float32 (it has no mixed precision).
 
