@@ -3,12 +3,16 @@
 SB3 ``A2C("MlpPolicy")`` with its defaults (8 envs, n_steps 5, RMSprop lr 7e-4, gamma
 0.99, gae_lambda 1, ent 0, vf 0.5, max_grad_norm 0.5, separate 64-64 tanh actor and
 critic) and ``train.py algo=a2c env=cartpole`` (the same settings: conf/algo/a2c.yaml,
-conf/tuned/a2c_cartpole.yaml), 100k env steps each, seeds taking turns. Prints the
-steps/s of both (training time, the final evaluation excluded), their ratio, and the
-final deterministic 10-episode evaluation of both. Goal: ratio >= 1.4, ours reaching
-475 in at least 4 of 5 seeds. SB3 is a benchmark-only extra (``pip install -e .[bench]``).
+conf/tuned/a2c_cartpole.yaml), 100k env steps each, seeds taking turns, and which of the
+two runs first alternating from seed to seed (ours first on the first seed), so that a slower
+spell of a shared machine falls on both alike. Ours runs with ``threads=<--threads>`` (default
+``auto``, what a user's run does), SB3 with the torch threads our last run resolved. Prints the
+steps/s of both (training time, the final evaluation excluded) and their ratio per seed, the
+median of each and of the per-seed ratios, and the final deterministic 10-episode evaluation of
+both. Goal: ratio >= 1.4, ours reaching 475 in at least 4 of 5 seeds. SB3 is a benchmark-only
+extra (``pip install -e .[bench]``).
 
-    python benchmarks/a2c_cartpole_sb3.py --seeds 0 1 2 3 4 [--frames 100000] [override ...]
+    python benchmarks/a2c_cartpole_sb3.py --seeds 0 1 2 3 4 [--frames 100000] [--threads auto] [override ...]
 """
 
 from __future__ import annotations
@@ -20,18 +24,15 @@ import sys
 import tempfile
 import time
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+from hydra import compose, initialize_config_dir
 
-import torch  # noqa: E402
-from hydra import compose, initialize_config_dir  # noqa: E402
-
-from pg_modules.modules.precision import machine_line  # noqa: E402
+from pg_modules.modules.precision import machine_line
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float, str]:
-    """(steps/s, final evaluation, how the precision was chosen) of one run of ours."""
+def run_ours(seed: int, frames: int, threads: str, overrides: list[str]) -> tuple[float, float, str]:
+    """(steps/s, final evaluation, how the threads and the precision were chosen) of one run of ours."""
     from pg_modules.app.trainers import OnPolicyTrainer
 
     with initialize_config_dir(config_dir=os.path.join(ROOT, "conf"), version_base=None):
@@ -47,12 +48,13 @@ def run_ours(seed: int, frames: int, overrides: list[str]) -> tuple[float, float
                 "eval.stop_when_solved=false",
                 "checkpoint.interval_frames=0",
                 "logger.progress_bar=false",
+                f"threads={threads}",
                 *overrides,
             ],
         )
     trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="a2c_bench_"))
     result = trainer.train()  # its fps covers collection and updates, not the final evaluation
-    return result["fps"], result["eval_reward"], trainer.precision_note
+    return result["fps"], result["eval_reward"], f"{trainer.threads_note}; {trainer.precision_note}"
 
 
 def require_sb3() -> None:
@@ -83,24 +85,32 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--frames", type=int, default=100_000)
+    parser.add_argument("--threads", default="auto", help="our run's threads= (auto, N, 0); SB3 gets the count ours resolved")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our run")
     args = parser.parse_args()
     require_sb3()
-    torch.set_num_threads(1)
     ours, sb3 = [], []
-    for seed in args.seeds:
-        sb3.append(run_sb3(seed, args.frames))
-        ours.append(run_ours(seed, args.frames, args.overrides))
+    for turn, seed in enumerate(args.seeds):
+        if turn % 2 == 0:
+            ours.append(run_ours(seed, args.frames, args.threads, args.overrides))
+        sb3.append(run_sb3(seed, args.frames))  # in this process: with the torch threads our last run set
+        if turn % 2 == 1:
+            ours.append(run_ours(seed, args.frames, args.threads, args.overrides))
         print(
             f"seed {seed}: ours {ours[-1][0]:,.0f} steps/s, eval {ours[-1][1]:.1f} | "
-            f"SB3 {sb3[-1][0]:,.0f} steps/s, eval {sb3[-1][1]:.1f}",
+            f"SB3 {sb3[-1][0]:,.0f} steps/s, eval {sb3[-1][1]:.1f} | ratio {ours[-1][0] / sb3[-1][0]:.2f} "
+            f"({'ours' if turn % 2 == 0 else 'SB3'} first)",
             flush=True,
         )
     ours_fps, sb3_fps = statistics.median(o[0] for o in ours), statistics.median(s[0] for s in sb3)
+    paired = statistics.median(o[0] / s[0] for o, s in zip(ours, sb3, strict=True))
     solved = sum(o[1] >= 475 for o in ours)
-    print(machine_line())  # after our runs: the trainer has set cfg.threads
-    print(f"precision: ours {ours[-1][2]}; SB3 float32")
-    print(f"median steps/s: ours {ours_fps:,.0f}, SB3 {sb3_fps:,.0f}, ratio {ours_fps / sb3_fps:.2f} (goal >= 1.4)")
+    print(machine_line())  # after the runs: torch's threads are those both used
+    print(f"ours: {ours[-1][2]}; SB3 float32, the same threads")
+    print(
+        f"median steps/s: ours {ours_fps:,.0f}, SB3 {sb3_fps:,.0f}, ratio {ours_fps / sb3_fps:.2f}; "
+        f"median per-seed ratio {paired:.2f} (goal >= 1.4)"
+    )
     print(f"final eval >= 475: ours {solved}/{len(ours)} seeds (goal >= 4), SB3 {sum(s[1] >= 475 for s in sb3)}/{len(sb3)}")
 
 

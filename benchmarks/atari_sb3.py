@@ -16,9 +16,10 @@ Ours run in ``precision=auto`` unless an override says otherwise (the precision 
 printed from its log); SB3 in float32, which is all it has. Prints the machine line, each rate
 and each ratio to its SB3 peer (goals: A2C >= 1.6x at 1 thread and >= 2x at 2; PPO >= 1.5x).
 SB3 is a benchmark-only extra (``pip install -e .[bench]``). Runs one after the other, never
-side by side; ``--threads`` torch threads for every run (SB3 included).
+side by side: ours first, with ``threads=<--threads>`` (``auto``: what a user's run does), then
+SB3 with the torch threads ours trained with (read from its log).
 
-    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1] [--algos a2c ppo] [--skip-sb3] [override ...]
+    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1|2|auto] [--algos a2c ppo] [--skip-sb3] [override ...]
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout: python benchmarks/atari_sb3.py
 
-from benchmarks import logged_precision  # noqa: E402
+from benchmarks import logged_precision, logged_threads  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 SB3_CHILD = r"""
@@ -83,8 +84,9 @@ def sb3_rate(algo: str, frames: int, threads: int) -> float:
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> tuple[float, str]:
-    """Agent steps/s of ``train.py algo=<algo> env=pong``, and the precision line of its log."""
+def our_rate(algo: str, frames: int, threads: str, overrides: list[str]) -> tuple[float, str, int, str]:
+    """Agent steps/s of ``train.py algo=<algo> env=pong``, the precision line of its log, and the
+    torch threads it trained with and how it chose them."""
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [
             sys.executable,
@@ -104,34 +106,34 @@ def our_rate(algo: str, frames: int, threads: int, overrides: list[str]) -> tupl
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         fps = np.loadtxt(Path(tmp) / "run" / "logs" / "scalars" / "train" / "fps.csv", delimiter=",", ndmin=2)
         precision = logged_precision(Path(tmp) / "run")
-    return float(fps[-1, 1]), precision
+        threads_used, threads_choice = logged_threads(Path(tmp) / "run")
+    return float(fps[-1, 1]), precision, threads_used, threads_choice
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=20_000, help="agent steps per run")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", default="1", help="our runs' threads= (1, 2, auto, ...); SB3 gets the count ours used")
     parser.add_argument("--algos", nargs="+", choices=sorted(PEERS), default=sorted(PEERS))
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our runs")
     args = parser.parse_intermixed_args()
     if not args.skip_sb3:
         require_sb3()
-    # every run is a child process with --threads torch threads: this one takes the same count,
-    # so that the machine line shows it
-    torch.set_num_threads(args.threads)
-    print(machine_line(), flush=True)
     start = time.perf_counter()
     for algo in args.algos:
         peer, goal_one, goal_more = PEERS[algo]
-        sb3 = None if args.skip_sb3 else sb3_rate(algo, args.frames, args.threads)
+        ours, precision, threads, threads_choice = our_rate(algo, args.frames, args.threads, args.overrides)
+        # this process takes the same count, so that the machine line shows it
+        torch.set_num_threads(threads)
+        print(machine_line(), flush=True)
+        sb3 = None if args.skip_sb3 else sb3_rate(algo, args.frames, threads)
         if sb3 is not None:
-            print(f"SB3 {peer} (float32): {sb3:,.0f} agent steps/s", flush=True)
-        ours, precision = our_rate(algo, args.frames, args.threads, args.overrides)
-        goal = goal_one if args.threads == 1 else goal_more
-        ratio = f", {ours / sb3:.2f}x SB3 (goal >= {goal} at {args.threads} thread(s))" if sb3 else ""
-        print(f"ours {algo} Pong ({precision}): {ours:,.0f} agent steps/s{ratio}", flush=True)
-    print(f"({args.frames} agent steps per run, {args.threads} torch thread(s), {time.perf_counter() - start:.0f} s in all)")
+            print(f"SB3 {peer} (float32, {threads} torch thread(s)): {sb3:,.0f} agent steps/s", flush=True)
+        goal = goal_one if threads == 1 else goal_more
+        ratio = f", {ours / sb3:.2f}x SB3 (goal >= {goal} at {threads} thread(s))" if sb3 else ""
+        print(f"ours {algo} Pong ({threads_choice}; {precision}): {ours:,.0f} agent steps/s{ratio}", flush=True)
+    print(f"({args.frames} agent steps per run, {time.perf_counter() - start:.0f} s in all)")
 
 
 if __name__ == "__main__":

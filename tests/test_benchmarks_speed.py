@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from benchmarks import ddpg_speed, logged_precision, ppo_pong_reeval
+from benchmarks import ddpg_speed, logged_precision, logged_threads, ppo_pong_reeval
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,14 +28,17 @@ def test_ddpg_speed_resolves_precision_as_a_run_does():
     assert ddpg_speed.run_precision("auto").note.startswith("precision=auto: ")
 
 
-def test_logged_precision_reads_a_train_py_run(tmp_path):
+def test_logged_precision_and_threads_read_a_train_py_run(tmp_path):
     run = tmp_path / "run"
-    cmd = [sys.executable, str(ROOT / "train.py"), "total_frames=64", "precision=float32", "eval.interval_frames=0"]
+    cmd = [sys.executable, str(ROOT / "train.py"), "total_frames=64", "precision=float32", "threads=2", "eval.interval_frames=0"]
     cmd += ["eval.episodes=1", "eval.max_steps=5", "logger.progress_bar=false", f"hydra.run.dir={run}"]
     subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
     assert logged_precision(run) == "precision=float32"
+    assert logged_threads(run) == (2, "threads=2")
     (run / "train.log").write_text("no machine line here\n")
     assert logged_precision(run) == "precision not logged"
+    with pytest.raises(ValueError, match="no machine line"):
+        logged_threads(run)
 
 
 def test_reeval_finds_the_kept_checkpoints_oldest_first(tmp_path):

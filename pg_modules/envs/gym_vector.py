@@ -96,10 +96,55 @@ class CartPoleMaskedReset(gym.vector.VectorWrapper):
         self._cartpole = env.unwrapped
 
     def step(self, actions):
-        out = self.env.step(actions)
-        # no autoreset at the next step: TorchRL resets the finished sub-envs through reset()
-        self._cartpole.prev_done[:] = False
-        return out
+        if self.env is not self._cartpole:  # wrappers in between: they step it
+            out = self.env.step(actions)
+            # no autoreset at the next step: TorchRL resets the finished sub-envs through reset()
+            self._cartpole.prev_done[:] = False
+            return out
+        return self._step_cartpole(actions)
+
+    def _step_cartpole(self, actions):
+        """``CartPoleVectorEnv.step`` (gymnasium 1.x) without its autoreset block, which has nothing
+        to reset here, and with a cheaper action check than its ``MultiDiscrete.contains``: the
+        same float64 operations in the same order, so the same states and outputs bit for bit."""
+        cp = self._cartpole
+        actions = np.asarray(actions)
+        if actions.shape != (cp.num_envs,) or actions.dtype.kind not in "iub" or not ((actions == 0) | (actions == 1)).all():
+            raise ValueError(f"CartPole actions must be {cp.num_envs} integers in {{0, 1}}, got {actions!r}")
+        assert cp.state is not None, "Call reset before using step method."
+        x, x_dot, theta, theta_dot = cp.state
+        force = np.sign(actions - 0.5) * cp.force_mag
+        costheta = np.cos(theta)
+        sintheta = np.sin(theta)
+        temp = (force + cp.polemass_length * np.square(theta_dot) * sintheta) / cp.total_mass
+        thetaacc = (cp.gravity * sintheta - costheta * temp) / (
+            cp.length * (4.0 / 3.0 - cp.masspole * np.square(costheta) / cp.total_mass)
+        )
+        xacc = temp - cp.polemass_length * thetaacc * costheta / cp.total_mass
+        if cp.kinematics_integrator == "euler":
+            x = x + cp.tau * x_dot
+            x_dot = x_dot + cp.tau * xacc
+            theta = theta + cp.tau * theta_dot
+            theta_dot = theta_dot + cp.tau * thetaacc
+        else:  # semi-implicit euler
+            x_dot = x_dot + cp.tau * xacc
+            x = x + cp.tau * x_dot
+            theta_dot = theta_dot + cp.tau * thetaacc
+            theta = theta + cp.tau * theta_dot
+        cp.state = np.stack((x, x_dot, theta, theta_dot))
+        terminated = (
+            (x < -cp.x_threshold)
+            | (x > cp.x_threshold)
+            | (theta < -cp.theta_threshold_radians)
+            | (theta > cp.theta_threshold_radians)
+        )
+        cp.steps += 1
+        truncated = cp.steps >= cp.max_episode_steps
+        if cp._sutton_barto_reward:
+            reward = -np.array(terminated, dtype=np.float32)
+        else:
+            reward = np.ones_like(terminated, dtype=np.float32)
+        return cp.state.T.astype(np.float32), reward, terminated, truncated, {}
 
     def reset(self, *, seed=None, options=None):
         if options is None or "reset_mask" not in options:
@@ -293,10 +338,11 @@ class GymVectorEnv(LeanVectorEnv):
         truncated = np.asarray(truncated, dtype=np.bool_)
         finished = terminated | truncated
         self.__dict__["_finished"] = finished
-        reward = torch.from_numpy(np.asarray(reward, dtype=np.float32)).view(col)
-        done = torch.from_numpy(finished.copy()).view(col)
-        terminated = torch.from_numpy(terminated).view(col)
-        truncated = torch.from_numpy(truncated).view(col)
+        # numpy reshapes (~0.3 us) rather than tensor views (~2 us)
+        reward = torch.from_numpy(np.asarray(reward, dtype=np.float32).reshape(col))
+        done = torch.from_numpy(finished.copy().reshape(col))  # its own memory, apart from self._finished
+        terminated = torch.from_numpy(terminated.reshape(col))
+        truncated = torch.from_numpy(truncated.reshape(col))
         episode_reward = tensordict.get("episode_reward", None)
         episode_reward = reward.clone() if episode_reward is None else episode_reward + reward
         step_count = tensordict.get("step_count", None)

@@ -39,9 +39,11 @@ class CategoricalSampler(TensorDictModuleBase):
     """A :func:`~pg_modules.modules.actors.categorical_actor` (integer actions) for a collector, without the distribution object.
 
     Under ``ExplorationType.RANDOM`` it writes the actor's three entries (``logits``, the action,
-    its log-probability) as ``torch.distributions.Categorical(logits=...)`` computes them: one
-    ``torch.multinomial`` draw per row of the softmax, the ``log_softmax`` of the drawn action
-    (equal to the actor's up to float rounding). In any other exploration mode it calls the actor.
+    its log-probability) as ``torch.distributions.Categorical(logits=...)`` computes them: the
+    draw of ``torch.multinomial(probs, 1, True)`` per row of the softmax (its own one-sample
+    path, ``argmax(probs / q)`` with ``q ~ Exp(1)``: the same random numbers), the
+    ``log_softmax`` of the drawn action (equal to the actor's up to float rounding). In any
+    other exploration mode it calls the actor.
 
     Args:
         actor (ProbabilisticActor): a categorical actor :func:`is_lean_categorical` accepts.
@@ -81,7 +83,9 @@ class CategoricalSampler(TensorDictModuleBase):
         # torch.distributions.Categorical(logits=logits)'s .logits (normalised), .probs, .sample()
         # and .log_prob(), with log_softmax for its logits - logsumexp (equal up to rounding)
         normalized = nn.functional.log_softmax(logits, dim=-1)
-        action = torch.multinomial(normalized.exp().reshape(-1, logits.shape[-1]), 1, True).view(logits.shape[:-1])
+        # torch.multinomial(probs, 1)'s own one-sample path, without its checks: argmax(probs / q), q ~ Exp(1)
+        probs = normalized.exp()
+        action = (probs / torch.empty_like(probs).exponential_(1)).argmax(-1)
         log_prob = normalized.gather(-1, action.unsqueeze(-1)).squeeze(-1)
         tensordict.set(self.logits_key, logits)
         tensordict.set(self.action_key, action)

@@ -45,6 +45,7 @@ from torch import nn
 __all__ = [
     "PRECISIONS",
     "AUTO_MARGIN",
+    "THREADS_MARGIN",
     "BF16_SUPPORT",
     "cpu_has_amx",
     "cpu_bf16_support",
@@ -53,7 +54,10 @@ __all__ = [
     "cpu_model",
     "machine_line",
     "time_precisions",
+    "time_threads",
+    "time_calls",
     "fastest_precision",
+    "fastest_threads",
     "resolve_precision",
     "autocast",
     "is_autocast",
@@ -65,6 +69,9 @@ PRECISIONS = ("auto", "float32", "bfloat16")
 _DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
 #: how many times faster than float32 bfloat16 autocast must time for ``precision=auto`` to take it
 AUTO_MARGIN = 1.1
+#: how many times faster more torch threads must time for ``threads=auto`` to take them (a second
+#: thread's gain must be worth the core the envs and other jobs then share with it)
+THREADS_MARGIN = 1.25
 
 
 def cpu_has_amx() -> bool:
@@ -185,10 +192,8 @@ def bf16_capable(device: torch.device | str) -> bool:
 def time_precisions(network: nn.Module, example: torch.Tensor, min_seconds: float = 0.05) -> dict[str, float]:
     """Seconds per forward and backward of ``network`` on ``example``, in float32 and under bfloat16 autocast.
 
-    The two are timed in turns (two untimed calls each first, for the kernels' set-up), at
-    least three times each and until each has run ``min_seconds``; the fastest call of each
-    counts, the figure that other load on the machine inflates least. The gradients are
-    cleared afterwards; the parameters are untouched.
+    Timed as :func:`time_calls` times them. The gradients are cleared afterwards; the
+    parameters are untouched.
 
     Args:
         network: a float32 network (not an :class:`Autocast`), on the device to time.
@@ -203,26 +208,111 @@ def time_precisions(network: nn.Module, example: torch.Tensor, min_seconds: floa
         >>> sorted(timings), all(t > 0 for t in timings.values())
         (['bfloat16', 'float32'], True)
     """
-    device = example.device
     runs = {"float32": network, "bfloat16": Autocast(network, torch.bfloat16)}
-    best = dict.fromkeys(runs, float("inf"))
-    spent = dict.fromkeys(runs, 0.0)
-    calls = 0
-    while calls < 5 or min(spent.values()) < min_seconds:
-        for name, run in runs.items():
+    calls = {name: (lambda run=run: run(example).float().sum().backward()) for name, run in runs.items()}
+    timings = time_calls(calls, example.device, min_seconds)
+    network.zero_grad(set_to_none=True)
+    return timings
+
+
+def time_threads(network: nn.Module, example: torch.Tensor, counts, min_seconds: float = 0.05) -> dict[int, float]:
+    """Seconds per forward and backward of ``network`` on ``example`` with each number of torch CPU threads in ``counts``.
+
+    Timed as :func:`time_calls` times them, ``torch.set_num_threads`` set before each call, but
+    the mean call counts rather than the fastest: where another process (or another virtual
+    machine) holds a core now and then, a call with a thread there waits for it, ~10 ms for a
+    0.5 ms call on a shared 2-core VM, and a run would pay those waits. Torch's thread count is
+    restored afterwards, and the gradients are cleared.
+
+    Args:
+        network: the network, on the CPU.
+        example: an input batch for it.
+        counts: the thread counts to time (each >= 1).
+        min_seconds: the least time spent timing each count.
+
+    Returns:
+        ``{count: seconds}``.
+
+    Example:
+        >>> timings = time_threads(nn.Linear(8, 8), torch.zeros(16, 8), (1, 2), min_seconds=0.0)
+        >>> sorted(timings), all(t > 0 for t in timings.values())
+        ([1, 2], True)
+    """
+    before = torch.get_num_threads()
+
+    def call(count: int) -> None:
+        torch.set_num_threads(count)
+        network(example).sum().backward()
+
+    try:
+        calls = {count: (lambda count=count: call(count)) for count in counts}
+        return time_calls(calls, example.device, min_seconds, statistic="mean")
+    finally:
+        torch.set_num_threads(before)
+        network.zero_grad(set_to_none=True)
+
+
+def time_calls(calls: dict, device: torch.device, min_seconds: float = 0.05, statistic: str = "min") -> dict:
+    """Seconds per call of each function of ``calls``, timed in turns: two untimed calls each
+    first (for the kernels' set-up), then at least three timed ones each, until each has run
+    ``min_seconds``. By default the fastest call of each counts, the figure that other load on
+    the machine inflates least; ``statistic="mean"`` counts the mean. CUDA work is synchronised
+    around each call.
+
+    Args:
+        calls: ``{name: function of no arguments}``.
+        device: where the calls compute.
+        min_seconds: the least time spent timing each function.
+        statistic: ``"min"`` or ``"mean"`` of the timed calls.
+
+    Returns:
+        ``{name: seconds}``.
+
+    Example:
+        >>> timings = time_calls({"sum": lambda: torch.ones(8).sum()}, torch.device("cpu"), 0.0)
+        >>> timings["sum"] > 0
+        True
+    """
+    device = torch.device(device)
+    best = dict.fromkeys(calls, float("inf"))
+    spent = dict.fromkeys(calls, 0.0)
+    rounds = 0
+    while rounds < 5 or min(spent.values()) < min_seconds:
+        for name, call in calls.items():
             if device.type == "cuda":
                 torch.cuda.synchronize(device)
             start = time.perf_counter()
-            run(example).float().sum().backward()
+            call()
             if device.type == "cuda":
                 torch.cuda.synchronize(device)
             seconds = time.perf_counter() - start
-            if calls >= 2:  # the first calls set kernels up
+            if rounds >= 2:  # the first calls set kernels up
                 best[name] = min(best[name], seconds)
                 spent[name] += seconds
-        calls += 1
-    network.zero_grad(set_to_none=True)
+        rounds += 1
+    if statistic == "mean":
+        return {name: spent[name] / (rounds - 2) for name in calls}
+    if statistic != "min":
+        raise ValueError(f"statistic must be 'min' or 'mean', got {statistic!r}")
     return best
+
+
+def fastest_threads(timings: dict[int, float], margin: float = THREADS_MARGIN) -> int:
+    """The thread count of :func:`time_threads`' ``timings`` to use: the fewest threads, unless
+    more time at least ``margin`` times faster (threads the network does not need are left to
+    the envs and to other jobs).
+
+    Example:
+        >>> fastest_threads({1: 2.0e-3, 2: 1.2e-3})
+        2
+        >>> fastest_threads({1: 2.0e-3, 2: 1.7e-3})
+        1
+    """
+    choice = min(timings)
+    for count in sorted(timings):
+        if timings[choice] >= margin * timings[count]:
+            choice = count
+    return choice
 
 
 def fastest_precision(timings: dict[str, float], margin: float = AUTO_MARGIN) -> torch.dtype:

@@ -3,6 +3,8 @@ wrapping, and a bfloat16 A2C update against the float32 one. bfloat16 autocast r
 (bf16 instructions only make it fast), so nothing here needs them; ``cpu_bf16_support`` is
 monkeypatched to take each branch of ``auto``."""
 
+import time
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -77,6 +79,59 @@ def test_time_precisions_tells_a_slower_network_apart():
 def test_fastest_precision_takes_bf16_from_the_margin(timings, expected):
     assert precision_module.AUTO_MARGIN == 1.1
     assert precision_module.fastest_precision(timings) == expected
+
+
+def test_time_threads_times_each_count_and_restores_torchs():
+    net = mlp()
+    torch.set_num_threads(1)
+    try:
+        timings = precision_module.time_threads(net, torch.randn(64, 4), (1, 2), min_seconds=0.01)
+        assert torch.get_num_threads() == 1, "the thread count the caller had"
+    finally:
+        torch.set_num_threads(1)
+    assert set(timings) == {1, 2} and all(0 < t < 1 for t in timings.values())
+    assert all(p.grad is None for p in net.parameters())
+
+
+def test_time_calls_tells_a_slower_call_apart():
+    small, large = torch.randn(32, 32), torch.randn(512, 512)
+    timings = precision_module.time_calls(
+        {"small": lambda: small @ small, "large": lambda: large @ large}, torch.device("cpu"), 0.01
+    )
+    assert timings["large"] > timings["small"] > 0
+
+
+@pytest.mark.parametrize(
+    "timings, expected",
+    [
+        ({1: 2.0, 2: 1.0}, 2),
+        ({1: 1.25, 2: 1.0}, 2),  # the margin itself
+        ({1: 1.2, 2: 1.0}, 1),  # a small gain: the second core is left to the envs
+        ({1: 1.0, 2: 2.0}, 1),
+        ({1: 3.0, 2: 1.0, 4: 0.9}, 2),  # more threads must beat the count already taken by the margin
+        ({1: 3.0, 2: 1.0, 4: 0.5}, 4),
+    ],
+)
+def test_fastest_threads_takes_more_threads_from_the_margin(timings, expected):
+    assert precision_module.THREADS_MARGIN == 1.25
+    assert precision_module.fastest_threads(timings) == expected
+
+
+def test_time_calls_mean_counts_the_slow_calls():
+    """A call that is slow one time in two: its fastest call hides it, its mean does not."""
+    turns = iter(range(1000))
+
+    def sometimes_slow():
+        torch.ones(4).sum()
+        if next(turns) % 2:
+            time.sleep(0.01)
+
+    fast = lambda: torch.ones(4).sum()  # noqa: E731
+    fastest = precision_module.time_calls({"a": sometimes_slow, "b": fast}, torch.device("cpu"), 0.0)
+    mean = precision_module.time_calls({"a": sometimes_slow, "b": fast}, torch.device("cpu"), 0.0, statistic="mean")
+    assert fastest["a"] < 0.002 and mean["a"] > 0.002 > mean["b"]
+    with pytest.raises(ValueError, match="statistic must be 'min' or 'mean'"):
+        precision_module.time_calls({"b": fast}, torch.device("cpu"), 0.0, statistic="median")
 
 
 @pytest.mark.parametrize("kind", ["amx", "avx512_bf16"])

@@ -46,7 +46,19 @@ from pg_modules.modules.precision import (
     time_precisions,
 )
 
-__all__ = ["CACHE_VARIABLE", "MAX_TIMING_BATCH", "PrecisionChoice", "cache_file", "precision_choice", "timing_batch"]
+__all__ = [
+    "CACHE_VARIABLE",
+    "MAX_TIMING_BATCH",
+    "PrecisionChoice",
+    "cache_file",
+    "precision_choice",
+    "timing_batch",
+    "timing_example",
+    "network_key",
+    "read_cache",
+    "write_cache",
+    "valid_timings",
+]
 
 #: the environment variable naming the cache folder
 CACHE_VARIABLE = "PG_MODULES_CACHE"
@@ -101,12 +113,12 @@ def precision_choice(cfg, env, device: torch.device) -> PrecisionChoice:
     shape = tuple(spec.shape[len(env.batch_size) :])
     batch = timing_batch(cfg, env)
     key = _cache_key(cfg, device, shape, spec.dtype, batch)
-    cached = _read_cache().get(key)
-    if _valid(cached):
+    cached = read_cache().get(key)
+    if valid_timings(cached, ("float32", "bfloat16")):
         timings, source = cached, f"cached in {cache_file()}"
     else:
         timings, source = _measure(cfg.network, spec, shape, batch, device), "measured"
-        _write_cache(key, timings)
+        write_cache(key, timings)
     dtype = fastest_precision(timings)
     ratio = timings["float32"] / timings["bfloat16"]
     note = (
@@ -118,30 +130,42 @@ def precision_choice(cfg, env, device: torch.device) -> PrecisionChoice:
 
 
 def _measure(network_cfg, spec, shape, batch: int, device: torch.device) -> dict[str, float]:
-    """:func:`time_precisions` of a throwaway network of ``network_cfg``; the RNG streams are left as they were."""
-    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-        network = build_network(network_cfg, shape, 1).to(device)
-        envs = math.prod(spec.shape[: len(spec.shape) - len(shape)])
-        example = spec.rand((math.ceil(batch / envs),)).reshape(-1, *shape)[:batch].to(device)
-        return time_precisions(network, example)
+    """:func:`time_precisions` of a throwaway network of ``network_cfg``."""
+    return time_precisions(*timing_example(network_cfg, spec, shape, batch, device))
 
 
 def _cache_key(cfg, device: torch.device, shape, dtype: torch.dtype, batch: int) -> str:
+    return f"{network_key(cfg, device, shape, dtype, batch)}; {torch.get_num_threads()} threads"
+
+
+def network_key(cfg, device: torch.device, shape, dtype: torch.dtype, batch: int) -> str:
+    """What a timing of the run's network depends on: the hardware, torch, the device, the network
+    config, the observations and the batch (a cache key, with what else was timed)."""
     hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{cpu_model()} ({cpu_bf16_support()})"
     network = json.dumps(OmegaConf.to_container(cfg.network, resolve=True), sort_keys=True)
     return (
-        f"{hardware}; torch {torch.__version__}; {device.type}; {torch.get_num_threads()} threads; "
+        f"{hardware}; torch {torch.__version__}; {device.type}; "
         f"{network}; observations {list(shape)} {str(dtype).removeprefix('torch.')}; batch {batch}"
     )
 
 
-def _valid(timings) -> TypeGuard[dict[str, float]]:
-    return isinstance(timings, dict) and all(
-        isinstance(timings.get(name), (int, float)) and timings[name] > 0 for name in ("float32", "bfloat16")
-    )
+def timing_example(network_cfg, spec, shape, batch: int, device: torch.device) -> tuple[torch.nn.Module, torch.Tensor]:
+    """A throwaway network of ``network_cfg`` and a random batch of ``batch`` observations of ``spec``
+    to time it on; the RNG streams are left as they were."""
+    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+        network = build_network(network_cfg, shape, 1).to(device)
+        envs = math.prod(spec.shape[: len(spec.shape) - len(shape)])
+        example = spec.rand((math.ceil(batch / envs),)).reshape(-1, *shape)[:batch].to(device)
+    return network, example
 
 
-def _read_cache() -> dict:
+def valid_timings(timings, names) -> TypeGuard[dict[str, float]]:
+    """Whether a cache entry holds a positive number of seconds for each of ``names``."""
+    return isinstance(timings, dict) and all(isinstance(timings.get(name), (int, float)) and timings[name] > 0 for name in names)
+
+
+def read_cache() -> dict:
+    """The timings cache (:func:`cache_file`): ``{key: {name: seconds}}``, empty when missing or unreadable."""
     try:
         cache = json.loads(cache_file().read_text())
     except (OSError, ValueError):  # none yet, unreadable, or not JSON: measure anew
@@ -149,13 +173,13 @@ def _read_cache() -> dict:
     return cache if isinstance(cache, dict) else {}
 
 
-def _write_cache(key: str, timings: dict[str, float]) -> None:
+def write_cache(key: str, timings: dict) -> None:
     """Adds ``key`` to the cache file, written whole to a temporary file and renamed over it (two
     runs writing at once leave one of their files, never a torn one); a failure is ignored."""
     path, temporary = cache_file(), None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        cache = _read_cache()
+        cache = read_cache()
         cache[key] = timings
         handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".precision-", suffix=".json")
         with os.fdopen(handle, "w") as out:

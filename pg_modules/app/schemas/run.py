@@ -112,11 +112,17 @@ def _known_top_level(cfg):
     refuse_unknown_keys(cfg, "", TOP_LEVEL_KEYS, "is not a key of the run config")
 
 
+def _threads(cfg):
+    value = get(cfg, "threads")
+    if value != "auto" and (not isinstance(value, int) or isinstance(value, bool) or value < 0):
+        fail("threads", value, "must be auto or an integer >= 0 (0: torch's default)")
+
+
 RUN = Schema(
     "",
-    (Int("seed", 0, MAX_SEED), Int("threads", 0), Choice("precision", PRECISIONS), Int("total_frames", 1, MAX_FRAMES)),
-    (_known_top_level, _device),
-    also=("device",),
+    (Int("seed", 0, MAX_SEED), Choice("precision", PRECISIONS), Int("total_frames", 1, MAX_FRAMES)),
+    (_known_top_level, _device, _threads),
+    also=("device", "threads"),
 )
 
 

@@ -53,6 +53,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from pg_modules.app.builders.envs import make_env, make_eval_env
 from pg_modules.app.builders.precision import precision_choice
+from pg_modules.app.builders.threads import set_threads, threads_choice
 from pg_modules.app.config import ConfigError
 from pg_modules.app.run_folder import CHECKPOINT_NAME, LOGS_FOLDER, first_line, resume_override
 from pg_modules.app.trainers.checkpoint import (
@@ -148,6 +149,8 @@ class Trainer:
         # a resume keeps the checkpoint's precision under precision=auto (the wrapped networks'
         # parameter names depend on it; auto may resolve otherwise on another machine)
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
+        # threads=auto times the network with 1 and with every usable core; precision=auto then times it with those threads
+        self.threads_note = threads_choice(cfg, self.env, self.device).note
         self.precision, self.precision_note = run_precision(cfg, self.env, self.device, saved)
         self._build()
         try:
@@ -247,7 +250,7 @@ class Trainer:
         """Run until ``total_frames`` (or the env's ``solved_reward`` when ``eval.stop_when_solved``)."""
         cfg = self.cfg
         # which hardware the run's figures come from (a refused resume never gets here: its logs stay as they were)
-        logging.getLogger("pg_modules").info("%s; %s", machine_line(self.device), self.precision_note)
+        logging.getLogger("pg_modules").info("%s; %s; %s", machine_line(self.device), self.threads_note, self.precision_note)
         total_frames, stop_when_solved = cfg.total_frames, cfg.eval.stop_when_solved
         logger = RunLogger.from_config(cfg, self.run_dir, self.frames)  # CSV, + TensorBoard / wandb (logger.name)
         frames_before = self.frames
@@ -695,9 +698,9 @@ def steps_batch_frames(cfg) -> int:
 
 
 def resolve_device_and_threads(cfg) -> torch.device:
-    """``cfg.device`` resolved, and ``cfg.threads`` torch threads set (0: torch's default)."""
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    """``cfg.device`` resolved, and an explicit ``cfg.threads`` (N >= 1) set; ``auto`` is resolved once
+    the env is built (:func:`~pg_modules.app.builders.threads.threads_choice`), 0 keeps torch's default."""
+    set_threads(cfg.threads)
     return resolve_device(cfg.device)
 
 
