@@ -156,10 +156,17 @@ def test_final_observation_and_reset_observation():
     torch.testing.assert_close(td["next", "episode_reward"], td["next", "step_count"].float())
 
 
-def test_cartpole_masked_reset_matches_autoreset():
-    """The masked reset draws exactly the states CartPoleVectorEnv's own autoreset would."""
-    raw = gym.make_vec("CartPole-v1", 5, vectorization_mode="vector_entry_point")
-    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", 5, vectorization_mode="vector_entry_point"))
+@pytest.mark.parametrize(
+    "kwargs, integrator",
+    [({}, "euler"), ({"sutton_barto_reward": True}, "euler"), ({}, "semi-implicit euler")],
+)
+def test_cartpole_masked_reset_matches_autoreset(kwargs, integrator):
+    """The masked reset draws exactly the states CartPoleVectorEnv's own autoreset would, and the
+    wrapper's own step of the physics gives its states and outputs bit for bit (both integrators,
+    both rewards)."""
+    raw = gym.make_vec("CartPole-v1", 5, vectorization_mode="vector_entry_point", **kwargs)
+    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", 5, vectorization_mode="vector_entry_point", **kwargs))
+    raw.unwrapped.kinematics_integrator = wrapped.unwrapped.kinematics_integrator = integrator
     obs_raw, _ = raw.reset(seed=7)
     obs_w, _ = wrapped.reset(seed=7)
     np.testing.assert_array_equal(obs_raw, obs_w)
@@ -385,3 +392,11 @@ def test_collector_compact_obs_and_fast_settings():
     returns = (data["episode_reward"] + data["next", "reward"])[done].squeeze(-1)
     torch.testing.assert_close(returns, (step[done] + 1).float())
     assert done.sum() > 10
+
+
+@pytest.mark.parametrize("action", [[0, 1, 2], [0, 1], [0.0, 1.0, 1.0], [[0, 1, 1]]])
+def test_cartpole_masked_reset_refuses_bad_actions(action):
+    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", 3, vectorization_mode="vector_entry_point"))
+    wrapped.reset(seed=0)
+    with pytest.raises(ValueError, match=r"CartPole actions must be 3 integers in \{0, 1\}"):
+        wrapped.step(np.asarray(action))
