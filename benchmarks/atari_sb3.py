@@ -17,14 +17,17 @@ printed from its log); SB3 in float32, which is all it has. Prints the machine l
 and each ratio to its SB3 peer (goals: A2C >= 1.6x at 1 thread and >= 2x at 2; PPO >= 1.5x).
 SB3 is a benchmark-only extra (``pip install -e .[bench]``). Runs one after the other, never
 side by side: ours first, with ``threads=<--threads>`` (``auto``: what a user's run does), then
-SB3 with the torch threads ours trained with (read from its log).
+SB3 with the torch threads ours trained with (read from its log); with ``--repeats N`` the pair
+runs N times, which side goes first alternating, and the ratio is the median of the pairs' (a
+shared machine's slower spells then fall on both alike).
 
-    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1|2|auto] [--algos a2c ppo] [--skip-sb3] [override ...]
+    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1|2|auto] [--repeats 1] [--algos a2c ppo] [--skip-sb3] [override ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -114,6 +117,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=20_000, help="agent steps per run")
     parser.add_argument("--threads", default="1", help="our runs' threads= (1, 2, auto, ...); SB3 gets the count ours used")
+    parser.add_argument("--repeats", type=int, default=1, help="ours/SB3 pairs per algorithm, which side first alternating")
     parser.add_argument("--algos", nargs="+", choices=sorted(PEERS), default=sorted(PEERS))
     parser.add_argument("--skip-sb3", action="store_true")
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our runs")
@@ -123,16 +127,27 @@ def main() -> None:
     start = time.perf_counter()
     for algo in args.algos:
         peer, goal_one, goal_more = PEERS[algo]
-        ours, precision, threads, threads_choice = our_rate(algo, args.frames, args.threads, args.overrides)
-        # this process takes the same count, so that the machine line shows it
-        torch.set_num_threads(threads)
-        print(machine_line(), flush=True)
-        sb3 = None if args.skip_sb3 else sb3_rate(algo, args.frames, threads)
-        if sb3 is not None:
-            print(f"SB3 {peer} (float32, {threads} torch thread(s)): {sb3:,.0f} agent steps/s", flush=True)
-        goal = goal_one if threads == 1 else goal_more
-        ratio = f", {ours / sb3:.2f}x SB3 (goal >= {goal} at {threads} thread(s))" if sb3 else ""
-        print(f"ours {algo} Pong ({threads_choice}; {precision}): {ours:,.0f} agent steps/s{ratio}", flush=True)
+        ratios: list[float] = []
+        threads = 1  # (set by our first run, which always comes before SB3's)
+        for repeat in range(args.repeats):
+            sb3 = None
+            if repeat % 2 == 1 and not args.skip_sb3:  # SB3 first: the threads of our previous run
+                sb3 = sb3_rate(algo, args.frames, threads)
+            ours, precision, threads, threads_choice = our_rate(algo, args.frames, args.threads, args.overrides)
+            # this process takes the same count, so that the machine line shows it
+            torch.set_num_threads(threads)
+            if repeat == 0:
+                print(machine_line(), flush=True)
+            if repeat % 2 == 0 and not args.skip_sb3:
+                sb3 = sb3_rate(algo, args.frames, threads)
+            if sb3 is not None:
+                print(f"SB3 {peer} (float32, {threads} torch thread(s)): {sb3:,.0f} agent steps/s", flush=True)
+                ratios.append(ours / sb3)
+            goal = goal_one if threads == 1 else goal_more
+            ratio = f", {ours / sb3:.2f}x SB3 (goal >= {goal} at {threads} thread(s))" if sb3 else ""
+            print(f"ours {algo} Pong ({threads_choice}; {precision}): {ours:,.0f} agent steps/s{ratio}", flush=True)
+        if len(ratios) > 1:
+            print(f"{algo}: median of {len(ratios)} pairs {statistics.median(ratios):.2f}x SB3", flush=True)
     print(f"({args.frames} agent steps per run, {time.perf_counter() - start:.0f} s in all)")
 
 
