@@ -18,7 +18,14 @@ Example:
 from __future__ import annotations
 
 import torch
-from tensordict.nn import InteractionType, TensorDictModule, TensorDictModuleBase, interaction_type
+from tensordict.nn import (
+    InteractionType,
+    ProbabilisticTensorDictModule,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictModuleBase,
+    interaction_type,
+)
 from torch import distributions as D
 from torch import nn
 from torchrl.data import Bounded
@@ -63,13 +70,15 @@ class CategoricalSampler(TensorDictModuleBase):
 
     def __init__(self, actor: ProbabilisticActor):
         super().__init__()
-        if not is_lean_categorical(actor):
+        if not is_lean_categorical(actor, shared_trunk=True):
             raise ValueError("CategoricalSampler needs a categorical_actor with a Categorical (integer) action spec")
         self.actor = actor
-        params, probabilistic = actor.module[0], actor.module[1]
-        self.net = params.module
-        self.in_key = params.in_keys[0]
-        self.logits_key = params.out_keys[0]
+        *networks, probabilistic = actor.module
+        # the networks in order, each on the previous one's output (a shared trunk, then the head)
+        self.nets = nn.ModuleList(params.module for params in networks)
+        self.in_key = networks[0].in_keys[0]
+        self.net_out_keys = [params.out_keys[0] for params in networks]
+        self.logits_key = self.net_out_keys[-1]
         self.action_key = probabilistic.dist_sample_keys[0]
         self.log_prob_key = probabilistic.log_prob_key
         self.default_interaction_type = probabilistic.default_interaction_type
@@ -79,7 +88,11 @@ class CategoricalSampler(TensorDictModuleBase):
     def forward(self, tensordict):
         if (interaction_type() or self.default_interaction_type) is not InteractionType.RANDOM:
             return self.actor(tensordict)
-        logits = self.net(tensordict.get(self.in_key))
+        logits = tensordict.get(self.in_key)
+        for index, net in enumerate(self.nets):
+            if index:  # a trunk's output, which the actor writes too
+                tensordict.set(self.net_out_keys[index - 1], logits)
+            logits = net(logits)
         # torch.distributions.Categorical(logits=logits)'s .logits (normalised), .probs, .sample()
         # and .log_prob(), with log_softmax for its logits - logsumexp (equal up to rounding)
         normalized = nn.functional.log_softmax(logits, dim=-1)
@@ -93,16 +106,21 @@ class CategoricalSampler(TensorDictModuleBase):
         return tensordict
 
 
-def is_lean_categorical(actor) -> bool:
+def is_lean_categorical(actor, *, shared_trunk: bool = False) -> bool:
     """Whether :class:`CategoricalSampler` reproduces ``actor`` exactly.
 
     Args:
         actor: any policy.
+        shared_trunk: also accept the head of such an actor behind a shared trunk (plain
+            ``TensorDictModule`` s in a chain before the distribution module, one key in and one out
+            each, the last writing ``logits``), as the actor of an actor-critic with
+            ``network.shared_trunk`` is built. The losses' categorical fast path runs one network
+            and leaves a trunk to their own shared-trunk path, so they ask without it.
 
     Returns:
-        ``True`` for a :func:`~pg_modules.modules.actors.categorical_actor` over integer actions:
-        one net, ``torch.distributions.Categorical``, log-probabilities returned, no hooks, no
-        per-module generator, one sample per call.
+        ``True`` for a :func:`~pg_modules.modules.actors.categorical_actor` over integer actions
+        (with ``shared_trunk``, also behind a trunk): ``torch.distributions.Categorical``,
+        log-probabilities returned, no hooks, no per-module generator, one sample per call.
 
     Example:
         >>> from torchrl.data import Categorical, OneHot
@@ -112,15 +130,26 @@ def is_lean_categorical(actor) -> bool:
         >>> is_lean_categorical(categorical_actor(nn.Linear(4, 2), OneHot(2)))
         False
     """
-    if not isinstance(actor, ProbabilisticActor) or len(actor.module) != 2:
+    if not isinstance(actor, ProbabilisticTensorDictSequential) or getattr(actor, "safe", False):
         return False
-    params, probabilistic = actor.module[0], actor.module[1]
+    if len(actor.module) != 2 and not (shared_trunk and len(actor.module) > 2):
+        return False
+    *networks, probabilistic = actor.module
+    if not isinstance(probabilistic, ProbabilisticTensorDictModule):
+        return False
+    chained = all(later.in_keys[0] == earlier.out_keys[0] for earlier, later in zip(networks, networks[1:], strict=False))
     return (
-        type(params) is TensorDictModule
-        and getattr(params, "_kwargs", None) is None
-        and not (params._forward_hooks or params._forward_pre_hooks or actor._forward_hooks or actor._forward_pre_hooks)
-        and len(params.in_keys) == 1
-        and list(params.out_keys) == ["logits"]
+        all(
+            type(params) is TensorDictModule
+            and getattr(params, "_kwargs", None) is None
+            and not (params._forward_hooks or params._forward_pre_hooks)
+            and len(params.in_keys) == 1
+            and len(params.out_keys) == 1
+            for params in networks
+        )
+        and chained
+        and not (actor._forward_hooks or actor._forward_pre_hooks)
+        and list(networks[-1].out_keys) == ["logits"]
         and list(probabilistic.in_keys) == ["logits"]
         and probabilistic.distribution_class is D.Categorical
         and not probabilistic.distribution_kwargs
@@ -149,7 +178,7 @@ def collection_policy(actor):
         >>> collection_policy(actor) is actor
         True
     """
-    return CategoricalSampler(actor) if is_lean_categorical(actor) else actor
+    return CategoricalSampler(actor) if is_lean_categorical(actor, shared_trunk=True) else actor
 
 
 class GaussianExplorationSampler(TensorDictModuleBase):

@@ -335,6 +335,53 @@ def test_collection_policy_runs_a_wrapped_net():
     torch.testing.assert_close(outs[0]["action_log_prob"], outs[1]["action_log_prob"], rtol=0, atol=1e-6)
 
 
+@pytest.mark.parametrize("precision", [torch.float32, BF16])
+def test_collection_policy_runs_a_shared_trunk_then_the_head(precision):
+    """An actor-critic's actor behind a shared trunk (the Nature CNN, as A2C and PPO build it on
+    Atari): CategoricalSampler runs the trunk and the head, writes the trunk's output as the actor
+    does, and draws the actor's actions; the losses' single-network fast path still declines it
+    (their own shared-trunk path computes its log-probabilities)."""
+    actor, critic = build_actor_critic(nature_cfg(shared_trunk=True), CATEGORICAL, FRAMES, Categorical(6), precision=precision)
+    assert len(actor.module) == 3 and actor.module[0] is critic.module[0]
+    assert is_lean_categorical(actor, shared_trunk=True) and not is_lean_categorical(actor)
+    sampler = collection_policy(actor)
+    assert isinstance(sampler, CategoricalSampler) and sampler.out_keys == actor.out_keys == [
+        "hidden",
+        "logits",
+        "action",
+        "action_log_prob",
+    ]
+    frames = torch.randint(0, 256, (5, 4, 84, 84), dtype=torch.uint8)
+    for seed in range(5):
+        outs = []
+        for policy in (actor, sampler):
+            torch.manual_seed(seed)
+            with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+                outs.append(policy(TensorDict({"observation": frames}, [5])))
+        assert set(outs[0].keys()) == set(outs[1].keys())
+        for key in ("hidden", "logits", "action"):
+            assert torch.equal(outs[0][key], outs[1][key]), key
+        torch.testing.assert_close(outs[0]["action_log_prob"], outs[1]["action_log_prob"], rtol=0, atol=1e-5)
+
+
+def test_a_broken_chain_is_not_sampled_lean():
+    """A head that does not read the trunk's output: the collector runs the actor itself."""
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import SafeProbabilisticModule, SafeProbabilisticTensorDictSequential
+
+    def actor(head_in_key):
+        trunk = TensorDictModule(nn.Linear(4, 4), ["observation"], ["hidden"])
+        head = TensorDictModule(nn.Linear(4, 3), [head_in_key], ["logits"])
+        sampling = SafeProbabilisticModule(
+            ["logits"], ["action"], distribution_class=torch.distributions.Categorical, return_log_prob=True, spec=Categorical(3)
+        )
+        return SafeProbabilisticTensorDictSequential(trunk, head, sampling)
+
+    chained, broken = actor("hidden"), actor("observation")
+    assert is_lean_categorical(chained, shared_trunk=True) and isinstance(collection_policy(chained), CategoricalSampler)
+    assert not is_lean_categorical(broken, shared_trunk=True) and collection_policy(broken) is broken
+
+
 # ----------------------------------------------------------------------------- a bf16 update against the fp32 one
 def _one_update(network_cfg, observation_spec, data, precision):
     torch.manual_seed(0)  # the same initial weights in both precisions
