@@ -17,6 +17,8 @@ Example:
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 from tensordict.nn import (
     InteractionType,
@@ -134,14 +136,16 @@ def is_lean_categorical(actor, *, shared_trunk: bool = False) -> bool:
         return False
     if len(actor.module) != 2 and not (shared_trunk and len(actor.module) > 2):
         return False
-    *networks, probabilistic = actor.module
-    if not isinstance(probabilistic, ProbabilisticTensorDictModule):
+    *modules, probabilistic = actor.module
+    if not isinstance(probabilistic, ProbabilisticTensorDictModule) or any(
+        type(params) is not TensorDictModule for params in modules
+    ):
         return False
+    networks = cast(list[TensorDictModule], modules)
     chained = all(later.in_keys[0] == earlier.out_keys[0] for earlier, later in zip(networks, networks[1:], strict=False))
     return (
         all(
-            type(params) is TensorDictModule
-            and getattr(params, "_kwargs", None) is None
+            getattr(params, "_kwargs", None) is None
             and not (params._forward_hooks or params._forward_pre_hooks)
             and len(params.in_keys) == 1
             and len(params.out_keys) == 1
