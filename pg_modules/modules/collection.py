@@ -55,7 +55,8 @@ class CategoricalSampler(TensorDictModuleBase):
     other exploration mode it calls the actor.
 
     Args:
-        actor (ProbabilisticActor): a categorical actor :func:`is_lean_categorical` accepts.
+        actor (ProbabilisticTensorDictSequential): a categorical actor (a ``ProbabilisticActor``, or one
+            behind a shared trunk) that ``is_lean_categorical(actor, shared_trunk=True)`` accepts.
 
     Example:
         >>> from tensordict import TensorDict
@@ -70,7 +71,7 @@ class CategoricalSampler(TensorDictModuleBase):
         ['action', 'action_log_prob', 'logits', 'observation']
     """
 
-    def __init__(self, actor: ProbabilisticActor):
+    def __init__(self, actor: ProbabilisticTensorDictSequential):
         super().__init__()
         if not is_lean_categorical(actor, shared_trunk=True):
             raise ValueError("CategoricalSampler needs a categorical_actor with a Categorical (integer) action spec")
