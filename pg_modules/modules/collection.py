@@ -31,7 +31,7 @@ from tensordict.nn import (
 from torch import distributions as D
 from torch import nn
 from torchrl.data import Bounded
-from torchrl.modules import Actor, AdditiveGaussianModule, ProbabilisticActor
+from torchrl.modules import Actor, AdditiveGaussianModule
 
 from pg_modules.modules.deterministic import exploration_policy
 
@@ -76,9 +76,11 @@ class CategoricalSampler(TensorDictModuleBase):
         if not is_lean_categorical(actor, shared_trunk=True):
             raise ValueError("CategoricalSampler needs a categorical_actor with a Categorical (integer) action spec")
         self.actor = actor
-        *networks, probabilistic = actor.module
+        *modules, last = actor.module
+        networks = cast(list[TensorDictModule], modules)
+        probabilistic = cast(ProbabilisticTensorDictModule, last)
         # the networks in order, each on the previous one's output (a shared trunk, then the head)
-        self.nets = nn.ModuleList(params.module for params in networks)
+        self.nets = nn.ModuleList(cast(nn.Module, params.module) for params in networks)
         self.in_key = networks[0].in_keys[0]
         self.net_out_keys = [params.out_keys[0] for params in networks]
         self.logits_key = self.net_out_keys[-1]
