@@ -273,6 +273,8 @@ def time_calls(calls: dict, device: torch.device, min_seconds: float = 0.05, sta
         >>> timings["sum"] > 0
         True
     """
+    if statistic not in ("min", "mean"):
+        raise ValueError(f"statistic must be 'min' or 'mean', got {statistic!r}")
     device = torch.device(device)
     best = dict.fromkeys(calls, float("inf"))
     spent = dict.fromkeys(calls, 0.0)
@@ -292,8 +294,6 @@ def time_calls(calls: dict, device: torch.device, min_seconds: float = 0.05, sta
         rounds += 1
     if statistic == "mean":
         return {name: spent[name] / (rounds - 2) for name in calls}
-    if statistic != "min":
-        raise ValueError(f"statistic must be 'min' or 'mean', got {statistic!r}")
     return best
 
 
