@@ -16,9 +16,18 @@ from contextlib import nullcontext
 from typing import cast
 
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
-__all__ = ["with_params", "params_installed", "tensor_module", "missing_package", "atomic_write_text", "fsync_path"]
+__all__ = [
+    "with_params",
+    "params_installed",
+    "tensor_module",
+    "shared_value_head",
+    "missing_package",
+    "atomic_write_text",
+    "fsync_path",
+]
 
 
 def missing_package(what: str, *modules: str, install: str) -> str | None:
@@ -118,6 +127,40 @@ def tensor_module(module: nn.Module, out_key) -> nn.Module | None:
         return None
     # TensorDictModule types it Callable (it may wrap a plain function); the networks pg_modules wraps are nn.Modules
     return cast(nn.Module, module.module)
+
+
+def shared_value_head(actor: nn.Module, critic: nn.Module | None, value_key) -> tuple[NestedKey, nn.Module] | None:
+    """``(trunk output key, critic head)`` when ``actor`` and ``critic`` are the policy and value
+    halves of one :class:`~torchrl.modules.ActorValueOperator` (the same trunk module first) and
+    the critic's head is a plain one-in one-out module writing ``value_key`` (:func:`tensor_module`);
+    else ``None``.
+
+    Example:
+        >>> from tensordict.nn import TensorDictModule
+        >>> from torchrl.modules import ActorValueOperator
+        >>> operator = ActorValueOperator(
+        ...     TensorDictModule(nn.Linear(4, 8), in_keys=["observation"], out_keys=["hidden"]),
+        ...     TensorDictModule(nn.Linear(8, 2), in_keys=["hidden"], out_keys=["logits"]),
+        ...     TensorDictModule(nn.Linear(8, 1), in_keys=["hidden"], out_keys=["state_value"]),
+        ... )
+        >>> key, head = shared_value_head(operator.get_policy_operator(), operator.get_value_operator(), "state_value")
+        >>> key, head is operator.get_value_operator().module[1]
+        ('hidden', True)
+    """
+    from tensordict.nn import TensorDictSequential
+
+    if value_key is None or not isinstance(critic, TensorDictSequential) or not isinstance(actor, TensorDictSequential):
+        return None
+    trunk = actor.module[0]
+    if not (
+        len(critic.module) == 2
+        and trunk is critic.module[0]
+        and len(trunk.out_keys) == 1
+        and list(critic.module[1].in_keys) == list(trunk.out_keys)
+        and tensor_module(critic.module[1], value_key) is not None
+    ):
+        return None
+    return trunk.out_keys[0], critic.module[1]
 
 
 def atomic_write_text(path, text: str) -> None:

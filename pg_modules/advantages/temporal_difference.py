@@ -149,15 +149,16 @@ class _Estimator:
         stacked, where TorchRL vmaps over two parameter sets (several times faster on the
         small batches of A2C)."""
         keys, net = self.tensor_keys, self.value_network
+        kept = None
         if skip_existing():  # skip_existing=True (or TorchRL's global switch): values already there are kept
-            value, next_value = tensordict.get(keys.value, None), tensordict.get(("next", keys.value), None)
-            if value is not None and next_value is not None:
-                return value, next_value.detach(), None
+            kept, next_value = tensordict.get(keys.value, None), tensordict.get(("next", keys.value), None)
+            if kept is not None and next_value is not None:
+                return kept, next_value.detach(), None
         plain = tensor_module(net, keys.value)
         if tensordict.ndim >= 1 and len(net.in_keys) == 1:
             key = net.in_keys[0]
             state, next_state = tensordict.get(key), tensordict.get("next").get(key)
-            if state[(0,) * tensordict.ndim].numel() >= REUSE_NEXT_STATE_FEATURES:
+            if kept is not None or state[(0,) * tensordict.ndim].numel() >= REUSE_NEXT_STATE_FEATURES:
                 if plain is None:  # e.g. a shared trunk and its value head: run it on tensordicts
 
                     def plain(states, _net=net, _key=key):
@@ -167,7 +168,7 @@ class _Estimator:
 
                 with with_params(net, params) if params is not None else hold_out_net(net):
                     value, next_value = _values_reusing_next_states(
-                        plain, state, next_state, self._get_time_dim(None, tensordict)
+                        plain, state, next_state, self._get_time_dim(None, tensordict), value=kept
                     )
                 tensordict.set(keys.value, value)
                 tensordict.set(("next", keys.value), next_value)
@@ -210,17 +211,21 @@ class _Estimator:
 REUSE_NEXT_STATE_FEATURES = 1024
 
 
-def _values_reusing_next_states(critic, state: Tensor, next_state: Tensor, time_dim: int) -> tuple[Tensor, Tensor]:
+def _values_reusing_next_states(
+    critic, state: Tensor, next_state: Tensor, time_dim: int, value: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
     """``V(s_t)`` and ``V(s'_t)`` (detached) where, along ``time_dim``, ``s'_t`` is mostly
     ``s_{t+1}`` (a rollout: every step but the episode ends and the batch's last step): the
-    critic runs on every ``s_t`` and on the ``s'_t`` that differ from ``s_{t+1}`` only, found by
+    critic runs on every ``s_t`` (unless ``value`` gives them: the collector's, kept under
+    ``skip_existing``) and on the ``s'_t`` that differ from ``s_{t+1}`` only, found by
     comparing them, so the values are those of the inputs, whatever the data (PPO on Atari: ~1030
     instead of 2048 critic passes per 8 x 128 batch)."""
     T = state.shape[time_dim]
     later = state.narrow(time_dim, 1, T - 1)
     same = (next_state.narrow(time_dim, 0, T - 1) == later).flatten(time_dim + 1).all(-1)
     need = torch.cat([~same, torch.ones_like(same.narrow(time_dim, 0, 1))], time_dim)
-    value = critic(state)
+    if value is None:
+        value = critic(state)
     next_value = torch.cat([value.narrow(time_dim, 1, T - 1), torch.empty_like(value.narrow(time_dim, 0, 1))], time_dim).detach()
     next_value[need] = critic(next_state[need]).detach().to(next_value.dtype)
     return value, next_value

@@ -26,14 +26,17 @@ from tensordict.nn import (
     ProbabilisticTensorDictSequential,
     TensorDictModule,
     TensorDictModuleBase,
+    TensorDictSequential,
     interaction_type,
 )
+from tensordict.utils import NestedKey
 from torch import distributions as D
 from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import Actor, AdditiveGaussianModule
 
 from pg_modules.modules.deterministic import exploration_policy
+from pg_modules.utils import shared_value_head, tensor_module
 
 __all__ = [
     "CategoricalSampler",
@@ -57,6 +60,9 @@ class CategoricalSampler(TensorDictModuleBase):
     Args:
         actor (ProbabilisticTensorDictSequential): a categorical actor (a ``ProbabilisticActor``, or one
             behind a shared trunk) that ``is_lean_categorical(actor, shared_trunk=True)`` accepts.
+        value_head (TensorDictModule, optional): a critic's head on the actor's trunk output
+            (:func:`~pg_modules.utils.shared_value_head`), run on it too: ``V(s)`` of every
+            state the collector visits, written under the head's out key.
 
     Example:
         >>> from tensordict import TensorDict
@@ -71,7 +77,7 @@ class CategoricalSampler(TensorDictModuleBase):
         ['action', 'action_log_prob', 'logits', 'observation']
     """
 
-    def __init__(self, actor: ProbabilisticTensorDictSequential):
+    def __init__(self, actor: ProbabilisticTensorDictSequential, value_head: TensorDictModule | None = None):
         super().__init__()
         if not is_lean_categorical(actor, shared_trunk=True):
             raise ValueError("CategoricalSampler needs a categorical_actor with a Categorical (integer) action spec")
@@ -87,16 +93,26 @@ class CategoricalSampler(TensorDictModuleBase):
         self.action_key = probabilistic.dist_sample_keys[0]
         self.log_prob_key = probabilistic.log_prob_key
         self.default_interaction_type = probabilistic.default_interaction_type
+        self.value_head = value_head
+        self.value_net, self.value_key = None, None
+        if value_head is not None:
+            self.value_key = value_head.out_keys[0]
+            self.value_net = tensor_module(value_head, self.value_key)
+            if self.value_net is None or list(value_head.in_keys) != self.net_out_keys[:1] or len(networks) < 2:
+                raise ValueError(f"value_head must be a plain module on the actor's trunk output {self.net_out_keys[0]!r}")
         self.in_keys = list(actor.in_keys)
-        self.out_keys = list(actor.out_keys)
+        self.out_keys = list(actor.out_keys) + ([self.value_key] if value_head is not None else [])
 
     def forward(self, tensordict):
         if (interaction_type() or self.default_interaction_type) is not InteractionType.RANDOM:
-            return self.actor(tensordict)
+            tensordict = self.actor(tensordict)
+            return tensordict if self.value_head is None else self.value_head(tensordict)
         logits = tensordict.get(self.in_key)
         for index, net in enumerate(self.nets):
             if index:  # a trunk's output, which the actor writes too
                 tensordict.set(self.net_out_keys[index - 1], logits)
+                if index == 1 and self.value_net is not None:
+                    tensordict.set(self.value_key, self.value_net(logits))
             logits = net(logits)
         # torch.distributions.Categorical(logits=logits)'s .logits (normalised), .probs, .sample()
         # and .log_prob(), with log_softmax for its logits - logsumexp (equal up to rounding)
@@ -168,15 +184,21 @@ def is_lean_categorical(actor, *, shared_trunk: bool = False) -> bool:
     )
 
 
-def collection_policy(actor):
+def collection_policy(actor, critic=None, value_key: NestedKey = "state_value"):
     """The policy a collector should run for a stochastic ``actor``.
 
     Args:
         actor: the policy the losses train.
+        critic: the critic, if any. Where it shares the actor's trunk
+            (:func:`~pg_modules.utils.shared_value_head`), the policy also writes its ``V(s)``
+            for every collected state (the trunk's output through the critic's head, a small
+            layer): an estimator run under ``set_skip_existing(True)`` on a batch collected with
+            the current parameters then keeps those values instead of running the trunk again.
+        value_key: the critic's output key.
 
     Returns:
         A :class:`CategoricalSampler` over ``actor`` where :func:`is_lean_categorical` says it
-        reproduces it, else ``actor`` itself.
+        reproduces it, else ``actor`` itself; followed by the critic's head where it shares the trunk.
 
     Example:
         >>> from torchrl.data import OneHot
@@ -185,7 +207,11 @@ def collection_policy(actor):
         >>> collection_policy(actor) is actor
         True
     """
-    return CategoricalSampler(actor) if is_lean_categorical(actor, shared_trunk=True) else actor
+    shared = shared_value_head(actor, critic, value_key) if critic is not None else None
+    value_head = cast(TensorDictModule, shared[1]) if shared is not None else None
+    if is_lean_categorical(actor, shared_trunk=True):
+        return CategoricalSampler(actor, value_head=value_head)
+    return actor if value_head is None else TensorDictSequential(actor, value_head)
 
 
 class GaussianExplorationSampler(TensorDictModuleBase):

@@ -71,7 +71,7 @@ import pg_modules.advantages as advantages
 from pg_modules.advantages import MonteCarloReturn
 from pg_modules.advantages.temporal_difference import _Estimator
 from pg_modules.modules.collection import is_lean_categorical
-from pg_modules.utils import tensor_module, with_params
+from pg_modules.utils import shared_value_head, tensor_module, with_params
 
 __all__ = [
     "PolicyGradientLoss",
@@ -381,20 +381,8 @@ class PolicyGradientLoss(LossModule):
         halves of one :class:`~torchrl.modules.ActorValueOperator` (the same trunk module
         first) and the critic's head is a plain one-in one-out module; else ``None``."""
         if "_shared_trunk_parts" not in self.__dict__:
-            actor, critic, parts = self.actor_network, self._critic, None
             value_key = getattr(self.tensor_keys, "value", None)  # QAC's critic is an action-value one
-            if (
-                value_key is not None
-                and isinstance(critic, TensorDictSequential)
-                and isinstance(actor, TensorDictSequential)
-                and len(critic.module) == 2
-                and actor.module[0] is critic.module[0]
-                and len(actor.module[0].out_keys) == 1
-                and list(critic.module[1].in_keys) == list(actor.module[0].out_keys)
-                and tensor_module(critic.module[1], value_key) is not None
-            ):
-                parts = (actor.module[0].out_keys[0], critic.module[1])
-            self.__dict__["_shared_trunk_parts"] = parts
+            self.__dict__["_shared_trunk_parts"] = shared_value_head(self.actor_network, self._critic, value_key)
         return self.__dict__["_shared_trunk_parts"]
 
     def _params(self, network_name: str, params: TensorDictBase | None = None):

@@ -332,15 +332,10 @@ def test_no_grad_unless_differentiable(name):
     torch.testing.assert_close(grads[0], grads[1], rtol=1e-4, atol=1e-5)
 
 
-@pytest.mark.parametrize("name", list(PAIRS))
-@pytest.mark.parametrize("shape", SHAPES)
-@pytest.mark.parametrize("trunk", [False, True])
-def test_image_states_reuse_next_values_and_equal_torchrl(name, shape, trunk, monkeypatch):
-    """Image observations: the critic runs on s_t and only on the s'_t that are not s_{t+1}
-    (episode ends, the batch's last step); values and estimates equal TorchRL's two passes."""
-    import pg_modules.advantages.temporal_difference as td_module
-
-    generator = torch.Generator().manual_seed(len(shape))
+def image_rollout(shape, seed=None):
+    """A rollout of 32x32 frames, ``(data, done)``: ``next`` states are the next step's states but
+    at episode ends (another frame: the final one, not the reset one) and at the batch's last step."""
+    generator = torch.Generator().manual_seed(len(shape) if seed is None else seed)
     *batch, T = shape
     frames = torch.randint(0, 4, (*batch, T + 1, 1, 32, 32), generator=generator, dtype=torch.uint8)
     done = torch.rand(*batch, T, 1, generator=generator) < 0.15
@@ -360,21 +355,70 @@ def test_image_states_reuse_next_values_and_equal_torchrl(name, shape, trunk, mo
         },
         shape,
     )
-    torch.manual_seed(0)
-    net = nn.Sequential(nn.Flatten(-3), nn.Linear(1024, 8), nn.Tanh(), nn.Linear(8, 1))
-    calls = []
+    return data, done
 
-    class Counting(nn.Module):
-        def forward(self, x):
-            calls.append(x.float().flatten(0, -4).shape[0])
-            return net(x.float().flatten(0, -4)).unflatten(0, x.shape[:-3])
 
-    value_net = TensorDictModule(Counting(), in_keys=["observation"], out_keys=["state_value"])
+class CountingCritic(nn.Module):
+    """A critic on 32x32 frames that records how many states each call gets."""
+
+    def __init__(self):
+        super().__init__()
+        torch.manual_seed(0)
+        self.net = nn.Sequential(nn.Flatten(-3), nn.Linear(1024, 8), nn.Tanh(), nn.Linear(8, 1))
+        self.calls = []
+
+    def forward(self, x):
+        self.calls.append(x.float().flatten(0, -4).shape[0])
+        return self.net(x.float().flatten(0, -4)).unflatten(0, x.shape[:-3])
+
+
+@pytest.mark.parametrize("name", list(PAIRS))
+def test_skip_existing_keeps_collected_values_and_runs_the_critic_on_episode_ends_only(name):
+    """A batch with the collector's ``V(s_t)`` only (rollout values): under ``skip_existing`` the
+    critic runs on the ``s'_t`` that are not ``s_{t+1}`` alone, the stored values are kept, and
+    the estimates equal TorchRL's on the batch without them (TorchRL's own estimator cannot take
+    ``V(s_t)`` without ``V(s'_t)``: it stacks the two tensordicts, whose keys then differ)."""
+    from tensordict.nn import set_skip_existing
+
+    data, done = image_rollout((3, 20), seed=5)
+    critic_module = CountingCritic()
+    value_net = TensorDictModule(critic_module, in_keys=["observation"], out_keys=["state_value"])
+    ours_cls, theirs_cls, kwargs = PAIRS[name]
+    theirs = theirs_cls(value_network=value_net, **kwargs)(data.clone())
+    with torch.no_grad():
+        data.set("state_value", critic_module(data["observation"]))
+    stored = data["state_value"].clone()
+    critic_module.calls.clear()
+    with set_skip_existing(True):
+        ours = ours_cls(value_network=value_net, **kwargs)(data.clone())
+    assert critic_module.calls == [int(done[:, :-1].sum()) + 3], "the next states that are no later state, nothing else"
+    assert_same(ours, theirs)
+    assert torch.equal(ours["state_value"], stored)
+    # the stored values are the ones used: other numbers give other estimates
+    data.set("state_value", stored + 1.0)
+    with set_skip_existing(True):
+        shifted = ours_cls(value_network=value_net, **kwargs)(data.clone())
+    assert not torch.allclose(shifted["advantage"], ours["advantage"])
+
+
+@pytest.mark.parametrize("name", list(PAIRS))
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("trunk", [False, True])
+def test_image_states_reuse_next_values_and_equal_torchrl(name, shape, trunk, monkeypatch):
+    """Image observations: the critic runs on s_t and only on the s'_t that are not s_{t+1}
+    (episode ends, the batch's last step); values and estimates equal TorchRL's two passes."""
+    import pg_modules.advantages.temporal_difference as td_module
+
+    data, done = image_rollout(shape)
+    batch = shape[:-1]
+    counting = CountingCritic()
+    calls = counting.calls
+    value_net = TensorDictModule(counting, in_keys=["observation"], out_keys=["state_value"])
     if trunk:  # a shared trunk's value half: the tensordict path
         from tensordict.nn import TensorDictSequential
 
         value_net = TensorDictSequential(
-            TensorDictModule(Counting(), in_keys=["observation"], out_keys=["hidden"]),
+            TensorDictModule(counting, in_keys=["observation"], out_keys=["hidden"]),
             TensorDictModule(nn.Identity(), in_keys=["hidden"], out_keys=["state_value"]),
         )
     ours, theirs = run_both(name, data, value_net)

@@ -364,6 +364,37 @@ def test_collection_policy_runs_a_shared_trunk_then_the_head(precision):
         torch.testing.assert_close(outs[0]["action_log_prob"], outs[1]["action_log_prob"], rtol=0, atol=1e-5)
 
 
+@pytest.mark.parametrize("precision", [torch.float32, BF16])
+def test_collection_policy_with_the_critic_writes_its_values(precision):
+    """Given the critic that shares the trunk, the collection policy also writes ``V(s)``: the
+    critic's own value of each state, in random and deterministic exploration; a critic of its
+    own (no shared trunk) adds nothing, and a head that is no plain module is refused."""
+    from tensordict.nn import TensorDictModule
+
+    actor, critic = build_actor_critic(nature_cfg(shared_trunk=True), CATEGORICAL, FRAMES, Categorical(6), precision=precision)
+    policy = collection_policy(actor, critic)
+    assert isinstance(policy, CategoricalSampler) and policy.out_keys == [*actor.out_keys, "state_value"]
+    frames = torch.randint(0, 256, (5, 4, 84, 84), dtype=torch.uint8)
+    with torch.no_grad():
+        expected = critic(TensorDict({"observation": frames}, [5]))["state_value"]
+        for exploration in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+            with set_exploration_type(exploration):
+                got = policy(TensorDict({"observation": frames}, [5]))
+            assert torch.equal(got["state_value"], expected), exploration
+    # any other actor on a shared trunk: the actor, then the critic's head
+    gaussian = OmegaConf.create({"name": "gaussian", "sigma": "learned", "init_sigma": 1.0, "clip": True})
+    actor, critic = build_actor_critic(mlp_cfg(shared_trunk=True), gaussian, Unbounded((4,)), Bounded(-1.0, 1.0, (2,)))
+    policy, states = collection_policy(actor, critic), TensorDict({"observation": torch.randn(5, 4)}, [5])
+    assert policy.out_keys == [*actor.out_keys, "state_value"]
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        assert torch.equal(policy(states.clone())["state_value"], critic(states.clone())["state_value"])
+    own_actor, own_critic = build_actor_critic(mlp_cfg(shared_trunk=False), CATEGORICAL, Unbounded((4,)), Categorical(3))
+    assert collection_policy(own_actor, own_critic).out_keys == own_actor.out_keys
+    nature_actor = build_actor_critic(nature_cfg(shared_trunk=True), CATEGORICAL, FRAMES, Categorical(6))[0]
+    with pytest.raises(ValueError, match="value_head must be a plain module on the actor's trunk output 'hidden'"):
+        CategoricalSampler(nature_actor, value_head=TensorDictModule(nn.Linear(512, 1), ["observation"], ["state_value"]))
+
+
 def test_a_broken_chain_is_not_sampled_lean():
     """A head that does not read the trunk's output: the collector runs the actor itself."""
     from tensordict.nn import TensorDictModule

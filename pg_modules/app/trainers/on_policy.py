@@ -20,18 +20,29 @@ or, for the algorithms with :attr:`~pg_modules.app.algorithms.base.Algorithm.epo
 ``algo.minibatch_size``), the advantage is
 computed once on the batch and the loss runs on minibatches drawn without
 replacement from a TorchRL replay buffer, ``epochs`` times over.
+
+Rollout values: where the critic shares the actor's trunk (``network.shared_trunk``, A2C and
+PPO on Atari) and the collector runs in this process, the collection policy also writes the
+critic's ``V(s)`` of every state it visits (:func:`~pg_modules.modules.collection.collection_policy`),
+and the update computes the advantage before the loss under ``set_skip_existing(True)``: the
+estimator keeps those values and runs the critic only on the next states that are not the next
+step's states. The batch was collected with the parameters the update starts from, so the
+values are the ones the estimator would compute (as SB3 and CleanRL keep theirs).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import cast
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import set_skip_existing
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer, SamplerWithoutReplacement
 
+from pg_modules.advantages.temporal_difference import _Estimator
 from pg_modules.app.algorithms import algorithm, build_loss, build_model
 from pg_modules.app.builders.envs import make_env
 from pg_modules.app.trainers import collectors
@@ -104,7 +115,14 @@ class OnPolicyTrainer(Trainer):
         keep_next = self.critic is not None or cfg.env.get("normalize_rewards", False)
         # the collector samples with a lean stand-in of a categorical actor (its parameters, the
         # same draws; ~+20% steps/s on CartPole A2C, see CategoricalSampler); else the actor itself
-        self.collection_policy = collection_policy(self.actor)
+        value_key = getattr(self.loss.tensor_keys, "value", None)
+        # rollout values: with a critic that shares the actor's trunk, the policy also writes V(s)
+        # (the critic's head on the trunk output it computes anyway), which the update's estimator
+        # keeps (_update); exact where the batch was collected with the parameters the update
+        # starts from: a collector in this process, between two updates
+        rollout_critic = self.critic if not collectors.in_workers(cfg.collector) and self._td_estimator() else None
+        self.collection_policy = collection_policy(self.actor, rollout_critic, value_key)
+        self.rollout_values = value_key is not None and value_key in self.collection_policy.out_keys
         policy = self.collection_policy
         if not collectors.in_workers(cfg.collector):  # in this process: a signal or the budget ends a batch mid-rollout
             policy = collectors.StoppablePolicy(policy, self._collection_should_stop)
@@ -124,13 +142,18 @@ class OnPolicyTrainer(Trainer):
         raw_reward = batch.get(("next", "reward"))
         if self.reward_clipping:
             batch.set(("next", "reward"), raw_reward.sign())
+        if self.rollout_values or self.minibatches is not None:
+            # advantage and value target once for the batch (the losses use them when present);
+            # with rollout values the estimator keeps the collector's V(s_t) and runs the critic
+            # only on the next states that are not the next step's states (the batch's last
+            # step, episode ends); on a copy: the collector refills its own tensordict
+            batch = batch.copy()
+            with torch.no_grad(), set_skip_existing(True) if self.rollout_values else contextlib.nullcontext():
+                self.loss.value_estimator(batch)
         if self.minibatches is None:
             losses, grad_norm = self._gradient_step(batch)
         else:
-            # PPO: advantage and value target once for the batch (TorchRL's losses use them
-            # when present), then `epochs` passes over shuffled minibatches
-            with torch.no_grad():
-                self.loss.value_estimator(batch)
+            # PPO: `epochs` passes over shuffled minibatches
             self.minibatches.empty()
             # the minibatches need no next states once the advantage is in (docs/design.md)
             self.minibatches.extend(batch.exclude("next").reshape(-1))
@@ -146,6 +169,10 @@ class OnPolicyTrainer(Trainer):
         self._since_log.append((losses, grad_norm))
         self._track_episodes(batch, raw_reward)
         return self._row() if self.log_due() else None
+
+    def _td_estimator(self) -> bool:
+        """Whether the loss's value estimator is one of ours that runs a critic (TD family, GAE)."""
+        return self.critic is not None and isinstance(self.loss.value_estimator, _Estimator)
 
     def _log_extra(self) -> dict:
         return {"train/lr": self.optimizer.param_groups[0]["lr"]}

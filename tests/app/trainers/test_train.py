@@ -352,7 +352,7 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
     assert isinstance(lean.collector.policy, StoppablePolicy) and isinstance(lean.collector.policy.policy, CategoricalSampler)
     assert lean.collector.policy.policy.actor is lean.actor
     assert lean.env.device is None
-    monkeypatch.setattr(on_policy, "collection_policy", lambda actor: actor)
+    monkeypatch.setattr(on_policy, "collection_policy", lambda actor, *_: actor)
     monkeypatch.setattr(on_policy, "_device_less_env", lambda cfg, device: False)
     plain, plain_batches = run("plain")
     assert plain.collector.policy.policy is plain.actor and plain.env.device == torch.device("cpu")
@@ -372,6 +372,42 @@ def test_a2c_collects_with_the_lean_sampler_and_learns_as_with_the_actor(tmp_pat
         returns.append(evaluate(env, trainer.actor, 100))
         env.close()
     assert torch.equal(returns[0], returns[1]) and torch.equal(returns[0], returns[2])
+
+
+@pytest.mark.parametrize("algo", ["a2c", "ppo"])
+def test_rollout_values_change_no_update(tmp_path, monkeypatch, algo):
+    """With a shared trunk the collector writes the critic's V(s) and the estimator keeps it
+    (rollout values): the same batches and, over batches with episode ends, the same parameters
+    as the trainer that runs the critic on every state in the estimator."""
+    import pg_modules.app.trainers.on_policy as on_policy
+    from pg_modules.modules.collection import collection_policy
+
+    overrides = [f"algo={algo}", "env=cartpole", "seed=4", "network.shared_trunk=true", "logger.progress_bar=false"]
+    if algo == "ppo":
+        overrides += ["env.num_envs=4", "collector.steps_per_env=32", "algo.minibatch_size=32"]
+
+    def run(name):
+        trainer = OnPolicyTrainer(compose_cfg(*overrides), tmp_path / name)
+        ends, initial = 0, {key: value.clone() for key, value in trainer.loss.state_dict().items()}
+        try:
+            for i, batch in enumerate(trainer.collector):
+                ends += int(batch["next", "done"].sum())
+                trainer._update(batch, 0)
+                if i == 12:
+                    break
+        finally:
+            trainer.collector.shutdown()
+        return trainer, ends, initial
+
+    kept, ends, initial = run("rollout_values")
+    assert kept.rollout_values and "state_value" in kept.collection_policy.out_keys
+    assert ends > 3, "batches with episode ends inside them"
+    monkeypatch.setattr(on_policy, "collection_policy", lambda actor, *_: collection_policy(actor))
+    recomputed, _, _ = run("recomputed")
+    assert not recomputed.rollout_values
+    for (name, got), expected in zip(kept.loss.state_dict().items(), recomputed.loss.state_dict().values(), strict=True):
+        torch.testing.assert_close(got, expected, rtol=0, atol=1e-6, msg=name)
+    assert any(not torch.equal(value, initial[key]) for key, value in kept.loss.state_dict().items()), "the updates moved it"
 
 
 def test_resume_keeps_the_checkpoints_precision(tmp_path):
