@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from tensordict.nn import set_skip_existing
 from torch import nn
 from torch.distributions import Categorical
 
@@ -192,12 +193,15 @@ def test_ppo_iterations_end_on_cleanrl_ppo_atari_weights():
             assert not batch["next", "truncated"].any()  # CleanRL's dones would not bootstrap one
             assert batch["next", "reward"].abs().sum() > 0, "no reward in the batch"
             ends += int(batch["next", "done"].sum())
-            ours_batch = batch.clone()
+            # V(s) of the rollout (the collector's, which the update's estimator keeps) and of
+            # its last next state, as the update's value estimator sees them
+            assert trainer.rollout_values
+            with torch.no_grad(), set_skip_existing(True):
+                estimated = trainer.loss.value_estimator(batch.copy())
+            values = estimated["state_value"].squeeze(-1)
+            next_value = estimated["next", "state_value"][:, -1].squeeze(-1)
             torch.manual_seed(iteration)
-            trainer._update(ours_batch, frames_before_batch=(iteration - 1) * envs * steps)
-            # V(s) of the rollout and of its last next state, as the update's value estimator saw them
-            values = ours_batch["state_value"].squeeze(-1)
-            next_value = ours_batch["next", "state_value"][:, -1].squeeze(-1)
+            trainer._update(batch.clone(), frames_before_batch=(iteration - 1) * envs * steps)
             with torch.no_grad():  # the same V(s) as CleanRL's agent gives, up to float32 rounding
                 torch.testing.assert_close(values, agent.get_value(batch["observation"].flatten(0, 1).float()).view(envs, steps))
                 torch.testing.assert_close(next_value, agent.get_value(batch["next", "observation"][:, -1].float()).view(-1))
