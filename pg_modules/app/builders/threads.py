@@ -9,7 +9,9 @@ and then makes the calls that use it wait), and takes the fewest threads unless 
 :data:`~pg_modules.modules.precision.THREADS_MARGIN` times faster
 (:func:`~pg_modules.modules.precision.fastest_threads`). One usable core is one thread; on a GPU
 torch's default is left. The timings share ``precision=auto``'s cache
-(:func:`~pg_modules.app.builders.precision.cache_file`).
+(:func:`~pg_modules.app.builders.precision.cache_file`) for :data:`THREADS_CACHE_SECONDS`: what
+a second core gives depends on the rest of the machine's load (a virtual machine's neighbours),
+which changes from hour to hour where the instruction set does not.
 
 Example:
     >>> from hydra import compose, initialize_config_dir
@@ -25,6 +27,7 @@ Example:
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 
 import torch
@@ -40,7 +43,10 @@ from pg_modules.app.builders.precision import (
 )
 from pg_modules.modules.precision import THREADS_MARGIN, fastest_threads, time_threads
 
-__all__ = ["ThreadsChoice", "threads_choice", "usable_cores", "set_threads"]
+__all__ = ["ThreadsChoice", "threads_choice", "usable_cores", "set_threads", "THREADS_CACHE_SECONDS"]
+
+#: how long ``threads=auto`` keeps a measurement (seconds since ``measured_at`` in its cache entry)
+THREADS_CACHE_SECONDS = 3600.0
 
 
 @dataclass(frozen=True)
@@ -92,11 +98,11 @@ def threads_choice(cfg, env, device: torch.device) -> ThreadsChoice:
     key = f"threads {list(counts)}; {network_key(cfg, device, shape, spec.dtype, batch)}"
     names = [str(count) for count in counts]
     cached = read_cache().get(key)
-    if valid_timings(cached, names):
+    if valid_timings(cached, [*names, "measured_at"]) and 0 <= time.time() - cached["measured_at"] < THREADS_CACHE_SECONDS:
         timings, source = {count: cached[str(count)] for count in counts}, f"cached in {cache_file()}"
     else:
         timings, source = time_threads(*timing_example(cfg.network, spec, shape, batch, device), counts), "measured"
-        write_cache(key, {str(count): seconds for count, seconds in timings.items()})
+        write_cache(key, {**{str(count): seconds for count, seconds in timings.items()}, "measured_at": time.time()})
     count = fastest_threads(timings)
     torch.set_num_threads(count)
     figures = ", ".join(f"{n} thread{'s' if n > 1 else ''} {seconds * 1e3:.2f} ms" for n, seconds in timings.items())

@@ -4,13 +4,14 @@ with 1 and with every usable core, cached, logged; explicit counts are set as th
 import json
 import logging
 import os
+import time
 
 import pytest
 import torch
 
 from pg_modules.app.builders import precision as cache_module
 from pg_modules.app.builders.envs import make_env
-from pg_modules.app.builders.threads import threads_choice, usable_cores
+from pg_modules.app.builders.threads import THREADS_CACHE_SECONDS, threads_choice, usable_cores
 from pg_modules.app.config import ConfigError
 from pg_modules.app.config.validation import validate
 from pg_modules.app.trainers import OnPolicyTrainer
@@ -69,11 +70,28 @@ def test_auto_measures_once_then_reads_the_cache(cache):
     first = choose("threads=auto")
     (key, timings), *others = json.loads(cache.read_text()).items()
     cores = usable_cores()
-    assert not others and key.startswith(f"threads [1, {cores}]; ") and set(timings) == {"1", str(cores)}
+    assert not others and key.startswith(f"threads [1, {cores}]; ") and set(timings) == {"1", str(cores), "measured_at"}
     assert first.note.startswith(f"threads=auto: {first.count} (float32 forward+backward of network=mlp on 8 observations: ")
     assert first.note.endswith("; measured)") and torch.get_num_threads() == first.count
     second = choose("threads=auto")
     assert second.count == first.count and second.note.endswith(f"; cached in {cache})")
+
+
+@pytest.mark.skipif(not TWO_CORES, reason="needs two usable cores")
+@pytest.mark.parametrize("age", [THREADS_CACHE_SECONDS + 1, -60.0, None])
+def test_auto_measures_again_after_the_cache_time(cache, age):
+    """An entry older than THREADS_CACHE_SECONDS, from the future (a clock set back) or without a
+    time (written before entries had one) is measured again, and the new timings replace it."""
+    choose("threads=auto")
+    key, timings = next(iter(json.loads(cache.read_text()).items()))
+    stale = {name: 1.0 for name in timings if name != "measured_at"}
+    if age is not None:
+        stale["measured_at"] = time.time() - age
+    cache.write_text(json.dumps({key: stale}))
+    again = choose("threads=auto")
+    assert again.note.endswith("; measured)")
+    fresh = json.loads(cache.read_text())[key]
+    assert fresh["1"] != 1.0 and 0 <= time.time() - fresh["measured_at"] < 60
 
 
 @pytest.mark.skipif(not TWO_CORES, reason="needs two usable cores")
@@ -82,7 +100,7 @@ def test_the_cached_timings_decide_and_the_run_logs_them(cache, tmp_path, caplog
     key = next(iter(json.loads(cache.read_text())))
     cores = usable_cores()
     for timings, count in (({"1": 3e-3, str(cores): 1e-3}, cores), ({"1": 1e-3, str(cores): 0.95e-3}, 1)):
-        cache.write_text(json.dumps({key: timings}))
+        cache.write_text(json.dumps({key: {**timings, "measured_at": time.time()}}))
         cfg = compose_cfg(*CARTPOLE, "threads=auto", "total_frames=16", "logger.progress_bar=false", "precision=float32")
         trainer = OnPolicyTrainer(cfg, tmp_path / f"run{count}")
         assert torch.get_num_threads() == count
