@@ -130,10 +130,17 @@ def tensor_module(module: nn.Module, out_key) -> nn.Module | None:
 
 
 def shared_value_head(actor: nn.Module, critic: nn.Module | None, value_key) -> tuple[NestedKey, nn.Module] | None:
-    """``(trunk output key, critic head)`` when ``actor`` and ``critic`` are the policy and value
-    halves of one :class:`~torchrl.modules.ActorValueOperator` (the same trunk module first) and
-    the critic's head is a plain one-in one-out module writing ``value_key`` (:func:`tensor_module`);
-    else ``None``.
+    """The critic's head where ``actor`` and ``critic`` share a trunk.
+
+    Args:
+        actor: a policy (the policy half of a :class:`~torchrl.modules.ActorValueOperator`, say).
+        critic: a critic, or ``None``.
+        value_key: the critic's output key (``None``: no state-value critic, as QAC's).
+
+    Returns:
+        ``(trunk output key, critic head)`` when ``actor`` and ``critic`` are the policy and value
+        halves of one operator (the same trunk module first) and the critic's head is a plain
+        one-in one-out module writing ``value_key`` (:func:`tensor_module`); else ``None``.
 
     Example:
         >>> from tensordict.nn import TensorDictModule
@@ -147,20 +154,22 @@ def shared_value_head(actor: nn.Module, critic: nn.Module | None, value_key) -> 
         >>> key, head is operator.get_value_operator().module[1]
         ('hidden', True)
     """
-    from tensordict.nn import TensorDictSequential
+    from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 
     if value_key is None or not isinstance(critic, TensorDictSequential) or not isinstance(actor, TensorDictSequential):
         return None
-    trunk = actor.module[0]
+    actor_parts, critic_parts = cast(nn.ModuleList, actor.module), cast(nn.ModuleList, critic.module)
+    trunk = cast(TensorDictModuleBase, actor_parts[0])
+    head = cast(TensorDictModuleBase, critic_parts[-1])
     if not (
-        len(critic.module) == 2
-        and trunk is critic.module[0]
+        len(critic_parts) == 2
+        and trunk is critic_parts[0]
         and len(trunk.out_keys) == 1
-        and list(critic.module[1].in_keys) == list(trunk.out_keys)
-        and tensor_module(critic.module[1], value_key) is not None
+        and list(head.in_keys) == list(trunk.out_keys)
+        and tensor_module(head, value_key) is not None
     ):
         return None
-    return trunk.out_keys[0], critic.module[1]
+    return trunk.out_keys[0], head
 
 
 def atomic_write_text(path, text: str) -> None:

@@ -184,7 +184,7 @@ def is_lean_categorical(actor, *, shared_trunk: bool = False) -> bool:
     )
 
 
-def collection_policy(actor, critic=None, value_key: NestedKey = "state_value"):
+def collection_policy(actor, critic=None, value_key: NestedKey | None = "state_value"):
     """The policy a collector should run for a stochastic ``actor``.
 
     Args:
@@ -194,7 +194,7 @@ def collection_policy(actor, critic=None, value_key: NestedKey = "state_value"):
             for every collected state (the trunk's output through the critic's head, a small
             layer): an estimator run under ``set_skip_existing(True)`` on a batch collected with
             the current parameters then keeps those values instead of running the trunk again.
-        value_key: the critic's output key.
+        value_key: the critic's output key (``None``: none to write, as for QAC's action-value critic).
 
     Returns:
         A :class:`CategoricalSampler` over ``actor`` where :func:`is_lean_categorical` says it
