@@ -16,7 +16,7 @@ defaults:
 
 seed: 0
 device: auto              # auto: CUDA when present, else CPU; or cpu, cuda, cuda:1 ...
-threads: auto             # torch CPU threads: auto (1, or one per usable core where that trains the network >= 1.25x faster; measured once, cached; docs/guide.md), N, or 0 (torch's default). The envs' own threads come on top
+threads: auto             # torch CPU threads: auto (1, or one per usable core where that trains the network >= 1.25x faster; measured, cached for an hour; docs/guide.md), N, or 0 (torch's default). The envs' own threads come on top
 precision: auto           # networks' compute dtype: auto (bfloat16 autocast where it times >= 1.1x faster for this network on this machine, else float32; docs/guide.md) | float32 | bfloat16
 total_frames: 300000      # budget in env frames (agent steps, all envs together)
 resume: null              # a run folder (or its checkpoint.pt) to continue

@@ -117,7 +117,7 @@ def precision_choice(cfg, env, device: torch.device) -> PrecisionChoice:
     if valid_timings(cached, ("float32", "bfloat16")):
         timings, source = cached, f"cached in {cache_file()}"
     else:
-        timings, source = _measure(cfg.network, spec, shape, batch, device), "measured"
+        timings, source = time_precisions(*timing_example(cfg.network, spec, shape, batch, device)), "measured"
         write_cache(key, timings)
     dtype = fastest_precision(timings)
     ratio = timings["float32"] / timings["bfloat16"]
@@ -127,11 +127,6 @@ def precision_choice(cfg, env, device: torch.device) -> PrecisionChoice:
         f"bfloat16 {ratio:.2f}x as fast, taken from {AUTO_MARGIN}x; {source})"
     )
     return PrecisionChoice(dtype, note)
-
-
-def _measure(network_cfg, spec, shape, batch: int, device: torch.device) -> dict[str, float]:
-    """:func:`time_precisions` of a throwaway network of ``network_cfg``."""
-    return time_precisions(*timing_example(network_cfg, spec, shape, batch, device))
 
 
 def _cache_key(cfg, device: torch.device, shape, dtype: torch.dtype, batch: int) -> str:
