@@ -57,10 +57,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-try:
-    import benchmarks  # noqa: F401
-except ImportError:  # run from a checkout: python benchmarks/ale_env_rate.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# run from a checkout: python benchmarks/ale_env_rate.py (first on the path: TorchRL's wheel installs a
+# top-level ``benchmarks`` namespace package of its own)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.ale_reference import ale_gym_wrapper_env, make_pong_env  # noqa: E402
 from pg_modules.envs.ale import RAW_FRAMES, AleVectorEnv, make_native_vector_env  # noqa: E402

@@ -84,10 +84,9 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from torchrl.envs import ExplorationType, set_exploration_type  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-try:
-    import benchmarks  # noqa: F401
-except ImportError:  # run from a checkout: python benchmarks/pong_pipeline.py
-    sys.path.insert(0, str(ROOT))
+# run from a checkout: python benchmarks/pong_pipeline.py (first on the path: TorchRL's wheel installs a
+# top-level ``benchmarks`` namespace package of its own)
+sys.path.insert(0, str(ROOT))
 
 from benchmarks.ale_reference import ale_gym_wrapper_env, make_ale_vector_env, make_pong_env  # noqa: E402
 from pg_modules.advantages import temporal_difference  # noqa: E402

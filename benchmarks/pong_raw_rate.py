@@ -34,10 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-try:
-    import benchmarks  # noqa: F401
-except ImportError:  # run from a checkout: python benchmarks/pong_raw_rate.py
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# run from a checkout: python benchmarks/pong_raw_rate.py (first on the path: TorchRL's wheel installs a
+# top-level ``benchmarks`` namespace package of its own)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.ale_reference import make_ale_vector_env, make_pong_env  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402

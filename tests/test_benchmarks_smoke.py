@@ -1,6 +1,12 @@
-"""Smoke tests of the REINFORCE Pong vs 2016 comparison (benchmarks/karpathy_pg_pong.py, benchmarks/reinforce_pong_vs_2016.py)."""
+"""Smoke tests of the benchmarks: the REINFORCE Pong vs 2016 comparison (benchmarks/karpathy_pg_pong.py,
+benchmarks/reinforce_pong_vs_2016.py), and the scripts that import our benchmarks package run from a checkout."""
 
 from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -83,3 +89,22 @@ def test_comparison_plot_and_table_with_runs_of_unequal_length(tmp_path):
     assert cmp.value_at(ours, 10 * 60) == pytest.approx(np.linspace(-21, -15, 40)[19])
     assert cmp.value_at(numpy_run, 25 * 60) == pytest.approx(-21 + 0.25)
     assert cmp.steps_per_second(ours) == pytest.approx(1000.0)
+
+
+_BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+#: the scripts that import our own ``benchmarks`` package (TorchRL's wheel installs a top-level
+#: ``benchmarks`` namespace package too, which a script run from a checkout must not pick up)
+_IMPORTING_BENCHMARKS = sorted(
+    path.name for path in _BENCHMARKS.glob("*.py") if re.search(r"^\s*from benchmarks[ .]", path.read_text(), re.M)
+)
+
+
+@pytest.mark.parametrize("script", _IMPORTING_BENCHMARKS)
+def test_benchmark_script_runs_from_a_checkout(script, tmp_path):
+    """``python benchmarks/<script> --help`` from another folder: the script finds our package."""
+    assert len(_IMPORTING_BENCHMARKS) >= 5
+    done = subprocess.run(
+        [sys.executable, str(_BENCHMARKS / script), "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "usage:" in done.stdout
