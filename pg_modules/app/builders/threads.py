@@ -43,7 +43,19 @@ from pg_modules.app.builders.precision import (
 )
 from pg_modules.modules.precision import THREADS_MARGIN, fastest_threads, time_threads
 
-__all__ = ["ThreadsChoice", "threads_choice", "usable_cores", "set_threads", "THREADS_CACHE_SECONDS"]
+__all__ = [
+    "ThreadsChoice",
+    "threads_choice",
+    "collection_threads",
+    "usable_cores",
+    "set_threads",
+    "THREADS_CACHE_SECONDS",
+    "NATIVE_THREAD_BACKENDS",
+]
+
+#: env backends that step on native threads of their own (the ALE's C++ vector env): collection
+#: leaves the cores to them (:func:`collection_threads`)
+NATIVE_THREAD_BACKENDS = ("atari", "pong")
 
 #: how long ``threads=auto`` keeps a measurement (seconds since ``measured_at`` in its cache entry)
 THREADS_CACHE_SECONDS = 3600.0
@@ -111,3 +123,37 @@ def threads_choice(cfg, env, device: torch.device) -> ThreadsChoice:
         f"{figures}, mean calls, more threads taken from {THREADS_MARGIN}x faster; {source})"
     )
     return ThreadsChoice(count, note)
+
+
+def collection_threads(cfg, device: torch.device, threads: int) -> int:
+    """Torch's CPU threads while the collector runs (``collector.threads``); the update keeps ``threads``.
+
+    ``collector.threads=N`` sets N. ``auto``: 1 where the env steps on native threads of its own
+    (:data:`NATIVE_THREAD_BACKENDS`) and the policy runs in this process on the CPU
+    (``collector.kind=single``), else ``threads``. Torch's idle OpenMP workers spin for a while after
+    each operation and keep a core from the ALE's threads: on the 2-core AMD EPYC VM A2C Pong's
+    collection took 6-9% less time with one torch thread and REINFORCE Pong's 13% less, the
+    updates (at 2 threads) the same (``docs/benchmarks.md``).
+
+    Args:
+        cfg: the run config (``collector``, ``env.backend``).
+        device: the device the networks run on.
+        threads: the run's torch threads (``threads`` resolved).
+
+    Returns:
+        The thread count for collection.
+
+    Example:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"collector": {"kind": "single", "threads": "auto"}, "env": {"backend": "atari"}})
+        >>> collection_threads(cfg, torch.device("cpu"), 2)
+        1
+        >>> cfg.env.backend = "gym"
+        >>> collection_threads(cfg, torch.device("cpu"), 2)
+        2
+    """
+    chosen = cfg.collector.get("threads", "auto")
+    if chosen != "auto":
+        return int(chosen)
+    native = cfg.env.backend in NATIVE_THREAD_BACKENDS and cfg.collector.get("kind", "single") == "single"
+    return 1 if native and device.type == "cpu" else threads

@@ -190,6 +190,12 @@ def _ray_imports(cfg):
         raise ConfigError(hint)
 
 
+def _collection_threads(cfg):
+    value = get(cfg, "collector.threads")
+    if value != "auto" and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+        fail("collector.threads", value, "must be auto or an integer >= 1 (torch's threads while collecting)")
+
+
 _BATCH = (
     Choice("mode", COLLECTOR_MODES),
     Int("episodes_per_batch", 1),
@@ -209,7 +215,7 @@ COLLECTOR = Options(
             "ray": Schema("collector", (*_MULTI.fields, Str("ray_address", optional=True)), (*_MULTI.rules, _ray_imports)),
         },
     ),
-    common=Schema("collector", _BATCH),
+    common=Schema("collector", _BATCH, (_collection_threads,), also=("threads",)),
     hint=" (choose it with collector=<kind>)",
     default="single",
 )

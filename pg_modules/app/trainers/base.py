@@ -53,7 +53,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 
 from pg_modules.app.builders.envs import make_env, make_eval_env
 from pg_modules.app.builders.precision import precision_choice
-from pg_modules.app.builders.threads import set_threads, threads_choice
+from pg_modules.app.builders.threads import collection_threads, set_threads, threads_choice
 from pg_modules.app.config import ConfigError
 from pg_modules.app.run_folder import CHECKPOINT_NAME, LOGS_FOLDER, first_line, resume_override
 from pg_modules.app.trainers.checkpoint import (
@@ -151,6 +151,13 @@ class Trainer:
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
         # threads=auto times the network with 1 and with every usable core; precision=auto then times it with those threads
         self.threads_note = threads_choice(cfg, self.env, self.device).note
+        # collector.threads: torch's threads while collecting (auto: 1 where the ALE's own threads step the env)
+        self.update_threads = torch.get_num_threads()
+        self.collection_threads = collection_threads(cfg, self.device, self.update_threads)
+        if self.collection_threads != self.update_threads:
+            self.threads_note += (
+                f"; collection: collector.threads={cfg.collector.get('threads', 'auto')}: {self.collection_threads}"
+            )
         self.precision, self.precision_note = run_precision(cfg, self.env, self.device, saved)
         self._build()
         try:
@@ -664,13 +671,22 @@ class Trainer:
 
 
 def _until_error_after_stop(batches, trainer: Trainer):
-    """``batches``, ended without an error when the collector fails after a stop signal (a
-    Ctrl-C in a terminal also reaches the collector's worker processes): the trainer's state is
-    that of the last finished batch, which the interrupted run then saves."""
+    """``batches``, each collected with the trainer's :attr:`~Trainer.collection_threads`, ended
+    without an error when the collector fails after a stop signal (a Ctrl-C in a terminal also
+    reaches the collector's worker processes): the trainer's state is that of the last finished
+    batch, which the interrupted run then saves."""
     iterator = iter(batches)
+    # collector.threads: torch's threads while collecting, the update's (threads) after each batch
+    switch = trainer.collection_threads != trainer.update_threads
     while True:
         try:
-            batch = next(iterator)
+            if switch:
+                torch.set_num_threads(trainer.collection_threads)
+            try:
+                batch = next(iterator)
+            finally:
+                if switch:
+                    torch.set_num_threads(trainer.update_threads)
         except StopIteration:
             return
         except CollectionStopped:  # the budget or a signal, mid-batch: the batch is dropped

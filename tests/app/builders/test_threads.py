@@ -11,7 +11,7 @@ import torch
 
 from pg_modules.app.builders import precision as cache_module
 from pg_modules.app.builders.envs import make_env
-from pg_modules.app.builders.threads import THREADS_CACHE_SECONDS, threads_choice, usable_cores
+from pg_modules.app.builders.threads import THREADS_CACHE_SECONDS, collection_threads, threads_choice, usable_cores
 from pg_modules.app.config import ConfigError
 from pg_modules.app.config.validation import validate
 from pg_modules.app.trainers import OnPolicyTrainer
@@ -121,3 +121,57 @@ def test_auto_is_the_default():
     cfg = compose_cfg(*CARTPOLE)
     assert cfg.threads == "auto"
     validate(cfg)
+
+
+# ---------------------------------------------------------------- collector.threads
+@pytest.mark.parametrize(
+    "overrides, device, expected",
+    [
+        (("env=pong", "algo=reinforce"), "cpu", 1),  # the ALE's threads step the env
+        (("env=atari", "algo=a2c"), "cpu", 1),
+        (("env=atari", "algo=a2c", "collector=multi_sync"), "cpu", 3),  # the policy runs in the workers
+        (("env=atari", "algo=a2c"), "cuda", 3),  # the policy runs on the GPU
+        (("env=cartpole", "algo=a2c"), "cpu", 3),  # a Python env: the run's threads
+        (("env=cartpole", "algo=a2c", "collector.threads=2"), "cpu", 2),
+        (("env=atari", "algo=a2c", "collector.threads=4"), "cpu", 4),
+    ],
+)
+def test_collection_threads(overrides, device, expected):
+    cfg = compose_cfg(*overrides)
+    validate(cfg) if device == "cpu" and "collector=multi_sync" not in overrides else None
+    assert collection_threads(cfg, torch.device(device), 3) == expected
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "many", "true", "1.5"])
+def test_bad_collection_threads_are_refused_by_name(value):
+    with pytest.raises(
+        ConfigError, match=r"^collector\.threads = .*: must be auto or an integer >= 1 \(torch's threads while collecting\)$"
+    ):
+        validate(compose_cfg(*CARTPOLE, f"collector.threads={value}"))
+
+
+def test_an_atari_run_collects_with_one_thread_and_updates_with_its_own(tmp_path, caplog):
+    """Torch's thread count seen by the collection policy and by the loss in a real A2C Pong run
+    (threads=2, collector.threads=auto): 1 while collecting, 2 in the updates, and logged."""
+    cfg = compose_cfg(
+        "algo=a2c",
+        "env=atari",
+        "env.num_envs=2",
+        "threads=2",
+        "total_frames=40",
+        "eval.episodes=1",
+        "eval.max_steps=10",
+        "logger.progress_bar=false",
+        "checkpoint.interval_frames=0",
+    )
+    trainer = OnPolicyTrainer(cfg, tmp_path / "run")
+    seen = {"collection": set(), "update": set()}
+    trainer.collection_policy.register_forward_pre_hook(lambda *_: seen["collection"].add(torch.get_num_threads()))
+    trainer.loss.register_forward_pre_hook(lambda *_: seen["update"].add(torch.get_num_threads()))
+    with caplog.at_level(logging.INFO, logger="pg_modules"):
+        result = trainer.train()
+    assert result["updates"] >= 2
+    assert seen == {"collection": {1}, "update": {2}}
+    assert torch.get_num_threads() == 2
+    line = next(r.getMessage() for r in caplog.records if r.getMessage().startswith("machine: "))
+    assert "threads=2; collection: collector.threads=auto: 1" in line
