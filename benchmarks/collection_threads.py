@@ -3,9 +3,10 @@
 Builds the trainer of ``train.py algo=<algo> env=<env> threads=<--threads>`` and iterates its
 collector, each batch collected with either one torch thread or ``--threads`` (which one first
 alternating from round to round), then updated with ``--threads`` as the trainer does. Prints the
-median collection and update time per agent step of each, and the ratio of the collection times
-(what ``collector.threads=auto`` takes for the ALE backends: 1). The two take turns in one process,
-so that the machine's slower spells fall on both alike.
+median collection and update time per agent step of each, the ratio of the collection times
+and that of collection and update together (``collector.threads=auto`` takes 1 for
+``env=pong``). The two take turns in one process, so that the machine's slower spells fall on both
+alike.
 
     python benchmarks/collection_threads.py [--algo a2c] [--env pong] [--threads 2] [--rounds 40] [override ...]
 """
@@ -78,6 +79,8 @@ def main(argv=None) -> None:
         )
     ratio = statistics.median(collection[1]) / statistics.median(collection[args.threads])
     print(f"  collection time at 1 thread / at {args.threads}: {ratio:.2f}")
+    whole = {count: statistics.median(collection[count]) + statistics.median(update[count]) for count in counts}
+    print(f"  collection + update with 1 collection thread / with {args.threads}: {whole[1] / whole[args.threads]:.2f}")
 
 
 if __name__ == "__main__":

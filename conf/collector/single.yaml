@@ -5,4 +5,4 @@ mode: episodes          # episodes: whole episodes per update (REINFORCE) | step
 episodes_per_batch: 20  # mode=episodes: whole episodes per update (Karpathy: 10)
 frames_per_batch: 512   # mode=episodes: env steps the collector takes between checks
 steps_per_env: 5        # mode=steps: a batch is env.num_envs x steps_per_env frames
-threads: auto           # torch threads while collecting: auto = 1 where the ALE's own threads step the env (env=atari|pong, kind=single, CPU), else the run's threads; N
+threads: auto           # torch threads while collecting: auto = 1 for env=pong (the ALE's threads step it; kind=single, CPU), else the run's threads; N

@@ -50,12 +50,13 @@ __all__ = [
     "usable_cores",
     "set_threads",
     "THREADS_CACHE_SECONDS",
-    "NATIVE_THREAD_BACKENDS",
+    "ONE_THREAD_BACKENDS",
 ]
 
-#: env backends that step on native threads of their own (the ALE's C++ vector env): collection
-#: leaves the cores to them (:func:`collection_threads`)
-NATIVE_THREAD_BACKENDS = ("atari", "pong")
+#: env backends whose collection ``collector.threads=auto`` runs on one torch thread: the ALE's own
+#: threads step the games while torch works on small tensors between their steps (Karpathy's
+#: transforms, a 6400-200-1 MLP); see :func:`collection_threads`
+ONE_THREAD_BACKENDS = ("pong",)
 
 #: how long ``threads=auto`` keeps a measurement (seconds since ``measured_at`` in its cache entry)
 THREADS_CACHE_SECONDS = 3600.0
@@ -128,12 +129,12 @@ def threads_choice(cfg, env, device: torch.device) -> ThreadsChoice:
 def collection_threads(cfg, device: torch.device, threads: int) -> int:
     """Torch's CPU threads while the collector runs (``collector.threads``); the update keeps ``threads``.
 
-    ``collector.threads=N`` sets N. ``auto``: 1 where the env steps on native threads of its own
-    (:data:`NATIVE_THREAD_BACKENDS`) and the policy runs in this process on the CPU
-    (``collector.kind=single``), else ``threads``. Torch's idle OpenMP workers spin for a while after
-    each operation and keep a core from the ALE's threads: on the 2-core AMD EPYC VM A2C Pong's
-    collection took 6-9% less time with one torch thread and REINFORCE Pong's 13% less, the
-    updates (at 2 threads) the same (``docs/benchmarks.md``).
+    ``collector.threads=N`` sets N. ``auto``: 1 for the backends of :data:`ONE_THREAD_BACKENDS`
+    (``env=pong``) with the policy in this process on the CPU (``collector.kind=single``), else
+    ``threads``. Torch's idle OpenMP workers spin for a while after each operation and keep a core
+    from the ALE's threads: on the 2-core AMD EPYC VM one collection thread took 3-6% off
+    REINFORCE Pong's collection; A2C Pong's (``env=atari``) lost it again in the update after it
+    (``docs/design.md``, ``benchmarks/collection_threads.py``).
 
     Args:
         cfg: the run config (``collector``, ``env.backend``).
@@ -145,15 +146,15 @@ def collection_threads(cfg, device: torch.device, threads: int) -> int:
 
     Example:
         >>> from omegaconf import OmegaConf
-        >>> cfg = OmegaConf.create({"collector": {"kind": "single", "threads": "auto"}, "env": {"backend": "atari"}})
+        >>> cfg = OmegaConf.create({"collector": {"kind": "single", "threads": "auto"}, "env": {"backend": "pong"}})
         >>> collection_threads(cfg, torch.device("cpu"), 2)
         1
-        >>> cfg.env.backend = "gym"
+        >>> cfg.env.backend = "atari"
         >>> collection_threads(cfg, torch.device("cpu"), 2)
         2
     """
     chosen = cfg.collector.get("threads", "auto")
     if chosen != "auto":
         return int(chosen)
-    native = cfg.env.backend in NATIVE_THREAD_BACKENDS and cfg.collector.get("kind", "single") == "single"
-    return 1 if native and device.type == "cpu" else threads
+    one = cfg.env.backend in ONE_THREAD_BACKENDS and cfg.collector.get("kind", "single") == "single"
+    return 1 if one and device.type == "cpu" else threads

@@ -127,10 +127,10 @@ def test_auto_is_the_default():
 @pytest.mark.parametrize(
     "overrides, device, expected",
     [
-        (("env=pong", "algo=reinforce"), "cpu", 1),  # the ALE's threads step the env
-        (("env=atari", "algo=a2c"), "cpu", 1),
-        (("env=atari", "algo=a2c", "collector=multi_sync"), "cpu", 3),  # the policy runs in the workers
-        (("env=atari", "algo=a2c"), "cuda", 3),  # the policy runs on the GPU
+        (("env=pong", "algo=reinforce"), "cpu", 1),  # the ALE's threads step the env, small tensors between
+        (("env=pong", "algo=reinforce", "collector=multi_sync"), "cpu", 3),  # the policy runs in the workers
+        (("env=pong", "algo=reinforce"), "cuda", 3),  # the policy runs on the GPU
+        (("env=atari", "algo=a2c"), "cpu", 3),  # the Nature CNN: its update lost what collection gained
         (("env=cartpole", "algo=a2c"), "cpu", 3),  # a Python env: the run's threads
         (("env=cartpole", "algo=a2c", "collector.threads=2"), "cpu", 2),
         (("env=atari", "algo=a2c", "collector.threads=4"), "cpu", 4),
@@ -150,14 +150,15 @@ def test_bad_collection_threads_are_refused_by_name(value):
         validate(compose_cfg(*CARTPOLE, f"collector.threads={value}"))
 
 
-def test_an_atari_run_collects_with_one_thread_and_updates_with_its_own(tmp_path, caplog):
+def test_a_run_collects_with_its_collection_threads_and_updates_with_its_own(tmp_path, caplog):
     """Torch's thread count seen by the collection policy and by the loss in a real A2C Pong run
-    (threads=2, collector.threads=auto): 1 while collecting, 2 in the updates, and logged."""
+    (threads=2, collector.threads=1): 1 while collecting, 2 in the updates, and logged."""
     cfg = compose_cfg(
         "algo=a2c",
         "env=atari",
         "env.num_envs=2",
         "threads=2",
+        "collector.threads=1",
         "total_frames=40",
         "eval.episodes=1",
         "eval.max_steps=10",
@@ -174,4 +175,4 @@ def test_an_atari_run_collects_with_one_thread_and_updates_with_its_own(tmp_path
     assert seen == {"collection": {1}, "update": {2}}
     assert torch.get_num_threads() == 2
     line = next(r.getMessage() for r in caplog.records if r.getMessage().startswith("machine: "))
-    assert "threads=2; collection: collector.threads=auto: 1" in line
+    assert "threads=2; collection: collector.threads=1: 1" in line
