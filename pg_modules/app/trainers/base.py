@@ -151,7 +151,7 @@ class Trainer:
         saved = load_checkpoint(cfg.resume, map_location=self.device) if cfg.resume else None
         # threads=auto times the network with 1 and with every usable core; precision=auto then times it with those threads
         self.threads_note = threads_choice(cfg, self.env, self.device).note
-        # collector.threads: torch's threads while collecting (auto: 1 where the ALE's own threads step the env)
+        # collector.threads: torch's threads while collecting (auto: 1 for env=pong, whose games the ALE's threads step)
         self.update_threads = torch.get_num_threads()
         self.collection_threads = collection_threads(cfg, self.device, self.update_threads)
         if self.collection_threads != self.update_threads:
