@@ -4,6 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+#: overrides that keep evaluation and checkpoints out of a timed run's way
+QUIET = [
+    "eval.interval_frames=0",
+    "eval.episodes=1",
+    "eval.max_steps=1",
+    "eval.stop_when_solved=false",
+    "checkpoint.interval_frames=0",
+    "logger.progress_bar=false",
+]
+
 
 def _machine_log_line(run_dir: Path) -> str | None:
     log = (Path(run_dir) / "train.log").read_text()

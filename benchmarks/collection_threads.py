@@ -26,18 +26,9 @@ from hydra import compose, initialize_config_dir
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout: python benchmarks/collection_threads.py
 
+from benchmarks import QUIET  # noqa: E402
 from pg_modules.app.trainers import OnPolicyTrainer  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
-
-QUIET = [
-    "eval.interval_frames=0",
-    "eval.episodes=1",
-    "eval.max_steps=1",
-    "eval.stop_when_solved=false",
-    "checkpoint.interval_frames=0",
-    "logger.progress_bar=false",
-    "total_frames=4000000000",
-]
 
 
 def main(argv=None) -> None:
@@ -51,7 +42,15 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         cfg = compose(
-            "config", overrides=[f"algo={args.algo}", f"env={args.env}", f"threads={args.threads}", *QUIET, *args.overrides]
+            "config",
+            overrides=[
+                f"algo={args.algo}",
+                f"env={args.env}",
+                f"threads={args.threads}",
+                *QUIET,
+                "total_frames=4000000000",
+                *args.overrides,
+            ],
         )
     trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="collection_threads_"))
     print(machine_line(), f"; precision {trainer.precision}", flush=True)

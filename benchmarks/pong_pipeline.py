@@ -88,6 +88,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # top-level ``benchmarks`` namespace package of its own)
 sys.path.insert(0, str(ROOT))
 
+from benchmarks import QUIET  # noqa: E402
 from benchmarks.ale_reference import ale_gym_wrapper_env, make_ale_vector_env, make_pong_env  # noqa: E402
 from pg_modules.advantages import temporal_difference  # noqa: E402
 from pg_modules.app.builders.envs import ATARI_KEYS, atari_game  # noqa: E402
@@ -114,15 +115,6 @@ PIPELINES = {
     },
 }
 VARIANTS = ("before", "after")
-#: settings that keep evaluation and checkpoints out of the way
-QUIET = [
-    "eval.interval_frames=0",
-    "eval.episodes=1",
-    "eval.max_steps=1",
-    "eval.stop_when_solved=false",
-    "checkpoint.interval_frames=0",
-    "logger.progress_bar=false",
-]
 _NO_REUSE = 1 << 62  # REUSE_NEXT_STATE_FEATURES out of reach: the critic on every next state
 
 
