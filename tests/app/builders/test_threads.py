@@ -138,7 +138,7 @@ def test_auto_is_the_default():
 )
 def test_collection_threads(overrides, device, expected):
     cfg = compose_cfg(*overrides)
-    validate(cfg) if device == "cpu" and "collector=multi_sync" not in overrides else None
+    validate(cfg)
     assert collection_threads(cfg, torch.device(device), 3) == expected
 
 
