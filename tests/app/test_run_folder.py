@@ -77,6 +77,7 @@ def test_the_lock_is_refused_while_another_process_holds_it_and_free_after_a_kil
     assert lock_run_folder(folder) is None  # the OS released the killed process's lock
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_a_second_process_in_a_running_runs_folder_is_refused_and_changes_nothing(tmp_path):
     run_dir = tmp_path / "run"
     first = start(*A2C, "total_frames=10000000", f"hydra.run.dir={run_dir}")
@@ -99,6 +100,7 @@ def test_a_second_process_in_a_running_runs_folder_is_refused_and_changes_nothin
 
 
 # ---------------------------------------------------------------------- disk faults
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_a_full_disk_stops_in_one_line_keeps_the_checkpoint_and_resumes_once_freed(small_disk):
     run_dir = small_disk / "run"
     process = start(
@@ -128,6 +130,7 @@ def test_a_full_disk_stops_in_one_line_keeps_the_checkpoint_and_resumes_once_fre
     check_run_folder(run_dir)
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_a_read_only_run_folder_is_one_line_and_nothing_changes(small_disk):
     run_dir = small_disk / "run"
     assert run_cli(*QUICK, "total_frames=200", f"hydra.run.dir={run_dir}", timeout=120).returncode == 0
@@ -143,6 +146,7 @@ def test_a_read_only_run_folder_is_one_line_and_nothing_changes(small_disk):
 
 
 # ------------------------------------------------------------- a kill before the first save
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_a_run_killed_before_its_first_checkpoint_can_be_started_over_in_its_folder(tmp_path):
     run_dir = tmp_path / "run"
     assert run_cli(*QUICK, "total_frames=200", f"hydra.run.dir={run_dir}", timeout=120).returncode == 0

@@ -155,6 +155,7 @@ def test_single_run_keeps_its_exit_code_and_one_line(tmp_path):
     assert not (tmp_path / "run").exists()  # refused before Hydra made the run folder
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 @needs("hydra_plugins.hydra_joblib_launcher")
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 cores")
 def test_joblib_jobs_run_pinned_to_their_own_cores(tmp_path):

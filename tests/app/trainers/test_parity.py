@@ -170,6 +170,7 @@ CLEANRL_PPO = dict(
 )  # fmt: skip
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_ppo_iterations_end_on_cleanrl_ppo_atari_weights():
     # tuned/ppo_atari.yaml with CleanRL's batch (8 envs x 128 steps, 4 epochs of 4 minibatches
     # of 256) on Breakout (4 actions, 5 lives): episodic life ends training episodes inside the

@@ -72,6 +72,7 @@ def test_resume_run_dir_is_the_resumed_folder(tmp_path):
     assert resume_run_dir(str(notes.parent), "outputs/new") == "outputs/new"
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_resume_goes_on_in_its_folder_with_the_new_learning_rate(tmp_path):
     """resume=<folder> alone: the same folder; rows logged after the checkpoint (a kill) are
     cut; the curve goes on in one file per scalar; the earlier .hydra files are kept; the new

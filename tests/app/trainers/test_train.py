@@ -43,6 +43,7 @@ def test_cartpole_smoke_writes_config_logs_plot_and_checkpoint(tmp_path):
     assert not list(tmp_path.glob(".checkpoint-*")), "temporary checkpoint files left behind"
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_resume_continues_the_run(tmp_path):
     first, second = tmp_path / "first", tmp_path / "second"
     assert run_cli(*TINY_CARTPOLE, f"hydra.run.dir={first}").returncode == 0
@@ -294,6 +295,7 @@ def test_actor_critics_run_on_mujoco_with_their_recipes(tmp_path, algo, env):
     assert result["frames"] >= 96 and result["updates"] >= 3 and np.isfinite(result["eval_reward"])
 
 
+@pytest.mark.slow  # over 15 s (the default run stays under 6 minutes on 2 cores)
 def test_resume_takes_hyperparameters_from_its_config_and_refuses_another_optimizer(tmp_path):
     steps = ["algo=ppo", *TINY_STEPS, "total_frames=128", "algo.minibatch_size=32"]
     assert run_cli(*steps, f"hydra.run.dir={tmp_path / 'a'}").returncode == 0
