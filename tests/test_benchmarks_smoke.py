@@ -99,10 +99,14 @@ _IMPORTING_BENCHMARKS = sorted(
 )
 
 
+def test_the_scripts_that_import_our_benchmarks_package_are_found():
+    """(An empty list would leave the parametrized test below with nothing to run.)"""
+    assert {"atari_sb3.py", "pong_pipeline.py", "collection_threads.py"} <= set(_IMPORTING_BENCHMARKS)
+
+
 @pytest.mark.parametrize("script", _IMPORTING_BENCHMARKS)
 def test_benchmark_script_runs_from_a_checkout(script, tmp_path):
     """``python benchmarks/<script> --help`` from another folder: the script finds our package."""
-    assert len(_IMPORTING_BENCHMARKS) >= 5
     done = subprocess.run(
         [sys.executable, str(_BENCHMARKS / script), "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=120
     )
