@@ -15,6 +15,7 @@ from tensordict import TensorDict
 
 from benchmarks import karpathy_pg_pong as kp
 from benchmarks import reinforce_pong_vs_2016 as cmp
+from benchmarks.reinforce_pong_throughput import bare_loop_rate
 from pg_modules.envs.pong import KarpathyPreprocess
 
 
@@ -31,6 +32,14 @@ def test_prepro_matches_karpathy_code_and_transform():
     np.testing.assert_array_equal(kp.prepro(frame), expected)
     ours = KarpathyPreprocess()(TensorDict(observation=torch.from_numpy(frame)[None], batch_size=[1]))["observation"]
     np.testing.assert_array_equal(ours.reshape(-1).numpy(), expected)
+
+
+@pytest.mark.parametrize("bfloat16", [False, True])
+def test_bare_loop_collects_and_updates(bfloat16):
+    """REINFORCE Pong's bare loop (the limit of reinforce_pong_throughput.py) steps the env and
+    makes updates: short games (100 agent steps), one episode per batch."""
+    rate, updates = bare_loop_rate(2, 1.0, 1, bfloat16, episodes_per_batch=1, max_episode_frames=400)
+    assert rate > 0 and updates >= 2
 
 
 def test_discount_rewards_resets_at_each_point():

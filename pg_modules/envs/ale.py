@@ -348,7 +348,9 @@ class AleVectorEnv(LeanVectorEnv):
         any_over = bool(game_over.any())
         if any_over:  # final observations of the finished games
             over = torch.from_numpy(game_over)
-            next_obs = torch.where(over.view(-1, *([1] * (root_obs.ndim - 1))), torch.from_numpy(info["final_obs"]), root_obs)
+            finished = over.nonzero().squeeze(1)
+            next_obs = root_obs.clone()
+            next_obs[finished] = torch.from_numpy(info["final_obs"])[finished]
         else:
             next_obs = root_obs
         reward = torch.from_numpy(reward.astype(np.float32)).view(col)

@@ -115,6 +115,8 @@ class KarpathyPreprocess(Transform):
         lut = torch.ones(256, dtype=dtype)
         lut[[0, *self.BACKGROUND]] = 0.0
         self.register_buffer("_lut", lut, persistent=False)
+        # frames on the CPU: numpy's take indexes with the uint8 pixels themselves (no int64 copy)
+        self._numpy_lut = lut.numpy() if dtype != torch.bfloat16 else None
 
     def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
         if tuple(obs.shape[-3:]) != PONG_FRAME_SHAPE:
@@ -123,9 +125,12 @@ class KarpathyPreprocess(Transform):
         s = self.STRIDE
         x = obs[..., lo:hi:s, ::s, 0]
         lut = self._lut
-        if lut.device != x.device:
-            lut = lut.to(x.device)
-        out = torch.take(lut, x.long())
+        if self._numpy_lut is not None and x.device.type == "cpu" and x.dtype == torch.uint8:
+            out = torch.from_numpy(self._numpy_lut.take(x.numpy()))
+        else:
+            if lut.device != x.device:
+                lut = lut.to(x.device)
+            out = torch.take(lut, x.long())
         if not self.stacked:
             out = out.unsqueeze(-3)
         return out

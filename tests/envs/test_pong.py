@@ -84,8 +84,13 @@ def test_preprocess_matches_numpy(pong_frames):
     assert out.shape == (len(pong_frames), 1, 80, 80)
     assert out.dtype == torch.float32
     torch.testing.assert_close(out[:, 0], expected, rtol=0, atol=0)
-    small = KarpathyPreprocess(dtype=torch.int8)(TensorDict(observation=pong_frames, batch_size=pong_frames.shape[:1]))
-    torch.testing.assert_close(small["observation"][:, 0].float(), expected, rtol=0, atol=0)
+    # numpy's lookup (float32, int8) and torch's (bfloat16, which numpy lacks, or frames that are not uint8)
+    for dtype in (torch.int8, torch.bfloat16):
+        small = KarpathyPreprocess(dtype=dtype)(TensorDict(observation=pong_frames, batch_size=pong_frames.shape[:1]))
+        assert small["observation"].dtype == dtype
+        torch.testing.assert_close(small["observation"][:, 0].float(), expected, rtol=0, atol=0)
+    wide = KarpathyPreprocess()(TensorDict(observation=pong_frames.long(), batch_size=pong_frames.shape[:1]))
+    torch.testing.assert_close(wide["observation"][:, 0], expected, rtol=0, atol=0)
     # the frame-stack input layout of the native vector env
     out = KarpathyPreprocess(in_keys=["px"], out_keys=["x"], stacked=True)(
         TensorDict(px=pong_frames.unsqueeze(1), batch_size=pong_frames.shape[:1])
