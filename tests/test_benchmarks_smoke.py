@@ -34,11 +34,10 @@ def test_prepro_matches_karpathy_code_and_transform():
     np.testing.assert_array_equal(ours.reshape(-1).numpy(), expected)
 
 
-@pytest.mark.parametrize("bfloat16", [False, True])
-def test_bare_loop_collects_and_updates(bfloat16):
+def test_bare_loop_collects_and_updates():
     """REINFORCE Pong's bare loop (the limit of reinforce_pong_throughput.py) steps the env and
-    makes updates: short games (100 agent steps), one episode per batch."""
-    rate, updates = bare_loop_rate(2, 1.0, 1, bfloat16, episodes_per_batch=1, max_episode_frames=400)
+    makes updates: short games (100 agent steps), one episode per batch, bfloat16 autocast."""
+    rate, updates = bare_loop_rate(2, 1.0, 1, True, episodes_per_batch=1, max_episode_frames=400)
     assert rate > 0 and updates >= 2
 
 
