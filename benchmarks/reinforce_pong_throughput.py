@@ -4,8 +4,8 @@ In one run: (1) the raw native ALE vector env (same env count, frameskip and sti
 actions as the training env) stepping random actions, no learning; (2) ``train.py
 env=pong`` (Karpathy's recipe: 80x80 difference frames, 6400-200-1 net, batches of 10
 whole episodes, RMSprop) for ``--frames`` agent steps in a child process; (3) the bare
-loop (:func:`bare_loop_rate`: the same recipe without TorchRL or our code, the limit of a
-training loop on this machine); (4) the raw rate again. Prints the training and bare-loop
+loop (:func:`bare_loop_rate`: the same recipe without TorchRL or our code, what a training
+loop can reach on this machine); (4) the raw rate again. Prints the training and bare-loop
 rates as ratios of the mean raw rate, and the child's peak resident memory. Goal: ratio
 >= 0.6, peak < 3 GB.
 
@@ -68,18 +68,18 @@ def bare_loop_rate(
     max_episode_frames: int = 108_000,
     seed: int = 0,
 ) -> tuple[float, int]:
-    """Agent steps/s of REINFORCE Pong without TorchRL, without our code: the limit of a training loop.
+    """Agent steps/s of a bare loop of REINFORCE Pong: the recipe without TorchRL or our code.
 
     The same native ALE vector env as the raw rate (its automatic threads), and per step only what
     any implementation of Karpathy's recipe does: the crop, downsample and background lookup
     (numpy), the difference frame (zeros at an episode start), the 6400-200-1 policy's forward and
-    a Bernoulli draw (torch, one thread, as ``collector.threads=auto`` collects Pong); every 10
-    finished episodes (``episodes_per_batch``), the update (``threads`` torch threads): returns restarted at each point and
-    standardised, one forward and backward over the batch, an RMSprop step. No logging, no
-    checks, no whole-episode batches (the unfinished rest of each env's game stays in the next
-    batch). The network runs under bfloat16 autocast with ``bfloat16`` (both forwards, as the
-    training run's ``precision`` does when it picks it). Times ``seconds`` after a warm-up of 50
-    vector steps.
+    a Bernoulli draw (torch, one thread, as ``collector.threads=auto`` collects Pong); every
+    ``episodes_per_batch`` finished episodes, the update (``threads`` torch threads): returns
+    restarted at each point and standardised, one forward and backward over the batch, an RMSprop
+    step. No logging, no checks, no whole-episode batches (the unfinished rest of each env's game
+    stays in the next batch). The network runs under bfloat16 autocast with ``bfloat16`` (both
+    forwards, as the training run's ``precision`` does when it picks it). Times ``seconds`` after
+    a warm-up of 50 vector steps.
 
     Returns:
         (agent steps/s, updates made while timed).
@@ -182,7 +182,7 @@ def main() -> None:
         )
     print(f"ratio training / raw: {train / raw:.2f} (goal >= 0.60)")
     if bare is not None:
-        print(f"ratio bare loop / raw: {bare / raw:.2f} (the limit of a training loop); training / bare loop: {train / bare:.2f}")
+        print(f"ratio bare loop / raw: {bare / raw:.2f} (a training loop's limit here); training / bare loop: {train / bare:.2f}")
     print(f"peak memory of the training process: {peak_gb:.2f} GB (goal < 3 GB)")
     print(f"training overrides: {' '.join(args.overrides) or 'none'}")
 
