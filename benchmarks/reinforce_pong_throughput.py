@@ -9,7 +9,7 @@ loop can reach on this machine); (4) the raw rate again. Prints the training and
 rates as ratios of the mean raw rate, and the child's peak resident memory. Goal: ratio
 >= 0.6, peak < 3 GB.
 
-    python benchmarks/reinforce_pong_throughput.py [--num-envs 16] [--frames 100000]
+    python benchmarks/reinforce_pong_throughput.py [--num-envs 32] [--frames 100000]
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ def bare_loop_rate(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--num-envs", type=int, default=16)
+    parser.add_argument("--num-envs", type=int, default=32, help="env=pong's count by default")
     parser.add_argument("--frames", type=int, default=100_000, help="agent steps of training to time")
     parser.add_argument("--raw-seconds", type=float, default=20.0)
     parser.add_argument("--bare-seconds", type=float, default=30.0, help="the bare loop's timed seconds (0: leave it out)")
