@@ -40,7 +40,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # run from a checkout: python benchmarks/atari_sb3.py
 
-from benchmarks import logged_precision, logged_threads  # noqa: E402
+from benchmarks import QUIET, logged_precision, logged_threads  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 SB3_CHILD = r"""
@@ -98,11 +98,7 @@ def our_rate(algo: str, frames: int, threads: str, overrides: list[str]) -> tupl
             "env=pong",
             f"total_frames={frames}",
             f"threads={threads}",
-            "eval.interval_frames=0",
-            "eval.episodes=1",
-            "eval.max_steps=1",
-            "checkpoint.interval_frames=0",
-            "logger.progress_bar=false",
+            *QUIET,
             f"hydra.run.dir={tmp}/run",
             *overrides,
         ]

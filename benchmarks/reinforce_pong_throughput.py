@@ -28,7 +28,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import logged_precision, logged_threads  # noqa: E402
+from benchmarks import QUIET, logged_precision, logged_threads  # noqa: E402
 from benchmarks.ale_reference import make_ale_vector_env  # noqa: E402
 from benchmarks.pong_raw_rate import raw_ale_rate  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
@@ -42,11 +42,7 @@ def training_rate(num_envs: int, frames: int, out: Path, overrides: list[str]) -
         "env=pong",
         f"env.num_envs={num_envs}",
         f"total_frames={frames}",
-        "eval.interval_frames=0",
-        "eval.episodes=1",
-        "eval.max_steps=1",
-        "checkpoint.interval_frames=0",
-        "logger.progress_bar=false",
+        *QUIET,
         f"hydra.run.dir={out}",
         *overrides,
     ]

@@ -124,13 +124,10 @@ class KarpathyPreprocess(Transform):
         lo, hi = self.CROP
         s = self.STRIDE
         x = obs[..., lo:hi:s, ::s, 0]
-        lut = self._lut
         if self._numpy_lut is not None and x.device.type == "cpu" and x.dtype == torch.uint8:
             out = torch.from_numpy(self._numpy_lut.take(x.numpy()))
         else:
-            if lut.device != x.device:
-                lut = lut.to(x.device)
-            out = torch.take(lut, x.long())
+            out = torch.take(self._lut.to(x.device), x.long())
         if not self.stacked:
             out = out.unsqueeze(-3)
         return out

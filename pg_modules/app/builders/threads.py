@@ -53,9 +53,8 @@ __all__ = [
     "ONE_THREAD_BACKENDS",
 ]
 
-#: env backends whose collection ``collector.threads=auto`` runs on one torch thread: the ALE's own
-#: threads step the games while torch works on small tensors between their steps (Karpathy's
-#: transforms, a 6400-200-1 MLP); see :func:`collection_threads`
+#: env backends whose collection ``collector.threads=auto`` runs on one torch thread (see
+#: :func:`collection_threads`)
 ONE_THREAD_BACKENDS = ("pong",)
 
 #: how long ``threads=auto`` keeps a measurement (seconds since ``measured_at`` in its cache entry)
@@ -131,10 +130,7 @@ def collection_threads(cfg, device: torch.device, threads: int) -> int:
 
     ``collector.threads=N`` sets N. ``auto``: 1 for the backends of :data:`ONE_THREAD_BACKENDS`
     (``env=pong``) with the policy in this process on the CPU (``collector.kind=single``), else
-    ``threads``. Torch's idle OpenMP workers spin for a while after each operation and keep a core
-    from the ALE's threads: on the 2-core AMD EPYC VM one collection thread took 3-6% off
-    REINFORCE Pong's collection; A2C Pong's (``env=atari``) lost it again in the update after it
-    (``docs/design.md``, ``benchmarks/collection_threads.py``).
+    ``threads`` (why and the measurements: ``docs/design.md``, ``benchmarks/collection_threads.py``).
 
     Args:
         cfg: the run config (``collector``, ``env.backend``).

@@ -676,17 +676,9 @@ def _until_error_after_stop(batches, trainer: Trainer):
     reaches the collector's worker processes): the trainer's state is that of the last finished
     batch, which the interrupted run then saves."""
     iterator = iter(batches)
-    # collector.threads: torch's threads while collecting, the update's (threads) after each batch
-    switch = trainer.collection_threads != trainer.update_threads
     while True:
         try:
-            if switch:
-                torch.set_num_threads(trainer.collection_threads)
-            try:
-                batch = next(iterator)
-            finally:
-                if switch:
-                    torch.set_num_threads(trainer.update_threads)
+            batch = _collect(iterator, trainer)
         except StopIteration:
             return
         except CollectionStopped:  # the budget or a signal, mid-batch: the batch is dropped
@@ -696,6 +688,18 @@ def _until_error_after_stop(batches, trainer: Trainer):
                 raise
             return
         yield batch
+
+
+def _collect(iterator, trainer: Trainer):
+    """``next(iterator)`` with torch at the trainer's collection threads (``collector.threads``),
+    back at the update's (``threads``) after it."""
+    if trainer.collection_threads == trainer.update_threads:
+        return next(iterator)
+    torch.set_num_threads(trainer.collection_threads)
+    try:
+        return next(iterator)
+    finally:
+        torch.set_num_threads(trainer.update_threads)
 
 
 def steps_batch_frames(cfg) -> int:
