@@ -9,8 +9,10 @@ spell of a shared machine falls on both alike. Ours runs with ``threads=<--threa
 ``auto``, what a user's run does), SB3 with the torch threads our last run resolved. Prints the
 steps/s of both (training time, the final evaluation excluded) and their ratio per seed, the
 median of each and of the per-seed ratios, and the final deterministic 10-episode evaluation of
-both. Goal: ratio >= 1.4, ours reaching 475 in at least 4 of 5 seeds. SB3 is a benchmark-only
-extra (``pip install -e .[bench]``).
+both. Also the medians of where one iteration's time (8 envs x 5 steps, one update) goes: ours
+between the collector's batch and ``_update``, SB3's between its ``collect_rollouts`` (which
+also computes the values and GAE) and ``train``. Goal: ratio >= 1.4, ours reaching 475 in at
+least 4 of 5 seeds. SB3 is a benchmark-only extra (``pip install -e .[bench]``).
 
     python benchmarks/a2c_cartpole_sb3.py --seeds 0 1 2 3 4 [--frames 100000] [--threads auto] [override ...]
 """
@@ -31,8 +33,23 @@ from pg_modules.modules.precision import machine_line
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def run_ours(seed: int, frames: int, threads: str, overrides: list[str]) -> tuple[float, float, str]:
-    """(steps/s, final evaluation, how the threads and the precision were chosen) of one run of ours."""
+def timed(owner, name: str, seconds: list[float]) -> None:
+    """Wraps the method ``name`` of the object ``owner`` so that each call adds its wall time to ``seconds[0]``."""
+    method = getattr(owner, name)
+
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            seconds[0] += time.perf_counter() - start
+
+    setattr(owner, name, wrapper)
+
+
+def run_ours(seed: int, frames: int, threads: str, overrides: list[str]) -> tuple[float, float, str, tuple[float, float]]:
+    """(steps/s, final evaluation, how the threads and the precision were chosen, (ms per iteration
+    outside ``_update``: collection and the loop, ms in ``_update``)) of one run of ours."""
     from pg_modules.app.trainers import OnPolicyTrainer
 
     with initialize_config_dir(config_dir=os.path.join(ROOT, "conf"), version_base=None):
@@ -53,8 +70,13 @@ def run_ours(seed: int, frames: int, threads: str, overrides: list[str]) -> tupl
             ],
         )
     trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="a2c_bench_"))
+    update = [0.0]
+    timed(trainer, "_update", update)
     result = trainer.train()  # its fps covers collection and updates, not the final evaluation
-    return result["fps"], result["eval_reward"], f"{trainer.threads_note}; {trainer.precision_note}"
+    iteration_ms = 1e3 * result["frames"] / result["fps"] / result["updates"]
+    update_ms = 1e3 * update[0] / result["updates"]
+    split = (iteration_ms - update_ms, update_ms)
+    return result["fps"], result["eval_reward"], f"{trainer.threads_note}; {trainer.precision_note}", split
 
 
 def require_sb3() -> None:
@@ -66,19 +88,24 @@ def require_sb3() -> None:
         sys.exit(hint)
 
 
-def run_sb3(seed: int, frames: int) -> tuple[float, float]:
+def run_sb3(seed: int, frames: int) -> tuple[float, float, tuple[float, float]]:
+    """(steps/s, final evaluation, (ms per iteration in ``collect_rollouts``, ms in ``train``)) of one SB3 run."""
     from stable_baselines3 import A2C
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
 
     env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
     model = A2C("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    collect, train = [0.0], [0.0]
+    timed(model, "collect_rollouts", collect)
+    timed(model, "train", train)
     start = time.perf_counter()
     model.learn(total_timesteps=frames)
     fps = frames / (time.perf_counter() - start)
+    iterations = model.num_timesteps / (model.n_envs * model.n_steps)
     eval_env = make_vec_env("CartPole-v1", n_envs=1, seed=seed + 1_000_003)
     mean, _ = evaluate_policy(model, eval_env, n_eval_episodes=10, deterministic=True)
-    return fps, mean
+    return fps, mean, (1e3 * collect[0] / iterations, 1e3 * train[0] / iterations)
 
 
 def main() -> None:
@@ -112,6 +139,13 @@ def main() -> None:
         f"median per-seed ratio {paired:.2f} (goal >= 1.4)"
     )
     print(f"final eval >= 475: ours {solved}/{len(ours)} seeds (goal >= 4), SB3 {sum(s[1] >= 475 for s in sb3)}/{len(sb3)}")
+    ours_split = [statistics.median(o[3][part] for o in ours) for part in (0, 1)]
+    sb3_split = [statistics.median(s[2][part] for s in sb3) for part in (0, 1)]
+    print(
+        f"ms per iteration (median over seeds): ours collection and loop {ours_split[0]:.2f} + update {ours_split[1]:.2f} "
+        f"= {sum(ours_split):.2f}; SB3 collect_rollouts {sb3_split[0]:.2f} + train {sb3_split[1]:.2f} = {sum(sb3_split):.2f}; "
+        f"collection {sb3_split[0] / ours_split[0]:.2f}x SB3's, update {sb3_split[1] / ours_split[1]:.2f}x"
+    )
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from tensordict import TensorDict
 
 from benchmarks import karpathy_pg_pong as kp
 from benchmarks import reinforce_pong_vs_2016 as cmp
+from benchmarks.a2c_cartpole_sb3 import run_ours, timed
 from benchmarks.reinforce_pong_throughput import bare_loop_rate
 from pg_modules.envs.pong import KarpathyPreprocess
 
@@ -39,6 +41,28 @@ def test_bare_loop_collects_and_updates():
     makes updates: short games (100 agent steps), one episode per batch, bfloat16 autocast."""
     rate, updates = bare_loop_rate(2, 1.0, 1, True, episodes_per_batch=1, max_episode_frames=400)
     assert rate > 0 and updates >= 2
+
+
+def test_timed_adds_each_calls_wall_time_and_keeps_its_result():
+    class Work:
+        def run(self, seconds):
+            start = time.perf_counter()
+            while time.perf_counter() - start < seconds:
+                pass
+            return seconds
+
+    work, spent = Work(), [0.0]
+    timed(work, "run", spent)
+    assert work.run(0.02) == 0.02 and work.run(0.01) == 0.01
+    assert 0.03 <= spent[0] < 0.5
+
+
+def test_a2c_cartpole_benchmark_splits_our_iterations_into_collection_and_update():
+    """a2c_cartpole_sb3.py's split of our side: both parts take time, and they add up to one
+    iteration of the run's own frames/s (4 updates of 8 envs x 5 steps)."""
+    fps, _, _, (collection_ms, update_ms) = run_ours(0, 160, "1", ["eval.episodes=1"])
+    assert collection_ms > 0 and update_ms > 0
+    assert collection_ms + update_ms == pytest.approx(1e3 * 40 / fps)
 
 
 def test_discount_rewards_resets_at_each_point():
