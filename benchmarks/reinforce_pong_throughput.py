@@ -63,6 +63,7 @@ def bare_loop_rate(
     episodes_per_batch: int = 10,
     max_episode_frames: int = 108_000,
     seed: int = 0,
+    min_updates: int = 1,
 ) -> tuple[float, int]:
     """Agent steps/s of a bare loop of REINFORCE Pong: the recipe without TorchRL or our code.
 
@@ -75,7 +76,8 @@ def bare_loop_rate(
     step. No logging, no checks, no whole-episode batches (the unfinished rest of each env's game
     stays in the next batch). The network runs under bfloat16 autocast with ``bfloat16`` (both
     forwards, as the training run's ``precision`` does when it picks it). Times ``seconds`` after
-    a warm-up of 50 vector steps.
+    a warm-up of 50 vector steps, and on until ``min_updates`` updates are in the timed stretch
+    (a slow machine's figure then still includes the update's cost).
 
     Returns:
         (agent steps/s, updates made while timed).
@@ -139,7 +141,7 @@ def bare_loop_rate(
             steps += 1
             if start is None and steps == 50:  # the warm-up's end
                 start, steps, updates = time.perf_counter(), 0, 0
-            elif start is not None and time.perf_counter() - start >= seconds:
+            elif start is not None and updates >= min_updates and time.perf_counter() - start >= seconds:
                 return steps * num_envs / (time.perf_counter() - start), updates
     finally:
         venv.close()

@@ -38,9 +38,11 @@ def test_prepro_matches_karpathy_code_and_transform():
 
 def test_bare_loop_collects_and_updates():
     """REINFORCE Pong's bare loop (the limit of reinforce_pong_throughput.py) steps the env and
-    makes updates: short games (100 agent steps), one episode per batch, bfloat16 autocast."""
-    rate, updates = bare_loop_rate(2, 1.0, 1, True, episodes_per_batch=1, max_episode_frames=400)
-    assert rate > 0 and updates >= 2
+    makes updates: short games (100 agent steps), one episode per batch, bfloat16 autocast. The
+    timed stretch goes on until its 2 updates, however slow the machine (1 s of it made only 1),
+    so returning at all means the games ended and the updates ran."""
+    rate, _ = bare_loop_rate(2, 1.0, 1, True, episodes_per_batch=1, max_episode_frames=400, min_updates=2)
+    assert rate > 0
 
 
 def test_timed_adds_each_calls_wall_time_and_keeps_its_result():
