@@ -69,10 +69,11 @@ def run_ours(seed: int, frames: int, threads: str, overrides: list[str]) -> tupl
                 *overrides,
             ],
         )
-    trainer = OnPolicyTrainer(cfg, tempfile.mkdtemp(prefix="a2c_bench_"))
-    update = [0.0]
-    timed(trainer, "_update", update)
-    result = trainer.train()  # its fps covers collection and updates, not the final evaluation
+    with tempfile.TemporaryDirectory(prefix="a2c_bench_") as run_dir:
+        trainer = OnPolicyTrainer(cfg, run_dir)
+        update = [0.0]
+        timed(trainer, "_update", update)
+        result = trainer.train()  # its fps covers collection and updates, not the final evaluation
     iteration_ms = 1e3 * result["frames"] / result["fps"] / result["updates"]
     update_ms = 1e3 * update[0] / result["updates"]
     split = (iteration_ms - update_ms, update_ms)
@@ -93,9 +94,13 @@ def run_sb3(seed: int, frames: int) -> tuple[float, float, tuple[float, float]]:
     from stable_baselines3 import A2C
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.logger import Logger
 
     env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
     model = A2C("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
+    model.set_logger(
+        Logger(None, [])
+    )  # verbose=0's logger (no outputs), without the empty /tmp/SB3-<time> folder of each learn()
     collect, train = [0.0], [0.0]
     timed(model, "collect_rollouts", collect)
     timed(model, "train", train)

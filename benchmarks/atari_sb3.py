@@ -48,6 +48,7 @@ import sys, time, torch
 import ale_py, gymnasium as gym
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.env_util import make_atari_env
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import VecFrameStack
 gym.register_envs(ale_py)
 algo, frames, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
@@ -63,6 +64,7 @@ else:
                 learning_rate=lambda remaining: 2.5e-4 * remaining, clip_range=0.1, clip_range_vf=0.1,
                 ent_coef=0.01, vf_coef=0.25, max_grad_norm=0.5, gamma=0.99, gae_lambda=0.95,
                 seed=0, device="cpu", verbose=0)
+model.set_logger(Logger(None, []))  # verbose=0's logger, without the empty /tmp/SB3-<time> folder
 start = time.perf_counter()
 model.learn(total_timesteps=frames)
 print(frames / (time.perf_counter() - start))

@@ -194,6 +194,7 @@ def require_sb3() -> None:
 def sb3(steps: int, warmup: int, seed: int) -> float:
     from stable_baselines3 import DDPG
     from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
 
     env = gym.make(ENV_ID)
@@ -224,6 +225,7 @@ def sb3(steps: int, warmup: int, seed: int) -> float:
         action_noise=NormalActionNoise(np.zeros(act_dim), NOISE * np.ones(act_dim)),
         policy_kwargs={"net_arch": [HIDDEN, HIDDEN]},
     )
+    model.set_logger(Logger(None, []))  # its default logger's outputs (none), without the empty /tmp/SB3-<time> folder
     model.learn(total_timesteps=warmup + steps, callback=Clock())
     return _rates(Clock.start, _clock(), warmup + steps - mark)
 

@@ -10,7 +10,10 @@ Every figure is "env steps per second" (agent steps, all sub-envs together), the
 case alike), measured both on the wall clock and on this process's CPU time (steadier when
 other processes compete for the cores). Ratios are against the GymWrapper path of the same kind.
 
-Random-action cases step pre-drawn actions (no policy). Collector cases:
+Random-action cases step pre-drawn actions (no policy). The two physics cases time
+:class:`~pg_modules.envs.CartPoleMaskedReset`'s two implementations of one CartPole step (the
+same bits; ``SCALAR_PHYSICS_MAX_ENVS`` picks the scalar one up to 16 envs) on the same state,
+numpy's the baseline. Collector cases:
 
 * ``probabilistic`` policy: TorchRL's ``ProbabilisticActor`` (MLP 64x64 tanh -> logits ->
   ``torch.distributions.Categorical``, sampled, with its log-probability), like our categorical head;
@@ -130,6 +133,23 @@ def raw_vector(num_envs: int, mode: str):
     return run
 
 
+def cartpole_physics(num_envs: int, scalar: bool):
+    """One CartPole step's physics, :func:`_cartpole_physics_scalar` or ``_numpy``, on one fixed state."""
+    from pg_modules.envs.gym_vector import _cartpole_physics_numpy, _cartpole_physics_scalar, make_vector_env
+
+    venv = make_vector_env(ENV_ID, num_envs, vectorization="vector_entry_point")
+    venv.reset(seed=0)
+    cartpole = venv.unwrapped
+    actions = np.random.default_rng(0).integers(0, 2, size=num_envs)
+    physics = _cartpole_physics_scalar if scalar else _cartpole_physics_numpy
+
+    def run(n):
+        for _ in range(n):
+            physics(cartpole, actions)
+
+    return run
+
+
 def torchrl_loop(env):
     """The collectors' env loop with random actions: ``step_and_maybe_reset``."""
     td = env.reset()
@@ -198,6 +218,8 @@ def main():
     add("GymWrapper+transforms (backend=gym_wrapper)", "random", lambda: (torchrl_loop(gym_wrapper_env(n)), n, None))
     add("GymVectorEnv vector_entry_point (backend=gym)", "random", lambda: (torchrl_loop(lean_env(n)), n, None))
     add("GymVectorEnv sync", "random", lambda: (torchrl_loop(lean_env(n, "sync")), n, None))
+    add("CartPole physics: numpy arrays", "physics", lambda: (cartpole_physics(n, scalar=False), n, None))
+    add("CartPole physics: Python floats", "physics", lambda: (cartpole_physics(n, scalar=True), n, None))
     add("policy forward only: probabilistic", "policy", lambda: (policy_only(probabilistic_policy(), n), n, None))
     add("policy forward only: sampler", "policy", lambda: (policy_only(sampler_policy(), n), n, None))
 
@@ -231,13 +253,14 @@ def main():
     med = {name: (statistics.median(r[0] for r in v), statistics.median(r[1] for r in v)) for name, v in results.items()}
     baselines = {
         "random": "GymWrapper+transforms (backend=gym_wrapper)",
+        "physics": "CartPole physics: numpy arrays",
         "policy": "policy forward only: probabilistic",
         "collector": "Collector: GymWrapper, probabilistic, default",
     }
     print(f"\n{machine_line()}")
     print(f"CartPole-v1, {n} envs, frames_per_batch={fpb}, median of {args.repeats}")
     print(f"{'case':56s} {'wall steps/s':>12s} {'x':>6s} {'CPU steps/s':>12s} {'x':>6s}  {'us/vector-step (CPU)':>20s}")
-    for group in ("random", "policy", "collector"):
+    for group in ("random", "physics", "policy", "collector"):
         base = med[baselines[group]]
         for name, (g, _) in cases.items():
             if g != group:

@@ -91,6 +91,11 @@ class _Estimator:
     tensor_keys: _Keys | _GAEKeys
     gamma: Tensor
     differentiable: bool
+    value_network: TensorDictModule | None
+    shifted: bool
+    skip_existing: bool | None
+    value_chunk_size: int | None
+    num_chunks: int | None
 
     if TYPE_CHECKING:  # TorchRL's ValueEstimatorBase methods, declared for the type checker only (no runtime override)
 

@@ -106,45 +106,24 @@ class CartPoleMaskedReset(gym.vector.VectorWrapper):
     def _step_cartpole(self, actions):
         """``CartPoleVectorEnv.step`` (gymnasium 1.x) without its autoreset block, which has nothing
         to reset here, and with a cheaper action check than its ``MultiDiscrete.contains``: the
-        same float64 operations in the same order, so the same states and outputs bit for bit."""
+        same float64 operations in the same order, so the same states and outputs bit for bit.
+        Up to :data:`SCALAR_PHYSICS_MAX_ENVS` sub-envs the arithmetic runs on Python floats, one
+        sub-env at a time (numpy's per-call cost dominates arrays that small), the cosines and
+        sines still by numpy, as the vector env computes them."""
         cp = self._cartpole
         actions = np.asarray(actions)
-        if actions.shape != (cp.num_envs,) or actions.dtype.kind not in "iub" or not ((actions == 0) | (actions == 1)).all():
+        if actions.shape != (cp.num_envs,) or actions.dtype.kind not in "iub":
             raise ValueError(f"CartPole actions must be {cp.num_envs} integers in {{0, 1}}, got {actions!r}")
         assert cp.state is not None, "Call reset before using step method."
-        x, x_dot, theta, theta_dot = cp.state
-        force = np.sign(actions - 0.5) * cp.force_mag
-        costheta = np.cos(theta)
-        sintheta = np.sin(theta)
-        temp = (force + cp.polemass_length * np.square(theta_dot) * sintheta) / cp.total_mass
-        thetaacc = (cp.gravity * sintheta - costheta * temp) / (
-            cp.length * (4.0 / 3.0 - cp.masspole * np.square(costheta) / cp.total_mass)
-        )
-        xacc = temp - cp.polemass_length * thetaacc * costheta / cp.total_mass
-        if cp.kinematics_integrator == "euler":
-            x = x + cp.tau * x_dot
-            x_dot = x_dot + cp.tau * xacc
-            theta = theta + cp.tau * theta_dot
-            theta_dot = theta_dot + cp.tau * thetaacc
-        else:  # semi-implicit euler
-            x_dot = x_dot + cp.tau * xacc
-            x = x + cp.tau * x_dot
-            theta_dot = theta_dot + cp.tau * thetaacc
-            theta = theta + cp.tau * theta_dot
-        cp.state = np.stack((x, x_dot, theta, theta_dot))
-        terminated = (
-            (x < -cp.x_threshold)
-            | (x > cp.x_threshold)
-            | (theta < -cp.theta_threshold_radians)
-            | (theta > cp.theta_threshold_radians)
-        )
+        physics = _cartpole_physics_scalar if cp.num_envs <= SCALAR_PHYSICS_MAX_ENVS else _cartpole_physics_numpy
+        cp.state, terminated = physics(cp, actions)
         cp.steps += 1
         truncated = cp.steps >= cp.max_episode_steps
         if cp._sutton_barto_reward:
             reward = -np.array(terminated, dtype=np.float32)
         else:
             reward = np.ones_like(terminated, dtype=np.float32)
-        return cp.state.T.astype(np.float32), reward, terminated, truncated, {}
+        return np.ascontiguousarray(cp.state.T, dtype=np.float32), reward, terminated, truncated, {}
 
     def reset(self, *, seed=None, options=None):
         if options is None or "reset_mask" not in options:
@@ -161,6 +140,82 @@ class CartPoleMaskedReset(gym.vector.VectorWrapper):
         cp.steps[mask] = 0
         cp.prev_done[:] = False
         return cp.state.T.astype(np.float32), {}
+
+
+#: up to this many sub-envs :meth:`CartPoleMaskedReset.step` runs the physics on Python floats
+#: (``benchmarks/env_step_rate.py``'s "CartPole physics" rows: at 8 envs about a third of numpy's time)
+SCALAR_PHYSICS_MAX_ENVS = 16
+
+
+def _check_cartpole_actions(actions: np.ndarray) -> None:
+    if not ((actions == 0) | (actions == 1)).all():
+        raise ValueError(f"CartPole actions must be {len(actions)} integers in {{0, 1}}, got {actions!r}")
+
+
+def _cartpole_physics_numpy(cp, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``CartPoleVectorEnv.step``'s physics on its ``[4, N]`` state: ``(new state, terminated)``."""
+    _check_cartpole_actions(actions)
+    x, x_dot, theta, theta_dot = cp.state
+    force = np.sign(actions - 0.5) * cp.force_mag
+    costheta = np.cos(theta)
+    sintheta = np.sin(theta)
+    temp = (force + cp.polemass_length * np.square(theta_dot) * sintheta) / cp.total_mass
+    thetaacc = (cp.gravity * sintheta - costheta * temp) / (
+        cp.length * (4.0 / 3.0 - cp.masspole * np.square(costheta) / cp.total_mass)
+    )
+    xacc = temp - cp.polemass_length * thetaacc * costheta / cp.total_mass
+    if cp.kinematics_integrator == "euler":
+        x = x + cp.tau * x_dot
+        x_dot = x_dot + cp.tau * xacc
+        theta = theta + cp.tau * theta_dot
+        theta_dot = theta_dot + cp.tau * thetaacc
+    else:  # semi-implicit euler
+        x_dot = x_dot + cp.tau * xacc
+        x = x + cp.tau * x_dot
+        theta_dot = theta_dot + cp.tau * thetaacc
+        theta = theta + cp.tau * theta_dot
+    terminated = (
+        (x < -cp.x_threshold)
+        | (x > cp.x_threshold)
+        | (theta < -cp.theta_threshold_radians)
+        | (theta > cp.theta_threshold_radians)
+    )
+    return np.stack((x, x_dot, theta, theta_dot)), terminated
+
+
+def _cartpole_physics_scalar(cp, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_cartpole_physics_numpy` on Python floats, sub-env by sub-env: the same IEEE
+    float64 operations in the same order (``np.square(v)`` is ``v * v``), so the same bits."""
+    force_mag, polemass_length, total_mass = cp.force_mag, cp.polemass_length, cp.total_mass
+    gravity, length, masspole, tau = cp.gravity, cp.length, cp.masspole, cp.tau
+    x_limit, theta_limit = cp.x_threshold, cp.theta_threshold_radians
+    euler = cp.kinematics_integrator == "euler"
+    columns = cp.state.tolist()
+    xs, x_dots, thetas, theta_dots = columns
+    costhetas, sinthetas = np.cos(cp.state[2]).tolist(), np.sin(cp.state[2]).tolist()
+    terminated = []
+    for i, action in enumerate(actions.tolist()):
+        if action == 1:
+            force = force_mag
+        elif action == 0:
+            force = -force_mag
+        else:
+            raise ValueError(f"CartPole actions must be {len(actions)} integers in {{0, 1}}, got {actions!r}")
+        x, x_dot, theta, theta_dot = xs[i], x_dots[i], thetas[i], theta_dots[i]
+        costheta, sintheta = costhetas[i], sinthetas[i]
+        temp = (force + polemass_length * (theta_dot * theta_dot) * sintheta) / total_mass
+        thetaacc = (gravity * sintheta - costheta * temp) / (length * (4.0 / 3.0 - masspole * (costheta * costheta) / total_mass))
+        xacc = temp - polemass_length * thetaacc * costheta / total_mass
+        if euler:
+            x, x_dot, theta, theta_dot = x + tau * x_dot, x_dot + tau * xacc, theta + tau * theta_dot, theta_dot + tau * thetaacc
+        else:  # semi-implicit euler
+            x_dot = x_dot + tau * xacc
+            x = x + tau * x_dot
+            theta_dot = theta_dot + tau * thetaacc
+            theta = theta + tau * theta_dot
+        xs[i], x_dots[i], thetas[i], theta_dots[i] = x, x_dot, theta, theta_dot
+        terminated.append(x < -x_limit or x > x_limit or theta < -theta_limit or theta > theta_limit)
+    return np.array(columns), np.array(terminated, dtype=np.bool_)
 
 
 def _has_numpy_vector_entry_point(env_id: str) -> bool:

@@ -141,7 +141,9 @@ class A2CLoss(PolicyGradientLoss):
     @dispatch()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
-        advantage = self._advantage(tensordict)
+        # computing its own advantage: V(s) for the critic loss and the estimator in one critic pass, where it can
+        value = None if self.tensor_keys.advantage in tensordict.keys(True) else self._values_for_estimator(tensordict)
+        advantage = self._advantage(tensordict, values_given=value is not None)
         batch_shape = advantage.shape[:-1]
         log_prob, dist, trunk_output = self._log_prob_and_trunk(tensordict, isolate=True, need_dist=bool(self.entropy_bonus))
         # a composite action: the heads' joint log-probability (per agent for grouped heads)
@@ -150,5 +152,5 @@ class A2CLoss(PolicyGradientLoss):
         if self.entropy_bonus:
             self._add_entropy(out, dist, batch_shape)
         if self.critic_coeff is not None:
-            self._add_critic_loss(out, tensordict, trunk_output)
+            self._add_critic_loss(out, tensordict, trunk_output, value)
         return self._reduce_losses(out, tensordict)

@@ -41,6 +41,7 @@ from __future__ import annotations
 import inspect
 import warnings
 from collections.abc import Mapping
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import cast
 
@@ -53,6 +54,7 @@ from tensordict.nn import (
     TensorDictSequential,
     composite_lp_aggregate,
     set_composite_lp_aggregate,
+    set_skip_existing,
 )
 from tensordict.utils import NestedKey
 from torch.compiler import is_dynamo_compiling
@@ -69,7 +71,7 @@ from torchrl.objectives.value import ValueEstimatorBase
 
 import pg_modules.advantages as advantages
 from pg_modules.advantages import MonteCarloReturn
-from pg_modules.advantages.temporal_difference import _Estimator
+from pg_modules.advantages.temporal_difference import REUSE_NEXT_STATE_FEATURES, _Estimator, _same_parameters
 from pg_modules.modules.collection import is_lean_categorical
 from pg_modules.utils import shared_value_head, tensor_module, with_params
 
@@ -530,17 +532,74 @@ class PolicyGradientLoss(LossModule):
             return params, params
         return params, getattr(self, target_name)
 
-    def _advantage(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def _advantage(self, tensordict: TensorDictBase, *, values_given: bool = False) -> torch.Tensor:
         """The input's ``advantage`` (never recomputed), else the estimator's, written into
-        ``tensordict``; rescaled by ``advantage_norm`` when set."""
+        ``tensordict``; rescaled by ``advantage_norm`` when set. With ``values_given`` the
+        estimator keeps the ``V(s)`` and ``V(s')`` already in ``tensordict``
+        (:meth:`_values_for_estimator`)."""
         advantage = tensordict.get(self.tensor_keys.advantage, None)
         computed = advantage is None
         if computed:
-            self._estimate(tensordict)
+            with set_skip_existing(True) if values_given else nullcontext():
+                self._estimate(tensordict)
             advantage = tensordict.get(self.tensor_keys.advantage)
         if getattr(self, "advantage_norm", None) is not None:
             advantage = self._scale_advantage(advantage, tensordict, update=computed)
         return advantage
+
+    def _values_for_estimator(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        """``V(s)`` with the critic's gradient, for a loss about to run its own estimator and then
+        its critic loss: one pass of the critic over the states and next states stacked, where
+        the estimator would run it without gradient and the critic loss again on the states.
+
+        ``V(s)`` and ``V(s')`` go into ``tensordict`` detached, which the estimator then keeps
+        (``_advantage(..., values_given=True)``); the returned ``V(s)`` is the critic loss's.
+        The same values and gradients as the two passes (docs/design.md, "One critic pass").
+
+        Args:
+            tensordict: the batch (the loss's own copy), without ``advantage``.
+
+        Returns:
+            ``V(s)``, or ``None`` (nothing written) where the estimator's own pass differs: not
+            one of our TD-family estimators on the loss's critic with its parameters (no target
+            network, not shifted, no chunks, ``skip_existing`` not false), a
+            critic that is not a plain one-in one-out module, a shared trunk, ``clip_value``,
+            observations of :data:`~pg_modules.advantages.temporal_difference.REUSE_NEXT_STATE_FEATURES`
+            features or more (the estimator then skips next states that are the next step's), or
+            under ``torch.compile``.
+        """
+        estimator, critic, key = self.value_estimator, self._critic, self.tensor_keys.value
+        if (
+            is_dynamo_compiling()
+            or critic is None
+            or self.critic_coeff is None
+            or (self.clip_value is not None and bool(self.clip_value))
+            or not isinstance(estimator, _Estimator)
+            or estimator.value_network is not critic
+            or estimator.shifted
+            or estimator.value_chunk_size is not None
+            or estimator.num_chunks is not None
+            or estimator.skip_existing is False
+            or estimator.tensor_keys.value != key
+            or self._shared_trunk() is not None
+            or tensordict.batch_dims < 1
+        ):
+            return None
+        module = tensor_module(critic, key) if _same_parameters(*self._estimator_params()) else None
+        if module is None:
+            return None
+        in_key = critic.in_keys[0]
+        state, next_state = tensordict.get(in_key, None), tensordict.get(("next", in_key), None)
+        if state is None or next_state is None or state.shape != next_state.shape:
+            return None
+        if state[(0,) * tensordict.batch_dims].numel() >= REUSE_NEXT_STATE_FEATURES:
+            return None
+        with self._params(self.critic_name):
+            both = module(torch.stack([state, next_state], 0))
+        value = both[0]
+        tensordict.set(key, value.detach())
+        tensordict.set(("next", key), both[1].detach())
+        return value
 
     def _scale_advantage(self, advantage, tensordict, *, update: bool) -> torch.Tensor:
         """``advantage / advantage_norm.scale()``; the statistics learn the fresh value targets
@@ -801,9 +860,20 @@ class PolicyGradientLoss(LossModule):
         loss, clip_fraction, _ = self._value_loss(tensordict, value, old_value)
         return loss, clip_fraction
 
-    def _add_critic_loss(self, out: TensorDictBase, tensordict: TensorDictBase, trunk_output: torch.Tensor | None = None) -> None:
-        """Writes the critic loss, and ``value_clip_fraction`` / ``explained_variance`` where there are any, into ``out``."""
-        loss, clip_fraction, *extra = self.loss_critic(tensordict, trunk_output)
+    def _add_critic_loss(
+        self,
+        out: TensorDictBase,
+        tensordict: TensorDictBase,
+        trunk_output: torch.Tensor | None = None,
+        value: torch.Tensor | None = None,
+    ) -> None:
+        """Writes the critic loss, and ``value_clip_fraction`` / ``explained_variance`` where there are any, into ``out``;
+        on ``value``, the ``V(s)`` of :meth:`_values_for_estimator`, when given (never with ``clip_value``)."""
+        if value is None:
+            loss, clip_fraction, *extra = self.loss_critic(tensordict, trunk_output)
+        else:
+            loss, clip_fraction, _ = self._value_loss(tensordict, value, None)
+            extra = []
         out.set(self.loss_names["critic"], loss)
         if clip_fraction is not None:
             out.set("value_clip_fraction", clip_fraction)

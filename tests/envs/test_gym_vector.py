@@ -15,6 +15,7 @@ from torchrl.envs.utils import check_env_specs
 
 from pg_modules.app.builders.envs import make_env
 from pg_modules.envs import CartPoleMaskedReset, GymVectorEnv, make_vector_env
+from pg_modules.envs.gym_vector import SCALAR_PHYSICS_MAX_ENVS
 
 ENV_IDS = ["CartPole-v1", "Pendulum-v1", "InvertedPendulum-v5"]
 ENV_KEYS = [
@@ -156,16 +157,17 @@ def test_final_observation_and_reset_observation():
     torch.testing.assert_close(td["next", "episode_reward"], td["next", "step_count"].float())
 
 
+@pytest.mark.parametrize("num_envs", [5, SCALAR_PHYSICS_MAX_ENVS + 4])
 @pytest.mark.parametrize(
     "kwargs, integrator",
     [({}, "euler"), ({"sutton_barto_reward": True}, "euler"), ({}, "semi-implicit euler")],
 )
-def test_cartpole_masked_reset_matches_autoreset(kwargs, integrator):
+def test_cartpole_masked_reset_matches_autoreset(kwargs, integrator, num_envs):
     """The masked reset draws exactly the states CartPoleVectorEnv's own autoreset would, and the
     wrapper's own step of the physics gives its states and outputs bit for bit (both integrators,
-    both rewards)."""
-    raw = gym.make_vec("CartPole-v1", 5, vectorization_mode="vector_entry_point", **kwargs)
-    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", 5, vectorization_mode="vector_entry_point", **kwargs))
+    both rewards; on Python floats for few sub-envs, on numpy arrays for more)."""
+    raw = gym.make_vec("CartPole-v1", num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", num_envs, vectorization_mode="vector_entry_point", **kwargs))
     raw.unwrapped.kinematics_integrator = wrapped.unwrapped.kinematics_integrator = integrator
     obs_raw, _ = raw.reset(seed=7)
     obs_w, _ = wrapped.reset(seed=7)
@@ -173,7 +175,7 @@ def test_cartpole_masked_reset_matches_autoreset(kwargs, integrator):
     rng = np.random.default_rng(0)
     resets = 0
     for _ in range(300):
-        action = rng.integers(0, 2, size=5)
+        action = rng.integers(0, 2, size=num_envs)
         out_raw, out_w = raw.step(action), wrapped.step(action)
         for a, b in zip(out_raw[:4], out_w[:4], strict=True):
             np.testing.assert_array_equal(a, b)
@@ -182,7 +184,7 @@ def test_cartpole_masked_reset_matches_autoreset(kwargs, integrator):
             resets += 1
             obs_w, _ = wrapped.reset(options={"reset_mask": done})
             # the raw env resets them in its next step (ignoring their actions, reward 0)
-            obs_raw, reward, *_ = raw.step(rng.integers(0, 2, size=5))
+            obs_raw, reward, *_ = raw.step(rng.integers(0, 2, size=num_envs))
             np.testing.assert_array_equal(obs_w[done], obs_raw[done])
             assert (reward[done] == 0).all()
             # put the two in the same state again: restart all from one seed
@@ -394,9 +396,17 @@ def test_collector_compact_obs_and_fast_settings():
     assert done.sum() > 10
 
 
-@pytest.mark.parametrize("action", [[0, 1, 2], [0, 1], [0.0, 1.0, 1.0], [[0, 1, 1]]])
-def test_cartpole_masked_reset_refuses_bad_actions(action):
-    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", 3, vectorization_mode="vector_entry_point"))
+@pytest.mark.parametrize("num_envs", [3, SCALAR_PHYSICS_MAX_ENVS + 1])
+@pytest.mark.parametrize("action", [[0, 1, 2], [0, 1, -1], [0, 1], [0.0, 1.0, 1.0], [[0, 1, 1]]])
+def test_cartpole_masked_reset_refuses_bad_actions(action, num_envs):
+    """Out of {0, 1}, the wrong shape or floats: refused before any state changes (both physics paths)."""
+    wrapped = CartPoleMaskedReset(gym.make_vec("CartPole-v1", num_envs, vectorization_mode="vector_entry_point"))
     wrapped.reset(seed=0)
-    with pytest.raises(ValueError, match=r"CartPole actions must be 3 integers in \{0, 1\}"):
-        wrapped.step(np.asarray(action))
+    action = np.asarray(action)
+    if num_envs > 3 and action.ndim == 1 and len(action) == 3:  # the same bad values among more sub-envs
+        action = np.concatenate([np.zeros(num_envs - 3, dtype=action.dtype), action])
+    state, steps = wrapped.unwrapped.state.copy(), wrapped.unwrapped.steps.copy()
+    with pytest.raises(ValueError, match=rf"CartPole actions must be {num_envs} integers in \{{0, 1\}}"):
+        wrapped.step(action)
+    np.testing.assert_array_equal(wrapped.unwrapped.state, state)
+    np.testing.assert_array_equal(wrapped.unwrapped.steps, steps)

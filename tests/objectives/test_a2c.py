@@ -176,3 +176,43 @@ def test_policy_and_estimator_still_run_with_params_that_are_not_the_networks():
     out = loss(data)
     out["loss_objective"].backward()
     assert all(p.grad is None or not p.grad.any() for p in loss.critic_network_params.values(True, True))
+
+
+@pytest.mark.parametrize("functional", [True, False])
+def test_one_critic_pass_when_the_loss_computes_its_own_advantage(functional):
+    """Without an advantage in the input, the critic runs once, over the states and next states
+    stacked, and that pass gives both the estimator's values and the critic loss's ``V(s)``: the
+    losses and every gradient are those of TorchRL's A2CLoss, which runs it twice (no gradient,
+    then with). ``clip_value`` keeps the two passes (it clips around the input's own values)."""
+    import copy
+
+    import torchrl.objectives as torchrl_objectives
+
+    from tests.objectives.models import transitions, with_actions
+
+    torch.manual_seed(0)
+    actor, critic = discrete_actor(), state_value()
+    ours = A2CLoss(actor, critic, functional=functional, entropy_coeff=0.01, loss_critic_type="l2")
+    theirs = torchrl_objectives.A2CLoss(
+        copy.deepcopy(actor), copy.deepcopy(critic), functional=functional, entropy_coeff=0.01, loss_critic_type="l2"
+    )
+    for loss in (ours, theirs):
+        loss.make_value_estimator(gamma=0.9, lmbda=0.8)
+    batch = with_actions(transitions(), actor)
+    assert batch["next", "done"].any() and not batch["next", "done"].all()
+    calls = []
+    critic.module.register_forward_hook(lambda module, args, output: calls.append(tuple(args[0].shape)))
+    out = ours(batch)
+    assert calls == [(2, *batch.shape, OBS)]  # one pass, states and next states stacked
+    expected = theirs(batch)
+    for key in ("loss_objective", "loss_critic", "loss_entropy"):
+        torch.testing.assert_close(out[key], expected[key])
+    total_loss(out).backward()
+    total_loss(expected).backward()
+    for mine, reference in zip(ours.parameters(), theirs.parameters(), strict=True):
+        assert mine.grad is not None and mine.grad.abs().sum() > 0
+        torch.testing.assert_close(mine.grad, reference.grad)
+    assert "state_value" not in batch.keys()  # the input is left as it was
+    calls.clear()
+    A2CLoss(actor, critic, functional=functional, clip_value=0.2)(batch.clone().set("state_value", torch.zeros(*batch.shape, 1)))
+    assert calls == [(2, *batch.shape, OBS), batch.shape + (OBS,)]  # the estimator's pass, then the critic loss's
