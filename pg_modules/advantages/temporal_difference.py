@@ -71,6 +71,15 @@ def _check_critic_target(critic_target: str) -> str:
     return critic_target
 
 
+def _held_out(net, params):
+    """Context running the value network ``net`` with ``params``, or, without them, with its own
+    parameters held out of the graph as TorchRL does (``hold_out_net``; nothing to hold out
+    under ``no_grad``)."""
+    if params is not None:
+        return with_params(net, params)
+    return hold_out_net(net) if torch.is_grad_enabled() else nullcontext()
+
+
 def _same_parameters(params, target_params) -> bool:
     """Whether the bootstrap runs with the same parameters as ``V(s_t)``: no target params, or
     target params that are the same tensors (a loss without ``delay_value`` passes a detached view)."""
@@ -171,7 +180,7 @@ class _Estimator:
                             keys.value
                         )
 
-                with with_params(net, params) if params is not None else hold_out_net(net):
+                with _held_out(net, params):
                     value, next_value = _values_reusing_next_states(
                         plain, state, next_state, self._get_time_dim(None, tensordict), value=kept
                     )
@@ -192,7 +201,7 @@ class _Estimator:
             states = torch.stack([root, following], 0)
         # the critic's own parameters are held out of the graph, as TorchRL does (functional
         # losses pass detached ones)
-        with with_params(net, params) if params is not None else hold_out_net(net):
+        with _held_out(net, params):
             both = plain(states) if plain is not None else net(states).get(keys.value)
         value, next_value = both[0], both[1].detach()
         tensordict.set(keys.value, value)

@@ -534,3 +534,24 @@ def test_nstep_with_a_recurrent_critic_restarts_at_episode_ends_too(module):
     nstep = NStep(gamma=0.9, n=3, value_network=value_net)(td.clone())
     torch.testing.assert_close(nstep["next", "state_value"], td0["next", "state_value"])
     torch.testing.assert_close(nstep["state_value"], td0["state_value"])
+
+
+@pytest.mark.parametrize("differentiable", [True, False])
+def test_the_critic_is_held_out_of_the_graph_only_where_there_is_one(differentiable):
+    """Called without parameters, a differentiable estimator (it computes with gradients on)
+    runs its critic with the parameters held out of the graph (TorchRL's ``hold_out_net``:
+    ``requires_grad`` off during the pass, on again after); a non-differentiable one computes
+    under ``no_grad``, where there is no graph, and leaves the parameters alone. The values are
+    TorchRL's either way."""
+    value_net = critic()
+    seen = []
+    value_net.module.register_forward_hook(
+        lambda module, args, output: seen.append({p.requires_grad for p in module.parameters()})
+    )
+    td = rollout((3, 40))
+    out = GAE(gamma=0.9, lmbda=0.8, value_network=value_net, differentiable=differentiable)(td.clone())
+    assert seen == [{not differentiable}]
+    assert all(p.requires_grad for p in value_net.parameters())
+    assert not out["advantage"].requires_grad
+    reference = TorchRLGAE(gamma=0.9, lmbda=0.8, value_network=value_net, differentiable=differentiable)(td.clone())
+    assert_same(out, reference)

@@ -135,15 +135,25 @@ def test_time_calls_mean_counts_the_slow_calls():
 
 
 @pytest.mark.parametrize("kind", ["amx", "avx512_bf16"])
-def test_auto_times_the_network_on_bf16_cpus(monkeypatch, kind):
+@pytest.mark.parametrize("bf16_seconds, expected", [(2.0e-3, torch.float32), (0.5e-3, BF16)])
+def test_auto_times_the_network_on_bf16_cpus(monkeypatch, kind, bf16_seconds, expected):
+    """``auto`` times this network on this input in both precisions and takes the faster (which
+    of the two is faster depends on the machine and its load, so the timings are given here;
+    ``time_precisions`` itself is timed for real)."""
     support(monkeypatch, kind)
     assert precision_module.bf16_capable(CPU)
     net, x = mlp(), torch.randn(32, 4)
-    # a 64-64 MLP on 32 rows: autocast's casts and dispatch cost more than bf16 saves on any CPU
-    # (0.5x on AVX-512 bf16, 2-4x slower on AMX, slower still where bf16 is emulated)
-    timings = precision_module.time_precisions(net, x)
-    assert timings["float32"] < timings["bfloat16"]
-    assert resolve_precision("auto", CPU, network=net, example=x) == torch.float32
+    timings = precision_module.time_precisions(net, x, min_seconds=0.01)
+    assert set(timings) == {"float32", "bfloat16"} and all(seconds > 0 for seconds in timings.values())
+    timed = []
+
+    def given(network, example):
+        timed.append((network, example))
+        return {"float32": 1.0e-3, "bfloat16": bf16_seconds}
+
+    monkeypatch.setattr(precision_module, "time_precisions", given)
+    assert resolve_precision("auto", CPU, network=net, example=x) == expected
+    assert timed == [(net, x)]
     with pytest.raises(ValueError, match=r"^precision = 'auto': times the network .*: pass network and example$"):
         resolve_precision("auto", CPU)
 
