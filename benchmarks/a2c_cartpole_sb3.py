@@ -98,9 +98,8 @@ def run_sb3(seed: int, frames: int) -> tuple[float, float, tuple[float, float]]:
 
     env = make_vec_env("CartPole-v1", n_envs=8, seed=seed)
     model = A2C("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
-    model.set_logger(
-        Logger(None, [])
-    )  # verbose=0's logger (no outputs), without the empty /tmp/SB3-<time> folder of each learn()
+    # verbose=0's logger (no outputs), without the empty /tmp/SB3-<time> folder of each learn()
+    model.set_logger(Logger(None, []))
     collect, train = [0.0], [0.0]
     timed(model, "collect_rollouts", collect)
     timed(model, "train", train)
