@@ -115,7 +115,8 @@ class CartPoleMaskedReset(gym.vector.VectorWrapper):
         if actions.shape != (cp.num_envs,) or actions.dtype.kind not in "iub":
             raise ValueError(f"CartPole actions must be {cp.num_envs} integers in {{0, 1}}, got {actions!r}")
         assert cp.state is not None, "Call reset before using step method."
-        physics = _cartpole_physics_scalar if cp.num_envs <= SCALAR_PHYSICS_MAX_ENVS else _cartpole_physics_numpy
+        scalar = cp.num_envs <= SCALAR_PHYSICS_MAX_ENVS and cp.state.dtype == np.float64  # Python floats are float64
+        physics = _cartpole_physics_scalar if scalar else _cartpole_physics_numpy
         cp.state, terminated = physics(cp, actions)
         cp.steps += 1
         truncated = cp.steps >= cp.max_episode_steps
