@@ -41,8 +41,8 @@ def test_bare_loop_collects_and_updates():
     makes updates: short games (100 agent steps), one episode per batch, bfloat16 autocast. The
     timed stretch goes on until its 2 updates, however slow the machine (1 s of it made only 1),
     so returning at all means the games ended and the updates ran."""
-    rate, _ = bare_loop_rate(2, 1.0, 1, True, episodes_per_batch=1, max_episode_frames=400, min_updates=2)
-    assert rate > 0
+    rate, updates = bare_loop_rate(2, 1.0, 1, True, episodes_per_batch=1, max_episode_frames=400, min_updates=2)
+    assert rate > 0 and updates >= 2
 
 
 def test_timed_adds_each_calls_wall_time_and_keeps_its_result():

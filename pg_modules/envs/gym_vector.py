@@ -113,7 +113,7 @@ class CartPoleMaskedReset(gym.vector.VectorWrapper):
         cp = self._cartpole
         actions = np.asarray(actions)
         if actions.shape != (cp.num_envs,) or actions.dtype.kind not in "iub":
-            raise ValueError(f"CartPole actions must be {cp.num_envs} integers in {{0, 1}}, got {actions!r}")
+            raise _bad_cartpole_actions(actions, cp.num_envs)
         assert cp.state is not None, "Call reset before using step method."
         scalar = cp.num_envs <= SCALAR_PHYSICS_MAX_ENVS and cp.state.dtype == np.float64  # Python floats are float64
         physics = _cartpole_physics_scalar if scalar else _cartpole_physics_numpy
@@ -148,14 +148,14 @@ class CartPoleMaskedReset(gym.vector.VectorWrapper):
 SCALAR_PHYSICS_MAX_ENVS = 16
 
 
-def _check_cartpole_actions(actions: np.ndarray) -> None:
-    if not ((actions == 0) | (actions == 1)).all():
-        raise ValueError(f"CartPole actions must be {len(actions)} integers in {{0, 1}}, got {actions!r}")
+def _bad_cartpole_actions(actions: np.ndarray, num_envs: int) -> ValueError:
+    return ValueError(f"CartPole actions must be {num_envs} integers in {{0, 1}}, got {actions!r}")
 
 
 def _cartpole_physics_numpy(cp, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``CartPoleVectorEnv.step``'s physics on its ``[4, N]`` state: ``(new state, terminated)``."""
-    _check_cartpole_actions(actions)
+    if not ((actions == 0) | (actions == 1)).all():
+        raise _bad_cartpole_actions(actions, len(actions))
     x, x_dot, theta, theta_dot = cp.state
     force = np.sign(actions - 0.5) * cp.force_mag
     costheta = np.cos(theta)
@@ -201,7 +201,7 @@ def _cartpole_physics_scalar(cp, actions: np.ndarray) -> tuple[np.ndarray, np.nd
         elif action == 0:
             force = -force_mag
         else:
-            raise ValueError(f"CartPole actions must be {len(actions)} integers in {{0, 1}}, got {actions!r}")
+            raise _bad_cartpole_actions(actions, len(actions))
         x, x_dot, theta, theta_dot = xs[i], x_dots[i], thetas[i], theta_dots[i]
         costheta, sintheta = costhetas[i], sinthetas[i]
         temp = (force + polemass_length * (theta_dot * theta_dot) * sintheta) / total_mass

@@ -142,7 +142,7 @@ class A2CLoss(PolicyGradientLoss):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.copy()
         # computing its own advantage: V(s) for the critic loss and the estimator in one critic pass, where it can
-        value = None if self.tensor_keys.advantage in tensordict.keys(True) else self._values_for_estimator(tensordict)
+        value = self._values_for_estimator(tensordict)
         advantage = self._advantage(tensordict, values_given=value is not None)
         batch_shape = advantage.shape[:-1]
         log_prob, dist, trunk_output = self._log_prob_and_trunk(tensordict, isolate=True, need_dist=bool(self.entropy_bonus))

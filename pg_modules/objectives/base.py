@@ -557,10 +557,11 @@ class PolicyGradientLoss(LossModule):
         The same values and gradients as the two passes (docs/design.md, "One critic pass").
 
         Args:
-            tensordict: the batch (the loss's own copy), without ``advantage``.
+            tensordict: the batch (the loss's own copy).
 
         Returns:
-            ``V(s)``, or ``None`` (nothing written) where the estimator's own pass differs: not
+            ``V(s)``, or ``None`` (nothing written) where the loss runs no estimator (the input
+            has an ``advantage``) or the estimator's own pass differs: not
             one of our TD-family estimators on the loss's critic with its parameters (no target
             network, not shifted, no chunks, ``skip_existing`` not false), a
             critic that is not a plain one-in one-out module, a shared trunk, ``clip_value``,
@@ -583,6 +584,7 @@ class PolicyGradientLoss(LossModule):
             or estimator.tensor_keys.value != key
             or self._shared_trunk() is not None
             or tensordict.batch_dims < 1
+            or self.tensor_keys.advantage in tensordict.keys(True)
         ):
             return None
         module = tensor_module(critic, key) if _same_parameters(*self._estimator_params()) else None
