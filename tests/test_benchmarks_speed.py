@@ -4,6 +4,7 @@ checkpoints ppo_pong_reeval.py finds."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +13,7 @@ import pytest
 import torch
 
 from benchmarks import ddpg_speed, logged_precision, logged_threads, ppo_pong_reeval
+from pg_modules.app.openmp import SPIN_COUNT, WAIT_VARIABLES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,9 +34,10 @@ def test_logged_precision_and_threads_read_a_train_py_run(tmp_path):
     run = tmp_path / "run"
     cmd = [sys.executable, str(ROOT / "train.py"), "total_frames=64", "precision=float32", "threads=2", "eval.interval_frames=0"]
     cmd += ["eval.episodes=1", "eval.max_steps=5", "logger.progress_bar=false", f"hydra.run.dir={run}"]
-    subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
+    env = {k: v for k, v in os.environ.items() if k not in WAIT_VARIABLES}
+    subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT, env=env)
     assert logged_precision(run) == "precision=float32"
-    assert logged_threads(run) == (2, "threads=2")
+    assert logged_threads(run) == (2, f"threads=2; OpenMP wait: GOMP_SPINCOUNT={SPIN_COUNT}")
     (run / "train.log").write_text("no machine line here\n")
     assert logged_precision(run) == "precision not logged"
     with pytest.raises(ValueError, match="no machine line"):

@@ -235,14 +235,27 @@ def _values_reusing_next_states(
     comparing them, so the values are those of the inputs, whatever the data (PPO on Atari: ~1030
     instead of 2048 critic passes per 8 x 128 batch)."""
     T = state.shape[time_dim]
-    later = state.narrow(time_dim, 1, T - 1)
-    same = (next_state.narrow(time_dim, 0, T - 1) == later).flatten(time_dim + 1).all(-1)
+    same = _rows_equal(next_state.narrow(time_dim, 0, T - 1), state.narrow(time_dim, 1, T - 1), time_dim + 1)
     need = torch.cat([~same, torch.ones_like(same.narrow(time_dim, 0, 1))], time_dim)
     if value is None:
         value = critic(state)
     next_value = torch.cat([value.narrow(time_dim, 1, T - 1), torch.empty_like(value.narrow(time_dim, 0, 1))], time_dim).detach()
     next_value[need] = critic(next_state[need]).detach().to(next_value.dtype)
     return value, next_value
+
+
+def _rows_equal(a: Tensor, b: Tensor, start_dim: int) -> Tensor:
+    """``(a == b)`` over all the dims from ``start_dim`` on; integer rows (uint8 frames) are compared
+    8 bytes at a time where their memory allows it (the same answer: integers are equal where their
+    bytes are), 3.4x faster for A2C's Pong batch (docs/design.md, "Next states that are the following
+    step's")."""
+    a, b = a.flatten(start_dim), b.flatten(start_dim)
+    if a.dtype == b.dtype and not a.dtype.is_floating_point and not a.dtype.is_complex and a.element_size() < 8:
+        try:
+            a, b = a.view(torch.int64), b.view(torch.int64)
+        except RuntimeError:  # rows not in whole, aligned 8-byte words: compared as they are
+            pass
+    return (a == b).all(-1)
 
 
 class _TDFamily(_Estimator):

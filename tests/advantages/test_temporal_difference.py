@@ -1,5 +1,7 @@
 """TD0 / TD1 / TDLambda / GAE / NStep estimators against TorchRL's classes and numpy references."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -431,6 +433,30 @@ def test_image_states_reuse_next_values_and_equal_torchrl(name, shape, trunk, mo
     again, _ = run_both(name, data, value_net)
     assert calls[0] == 2 * torch.Size(shape).numel()
     assert_same(again, theirs)
+
+
+@pytest.mark.parametrize(
+    "dtype, row",
+    [(torch.uint8, (4, 8, 8)), (torch.uint8, (3, 5)), (torch.bool, (16,)), (torch.int32, (6,)), (torch.float32, (8,))],
+)
+@pytest.mark.parametrize("offset", [0, 1])
+def test_rows_equal_is_elementwise_equality_of_whole_rows(dtype, row, offset):
+    """Rows that differ in one element only, wherever it is, are told apart: on 8-byte words where
+    the rows are whole aligned words, elementwise where they are not (15 bytes, an odd offset)."""
+    from pg_modules.advantages.temporal_difference import _rows_equal
+
+    size = math.prod(row)
+    base = (torch.arange(size) % 2).to(dtype).view(row)
+    rows = base.expand(size + 2, *row).clone()
+    for i in range(size):  # row i differs from base at element i only
+        flat = rows[i].view(-1)
+        flat[i] = (1 - flat[i].int()).to(dtype) if dtype == torch.bool else flat[i] + 1
+    padded = torch.cat([base.view(1, *row).expand(offset, *row), rows]) if offset else rows
+    a = padded.narrow(0, offset, size + 2).view(1, size + 2, *row)  # unaligned when offset=1
+    b = base.expand(1, size + 2, *row)
+    expected = (a == b).flatten(2).all(-1)
+    assert expected[0, :size].logical_not().all() and expected[0, size:].all()
+    assert torch.equal(_rows_equal(a, b, 2), expected)
 
 
 # ------------------------------------------------------------------ recurrent critics, skip_existing

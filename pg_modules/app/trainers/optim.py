@@ -13,11 +13,20 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
 
-__all__ = ["OPTIMIZERS", "make_optimizer", "flatten_parameters", "flat_optimizer_state", "clip_grad_norm", "NORM_CHUNK"]
+__all__ = [
+    "OPTIMIZERS",
+    "RMSprop",
+    "make_optimizer",
+    "flatten_parameters",
+    "flat_optimizer_state",
+    "clip_grad_norm",
+    "NORM_CHUNK",
+]
 
 #: ``optim.name`` values
 OPTIMIZERS = ("adam", "rmsprop", "sgd")
@@ -53,7 +62,7 @@ def make_optimizer(cfg, params, *, fused: bool = False) -> torch.optim.Optimizer
     if cfg.name == "adam":
         optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps, foreach=kernel_foreach, fused=kernel_fused)
     elif cfg.name == "rmsprop":
-        return torch.optim.RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps, foreach=foreach)
+        return RMSprop(params, lr=cfg.lr, alpha=cfg.alpha, eps=cfg.eps)
     elif cfg.name == "sgd":
         optimizer = torch.optim.SGD(params, lr=cfg.lr, foreach=kernel_foreach, fused=kernel_fused)
     else:
@@ -61,6 +70,81 @@ def make_optimizer(cfg, params, *, fused: bool = False) -> torch.optim.Optimizer
     if fused:
         optimizer.register_step_post_hook(_bump_parameter_versions)
     return optimizer
+
+
+class RMSprop(torch.optim.RMSprop):
+    """:class:`torch.optim.RMSprop` (no momentum, centering or weight decay) that computes the
+    same steps, bit for bit, without the slow path of MKL's square root.
+
+    PyTorch's CPU ``sqrt`` goes through MKL, which takes 4x as long where an entry is 0 and 24x
+    where it is subnormal; a squared-gradient average has many such entries (weights of ReLU units
+    that never fire get no gradient: 26% of A2C's on Pong). The step takes ``sqrt(max(v, tiny))``
+    for ``sqrt(v)``, ``tiny`` the dtype's smallest normal number, wherever ``eps + sqrt(tiny)``
+    rounds to ``eps`` (float32: ``eps >= 2**-38``): there ``sqrt(v) + eps`` is ``eps`` for every
+    ``v`` below ``tiny``, with or without the floor. A smaller ``eps`` steps as PyTorch's does.
+    The state (``step``, ``square_avg``) and its state dict are PyTorch's. Measured:
+    ``benchmarks/optimizer_step.py``; why: ``docs/design.md``, "RMSprop's square root".
+
+    Args:
+        params: parameters, or parameter groups (dicts, each may set its own ``lr``, ``alpha``, ``eps``).
+        lr (float): the learning rate. Defaults to 1e-2.
+        alpha (float): the decay of the squared-gradient average. Defaults to 0.99.
+        eps (float): added to the average's square root. Defaults to 1e-8.
+
+    Example:
+        >>> p = torch.nn.Parameter(torch.ones(3))
+        >>> ours, theirs = RMSprop([p], lr=0.1), torch.optim.RMSprop([q := p.detach().clone().requires_grad_()], lr=0.1)
+        >>> p.grad, q.grad = torch.tensor([0.0, 1e-30, 2.0]), torch.tensor([0.0, 1e-30, 2.0])
+        >>> ours.step(); theirs.step()
+        >>> torch.equal(p, q), torch.equal(ours.state[p]["square_avg"], theirs.state[q]["square_avg"])
+        (True, True)
+    """
+
+    def __init__(self, params, lr: float = 1e-2, alpha: float = 0.99, eps: float = 1e-8):
+        super().__init__(params, lr=lr, alpha=alpha, eps=eps)
+
+    def add_param_group(self, param_group: dict) -> None:
+        """PyTorch's, refusing what this step does not compute (a group's own momentum, centering,
+        weight decay, maximize, differentiable or capturable steps, complex parameters)."""
+        super().add_param_group(param_group)
+        group = self.param_groups[-1]
+        for option in ("momentum", "centered", "weight_decay", "maximize", "differentiable", "capturable"):
+            if group[option]:
+                raise ValueError(f"RMSprop: {option}={group[option]!r} is not supported (use torch.optim.RMSprop)")
+        if any(torch.is_complex(param) for param in group["params"]):
+            raise ValueError("RMSprop: complex parameters are not supported (use torch.optim.RMSprop)")
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        """One step of every parameter that has a gradient; ``closure`` re-evaluates the loss (returned)."""
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        for group in self.param_groups:
+            lr, alpha, eps = group["lr"], group["alpha"], group["eps"]
+            for param in group["params"]:
+                grad = param.grad
+                if grad is None:
+                    continue
+                state = self.state[param]
+                if not state:  # as PyTorch's RMSprop starts them
+                    state["step"] = torch.tensor(0.0)
+                    state["square_avg"] = torch.zeros_like(param, memory_format=torch.preserve_format)
+                state["step"] += 1
+                square_avg = state["square_avg"]
+                square_avg.mul_(alpha).addcmul_(grad, grad, value=1 - alpha)
+                tiny = torch.finfo(square_avg.dtype).tiny
+                root = square_avg.clamp_min(tiny).sqrt_() if _absorbs_root_of_tiny(eps, square_avg.dtype) else square_avg.sqrt()
+                param.addcdiv_(grad, root.add_(eps), value=-lr)
+        return loss
+
+
+@functools.cache
+def _absorbs_root_of_tiny(eps: float, dtype: torch.dtype) -> bool:
+    """Whether ``eps + sqrt(tiny)`` rounds to ``eps`` in ``dtype`` (``tiny``: its smallest normal number)."""
+    eps_tensor = torch.tensor(eps, dtype=dtype)
+    return bool(eps_tensor + math.sqrt(torch.finfo(dtype).tiny) == eps_tensor)
 
 
 def _bump_parameter_versions(optimizer, args, kwargs) -> None:

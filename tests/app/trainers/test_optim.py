@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from pg_modules.app.trainers import OnPolicyTrainer
-from pg_modules.app.trainers.optim import clip_grad_norm, flatten_parameters, make_optimizer
+from pg_modules.app.trainers.optim import RMSprop, clip_grad_norm, flatten_parameters, make_optimizer
 from tests.helpers import compose_cfg
 
 
@@ -118,11 +118,69 @@ def test_clip_grad_norm_of_a_large_flat_tensor_is_summed_in_chunks():
 
 
 def test_make_optimizer_runs_one_tensor_on_the_plain_kernel():
-    cfg = OmegaConf.create({"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5})
-    assert make_optimizer(cfg, [nn.Parameter(torch.zeros(3))]).defaults["foreach"] is False
-    assert make_optimizer(cfg, [nn.Parameter(torch.zeros(3)), nn.Parameter(torch.zeros(2))]).defaults["foreach"] is True
     adam = OmegaConf.create({"name": "adam", "lr": 0.01, "eps": 1e-8})
+    assert make_optimizer(adam, [nn.Parameter(torch.zeros(3))]).defaults["foreach"] is False
+    assert make_optimizer(adam, [nn.Parameter(torch.zeros(3)), nn.Parameter(torch.zeros(2))]).defaults["foreach"] is True
     assert make_optimizer(adam, [nn.Parameter(torch.zeros(3))], fused=True).defaults["fused"] is True
+    rmsprop = OmegaConf.create({"name": "rmsprop", "lr": 0.01, "alpha": 0.99, "eps": 1e-5})
+    assert type(make_optimizer(rmsprop, [nn.Parameter(torch.zeros(3))])) is RMSprop
+
+
+@pytest.mark.parametrize(
+    "dtype, eps, tiny_grad",
+    [
+        (torch.float32, 1e-5, 1e-20),  # A2C's eps: the floor under the square root
+        (torch.float32, 1e-8, 1e-20),  # PyTorch's default eps
+        (torch.float32, 1e-13, 1e-20),  # eps + sqrt(tiny) != eps: PyTorch's square root
+        (torch.float64, 1e-8, 1e-160),
+    ],
+)
+def test_rmsprop_steps_as_torchs_bit_for_bit(dtype, eps, tiny_grad):
+    """Entries with no gradient (zeros in the average), with gradients whose squares are
+    subnormal, with ordinary ones, some going dead halfway; two parameter groups. The parameters
+    and the averages equal PyTorch's RMSprop's at every step, and the state dicts are swappable."""
+    generator = torch.Generator().manual_seed(0)
+    sizes = (3000, 40)
+    start = [torch.randn(n, generator=generator, dtype=dtype) for n in sizes]
+    for values in start:  # where the gradients are tiny, so are the steps: they show only on tiny weights
+        values[len(values) // 3 : 2 * (len(values) // 3)] = 0.0
+    ours_params = [nn.Parameter(values) for values in start]
+    torch_params = [nn.Parameter(p.detach().clone()) for p in ours_params]
+    groups = lambda params: [{"params": params[:1]}, {"params": params[1:], "lr": 0.05, "alpha": 0.9}]  # noqa: E731
+    ours = RMSprop(groups(ours_params), lr=7e-4, alpha=0.99, eps=eps)
+    theirs = torch.optim.RMSprop(groups(torch_params), lr=7e-4, alpha=0.99, eps=eps)
+    tiny = torch.finfo(dtype).tiny
+    subnormal_seen = False
+    for step in range(40):
+        for mine, their in zip(ours_params, torch_params, strict=True):
+            grad = torch.randn(mine.shape, generator=generator, dtype=dtype)
+            third = mine.numel() // 3
+            grad[:third] = 0.0  # never a gradient: the average stays 0
+            grad[third : 2 * third] *= tiny_grad  # squares below the smallest normal number
+            if step >= 20:
+                grad[-10:] = 0.0  # gone dead: the average decays
+            mine.grad, their.grad = grad.clone(), grad.clone()
+        ours.step()
+        theirs.step()
+        for mine, their in zip(ours_params, torch_params, strict=True):
+            assert torch.equal(mine, their), step
+            average = ours.state[mine]["square_avg"]
+            assert torch.equal(average, theirs.state[their]["square_avg"]), step
+            subnormal_seen |= bool(((average > 0) & (average < tiny)).any())
+    assert subnormal_seen
+    assert ours.state[ours_params[0]]["step"] == theirs.state[torch_params[0]]["step"] == 40
+    state = ours.state_dict()
+    torch.testing.assert_close(state, theirs.state_dict(), rtol=0, atol=0)
+    ours.load_state_dict(theirs.state_dict())  # a checkpoint from torch's optimizer goes on in ours
+
+
+@pytest.mark.parametrize("option", [{"momentum": 0.9}, {"centered": True}, {"weight_decay": 0.1}, {"maximize": True}])
+def test_rmsprop_refuses_the_options_it_does_not_compute(option):
+    name = next(iter(option))
+    with pytest.raises(ValueError, match=f"RMSprop: {name}=.* is not supported"):
+        RMSprop([{"params": [nn.Parameter(torch.zeros(2))], **option}])
+    with pytest.raises(ValueError, match="complex parameters"):
+        RMSprop([nn.Parameter(torch.zeros(2, dtype=torch.complex64))])
 
 
 def test_on_policy_trainer_steps_one_flat_parameter_and_resumes(tmp_path):
