@@ -22,11 +22,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+# the bare loop runs in this process: with the process settings of train.py's runs (before torch loads)
+from pg_modules.app.process_settings import keep_freed_memory, limit_openmp_spin, process_note  # noqa: E402
+
+limit_openmp_spin()
+keep_freed_memory()
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
 
 from benchmarks import QUIET, logged_precision, logged_threads  # noqa: E402
 from benchmarks.ale_reference import make_ale_vector_env  # noqa: E402
@@ -175,7 +181,7 @@ def main() -> None:
     )
     if bare is not None:
         print(
-            f"bare loop (no TorchRL, {'bfloat16 autocast' if bf16 else 'float32'}, update at {threads} threads): "
+            f"bare loop (no TorchRL, {'bfloat16 autocast' if bf16 else 'float32'}, update at {threads} threads, {process_note()}): "
             f"{bare:.0f} agent steps/s ({bare_updates} updates in {args.bare_seconds:.0f} s)"
         )
     print(f"ratio training / raw: {train / raw:.2f} (goal >= 0.60)")

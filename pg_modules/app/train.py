@@ -20,9 +20,10 @@ import os
 import sys
 from pathlib import Path
 
-from pg_modules.app.openmp import limit_openmp_spin
+from pg_modules.app.process_settings import keep_freed_memory, limit_openmp_spin
 
 limit_openmp_spin()  # before anything imports torch: libgomp reads it once, when torch loads it
+keep_freed_memory()
 
 try:  # Ctrl-C during the imports: one line, not an import traceback
     import hydra

@@ -55,7 +55,7 @@ from pg_modules.app.builders.envs import make_env, make_eval_env
 from pg_modules.app.builders.precision import precision_choice
 from pg_modules.app.builders.threads import collection_threads, set_threads, threads_choice
 from pg_modules.app.config import ConfigError
-from pg_modules.app.openmp import openmp_note
+from pg_modules.app.process_settings import process_note
 from pg_modules.app.run_folder import CHECKPOINT_NAME, LOGS_FOLDER, first_line, resume_override
 from pg_modules.app.trainers.checkpoint import (
     check_finite_weights,
@@ -159,7 +159,7 @@ class Trainer:
             self.threads_note += (
                 f"; collection: collector.threads={cfg.collector.get('threads', 'auto')}: {self.collection_threads}"
             )
-        self.threads_note += f"; {openmp_note()}"  # how the idle threads wait (train.py caps their spinning)
+        self.threads_note += f"; {process_note()}"  # train.py's OpenMP wait and malloc thresholds
         self.precision, self.precision_note = run_precision(cfg, self.env, self.device, saved)
         self._build()
         try:

@@ -102,6 +102,9 @@ class RMSprop(torch.optim.RMSprop):
 
     def __init__(self, params, lr: float = 1e-2, alpha: float = 0.99, eps: float = 1e-8):
         super().__init__(params, lr=lr, alpha=alpha, eps=eps)
+        #: per parameter, the buffer each step's ``sqrt(v) + eps`` is written to (not state: the
+        #: same steps without it; a fresh 6.8 MB tensor per step cost its page faults)
+        self._scratch: dict[torch.Tensor, torch.Tensor] = {}
 
     def add_param_group(self, param_group: dict) -> None:
         """PyTorch's, refusing what this step does not compute (a group's own momentum, centering,
@@ -134,8 +137,13 @@ class RMSprop(torch.optim.RMSprop):
                 state["step"] += 1
                 square_avg = state["square_avg"]
                 square_avg.mul_(alpha).addcmul_(grad, grad, value=1 - alpha)
-                tiny = torch.finfo(square_avg.dtype).tiny
-                root = square_avg.clamp_min(tiny).sqrt_() if _absorbs_root_of_tiny(eps, square_avg.dtype) else square_avg.sqrt()
+                root = self._scratch.get(param)
+                if root is None or root.shape != square_avg.shape or root.dtype != square_avg.dtype:
+                    root = self._scratch[param] = torch.empty_like(square_avg)
+                if _absorbs_root_of_tiny(eps, square_avg.dtype):
+                    torch.clamp_min(square_avg, torch.finfo(square_avg.dtype).tiny, out=root).sqrt_()
+                else:
+                    torch.sqrt(square_avg, out=root)
                 param.addcdiv_(grad, root.add_(eps), value=-lr)
         return loss
 
