@@ -5,7 +5,8 @@ actions as the training env) stepping random actions, no learning; (2) ``train.p
 env=pong`` (Karpathy's recipe: 80x80 difference frames, 6400-200-1 net, batches of 10
 whole episodes, RMSprop) for ``--frames`` agent steps in a child process; (3) the bare
 loop (:func:`bare_loop_rate`: the same recipe without TorchRL or our code, what a training
-loop can reach on this machine); (4) the raw rate again. Prints the training and bare-loop
+loop can reach on this machine, in this process with ``train.py``'s process settings:
+``pg_modules.app.process_settings``); (4) the raw rate again. Prints the training and bare-loop
 rates as ratios of the mean raw rate, and the child's peak resident memory. Goal: ratio
 >= 0.6, peak < 3 GB.
 

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from benchmarks import ddpg_speed, logged_precision, logged_threads, ppo_pong_reeval
-from pg_modules.app.process_settings import MALLOC_THRESHOLDS, SPIN_COUNT, WAIT_VARIABLES
+from pg_modules.app.process_settings import SETTING_VARIABLES, SPIN_COUNT
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -34,8 +34,7 @@ def test_logged_precision_and_threads_read_a_train_py_run(tmp_path):
     run = tmp_path / "run"
     cmd = [sys.executable, str(ROOT / "train.py"), "total_frames=64", "precision=float32", "threads=2", "eval.interval_frames=0"]
     cmd += ["eval.episodes=1", "eval.max_steps=5", "logger.progress_bar=false", f"hydra.run.dir={run}"]
-    variables = (*WAIT_VARIABLES, *(variable for _, _, variable in MALLOC_THRESHOLDS.values()))
-    env = {k: v for k, v in os.environ.items() if k not in variables}
+    env = {k: v for k, v in os.environ.items() if k not in SETTING_VARIABLES}  # train.py's own settings
     subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT, env=env)
     assert logged_precision(run) == "precision=float32"
     kept = "malloc: freed memory kept (mmap threshold 32 MiB, trim threshold 1024 MiB)"

@@ -35,6 +35,7 @@ __all__ = [
     "SPIN_COUNT",
     "WAIT_VARIABLES",
     "MALLOC_THRESHOLDS",
+    "SETTING_VARIABLES",
     "limit_openmp_spin",
     "keep_freed_memory",
     "process_note",
@@ -54,6 +55,9 @@ MALLOC_THRESHOLDS = {
 
 #: :func:`process_note`'s words where neither of :data:`WAIT_VARIABLES` is set
 DEFAULT_WAIT = "libgomp's default"
+
+#: every environment variable of a setting the user may have made already (kept as they are)
+SETTING_VARIABLES = (*WAIT_VARIABLES, *(variable for _, _, variable in MALLOC_THRESHOLDS.values()))
 
 #: what :func:`keep_freed_memory` did in this process (for :func:`process_note`)
 _malloc_state = {"note": "malloc: glibc's thresholds"}

@@ -7,16 +7,13 @@ import sys
 import pytest
 
 from pg_modules.app.process_settings import (
-    MALLOC_THRESHOLDS,
+    SETTING_VARIABLES,
     SPIN_COUNT,
     WAIT_VARIABLES,
     limit_openmp_spin,
     process_note,
 )
 from tests.helpers import ROOT
-
-#: environment variables of the two settings (a fresh process starts without them)
-SETTING_VARIABLES = (*WAIT_VARIABLES, *(variable for _, _, variable in MALLOC_THRESHOLDS.values()))
 
 
 def _fresh_process(code: str, *args: str, **variables: str) -> subprocess.CompletedProcess:

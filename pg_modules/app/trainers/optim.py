@@ -138,7 +138,11 @@ class RMSprop(torch.optim.RMSprop):
                 square_avg = state["square_avg"]
                 square_avg.mul_(alpha).addcmul_(grad, grad, value=1 - alpha)
                 root = self._scratch.get(param)
-                if root is None or root.shape != square_avg.shape or root.dtype != square_avg.dtype:
+                if root is None or (root.shape, root.dtype, root.device) != (
+                    square_avg.shape,
+                    square_avg.dtype,
+                    square_avg.device,
+                ):
                     root = self._scratch[param] = torch.empty_like(square_avg)
                 if _absorbs_root_of_tiny(eps, square_avg.dtype):
                     torch.clamp_min(square_avg, torch.finfo(square_avg.dtype).tiny, out=root).sqrt_()
