@@ -87,6 +87,10 @@ def keep_freed_memory() -> bool:
 
     Returns:
         Whether they were set.
+
+    Example:
+        >>> keep_freed_memory() == process_note().endswith("trim threshold 1024 MiB)")
+        True
     """
     if any(variable in os.environ for _, _, variable in MALLOC_THRESHOLDS.values()):
         _malloc_state["note"] = "malloc: the environment's thresholds"
@@ -109,6 +113,10 @@ def process_note() -> str:
     Returns:
         ``"OpenMP wait: GOMP_SPINCOUNT=3000; malloc: freed memory kept (...)"``, or ``"OpenMP wait:
         libgomp's default; malloc: glibc's thresholds"`` where nothing was set.
+
+    Example:
+        >>> process_note().split("; ")[1].startswith("malloc: ")
+        True
     """
     settings = [f"{name}={os.environ[name]}" for name in WAIT_VARIABLES if name in os.environ]
     return f"OpenMP wait: {', '.join(settings) or DEFAULT_WAIT}; {_malloc_state['note']}"
