@@ -20,8 +20,11 @@ side by side: ours first, with ``threads=<--threads>`` (``auto``: what a user's 
 SB3 with the torch threads ours trained with (read from its log); with ``--repeats N`` the pair
 runs N times, which side goes first alternating, and the ratio is the median of the pairs' (a
 shared machine's slower spells then fall on both alike).
+``train.py`` makes two process settings before torch loads (``pg_modules.app.process_settings``:
+the OpenMP spin cap, malloc's thresholds); SB3 runs without them, as it does by itself, unless
+``--sb3-process-settings`` gives them to it too.
 
-    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1|2|auto] [--repeats 1] [--algos a2c ppo] [--skip-sb3] [override ...]
+    python benchmarks/atari_sb3.py [--frames 20000] [--threads 1|2|auto] [--repeats 1] [--algos a2c ppo] [--skip-sb3] [--sb3-process-settings] [override ...]
 """
 
 from __future__ import annotations
@@ -44,7 +47,13 @@ from benchmarks import QUIET, logged_precision, logged_threads  # noqa: E402
 from pg_modules.modules.precision import machine_line  # noqa: E402
 
 SB3_CHILD = r"""
-import sys, time, torch
+import sys
+if sys.argv[4] == "1":  # train.py's process settings, before torch loads (--sb3-process-settings)
+    sys.path.insert(0, sys.argv[5])
+    from pg_modules.app.process_settings import keep_freed_memory, limit_openmp_spin
+    limit_openmp_spin()
+    keep_freed_memory()
+import time, torch
 import ale_py, gymnasium as gym
 from stable_baselines3 import A2C, PPO
 from stable_baselines3.common.env_util import make_atari_env
@@ -83,8 +92,10 @@ def require_sb3() -> None:
         sys.exit(f"{hint} (or run with --skip-sb3)")
 
 
-def sb3_rate(algo: str, frames: int, threads: int) -> float:
-    cmd = [sys.executable, "-c", SB3_CHILD, algo, str(frames), str(threads)]
+def sb3_rate(algo: str, frames: int, threads: int, process_settings: bool = False) -> float:
+    """SB3's agent steps/s, in a child process; ``process_settings``: with ``train.py``'s
+    (:mod:`pg_modules.app.process_settings`), else as SB3 runs by itself."""
+    cmd = [sys.executable, "-c", SB3_CHILD, algo, str(frames), str(threads), str(int(process_settings)), str(ROOT)]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
 
@@ -118,6 +129,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="ours/SB3 pairs per algorithm, which side first alternating")
     parser.add_argument("--algos", nargs="+", choices=sorted(PEERS), default=sorted(PEERS))
     parser.add_argument("--skip-sb3", action="store_true")
+    parser.add_argument(
+        "--sb3-process-settings",
+        action="store_true",
+        help="SB3 runs with train.py's process settings too (OpenMP spin cap, malloc thresholds)",
+    )
     parser.add_argument("overrides", nargs="*", help="extra Hydra overrides for our runs")
     args = parser.parse_intermixed_args()
     if not args.skip_sb3:
@@ -130,16 +146,17 @@ def main() -> None:
         for repeat in range(args.repeats):
             sb3 = None
             if repeat % 2 == 1 and not args.skip_sb3:  # SB3 first: the threads of our previous run
-                sb3 = sb3_rate(algo, args.frames, threads)
+                sb3 = sb3_rate(algo, args.frames, threads, args.sb3_process_settings)
             ours, precision, threads, threads_choice = our_rate(algo, args.frames, args.threads, args.overrides)
             # this process takes the same count, so that the machine line shows it
             torch.set_num_threads(threads)
             if repeat == 0:
                 print(machine_line(), flush=True)
             if repeat % 2 == 0 and not args.skip_sb3:
-                sb3 = sb3_rate(algo, args.frames, threads)
+                sb3 = sb3_rate(algo, args.frames, threads, args.sb3_process_settings)
             if sb3 is not None:
-                print(f"SB3 {peer} (float32, {threads} torch thread(s)): {sb3:,.0f} agent steps/s", flush=True)
+                settings = ", train.py's process settings" if args.sb3_process_settings else ""
+                print(f"SB3 {peer} (float32, {threads} torch thread(s){settings}): {sb3:,.0f} agent steps/s", flush=True)
                 ratios.append(ours / sb3)
             goal = goal_one if threads == 1 else goal_more
             ratio = f", {ours / sb3:.2f}x SB3 (goal >= {goal} at {threads} thread(s))" if sb3 else ""
